@@ -1,0 +1,98 @@
+//! Batches of independent episodes run in parallel with rayon: one entry per (plan, seed), each
+//! with its own env and policy, so results do not depend on the thread count.
+
+use crate::metrics::{EpisodeMetrics, MeanCi};
+use crate::policy::{UnknownPolicy, by_name, run_to_horizon};
+use crate::sim::{Env, EnvConfig, PlanSpace, SimError, default_horizon};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// One episode to run: which plan (index into the batch's plans) and which seed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EpisodeSpec {
+    /// Index of the plan.
+    pub plan: usize,
+    /// Episode seed (spawn, noise and policy).
+    pub seed: u64,
+}
+
+/// The result of one episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeOutcome {
+    /// Plan name.
+    pub map: String,
+    /// Episode seed.
+    pub seed: u64,
+    /// The horizon the episode ran to.
+    pub horizon: u32,
+    /// The paper's metrics.
+    #[serde(flatten)]
+    pub metrics: EpisodeMetrics,
+}
+
+/// Why a batch failed.
+#[derive(Debug, thiserror::Error)]
+pub enum BatchError {
+    /// The policy name is unknown.
+    #[error(transparent)]
+    Policy(#[from] UnknownPolicy),
+    /// An episode could not be built or stepped.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+}
+
+/// Mean and 95 % CI of each paper metric over a set of episodes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Steps to 90 % coverage.
+    pub steps: MeanCi,
+    /// Coverage at the horizon.
+    pub coverage: MeanCi,
+    /// Mutual overlap at 90 % (or the horizon).
+    pub mutual_overlap: MeanCi,
+}
+
+impl Summary {
+    /// Summarises outcomes.
+    pub fn of(outcomes: &[EpisodeOutcome]) -> Self {
+        let col = |f: fn(&EpisodeMetrics) -> f64| outcomes.iter().map(|o| f(&o.metrics)).collect::<Vec<_>>();
+        Self {
+            steps: MeanCi::of(&col(|m| f64::from(m.steps))),
+            coverage: MeanCi::of(&col(|m| m.coverage)),
+            mutual_overlap: MeanCi::of(&col(|m| m.mutual_overlap)),
+        }
+    }
+}
+
+/// Runs every spec with the named policy; `horizon` `None` picks the paper's horizon per plan.
+/// `on_done` is called once per finished episode (from worker threads).
+pub fn run_batch(
+    spaces: &[Arc<PlanSpace>],
+    specs: &[EpisodeSpec],
+    policy: &str,
+    base: EnvConfig,
+    horizon: Option<u32>,
+    on_done: &(dyn Fn(&EpisodeOutcome) + Sync),
+) -> Result<Vec<EpisodeOutcome>, BatchError> {
+    by_name(policy, 0)?;
+    specs
+        .par_iter()
+        .map(|spec| {
+            let space = spaces[spec.plan].clone();
+            let horizon = horizon.unwrap_or_else(|| default_horizon(space.plan()));
+            let cfg = EnvConfig { horizon, ..base };
+            let mut env = Env::new(space, cfg, spec.seed)?;
+            let mut p = by_name(policy, spec.seed)?;
+            let metrics = run_to_horizon(&mut env, p.as_mut(), |_| {})?;
+            let outcome = EpisodeOutcome {
+                map: env.space().plan().name().to_string(),
+                seed: spec.seed,
+                horizon,
+                metrics,
+            };
+            on_done(&outcome);
+            Ok(outcome)
+        })
+        .collect()
+}

@@ -1,0 +1,52 @@
+//! Resolving the plan names users give: files, folders, `bundled`, bundled ids, `proc:<seed>`.
+
+use super::procedural::{ProceduralConfig, generate};
+use super::{FloorPlan, FloorPlanError, LoadOptions, bundled, load_path};
+use std::path::Path;
+
+/// Prefix that names a procedural plan by seed, e.g. `proc:7`.
+pub const PROCEDURAL_PREFIX: &str = "proc:";
+
+/// Resolves one name: an existing file or folder, `proc:<seed>`, `bundled` (all bundled plans),
+/// or a bundled plan id (a unique prefix is enough).
+pub fn resolve(name: &str, options: &LoadOptions) -> Result<Vec<FloorPlan>, FloorPlanError> {
+    if let Some(seed) = name.strip_prefix(PROCEDURAL_PREFIX) {
+        let seed: u64 = seed.parse().map_err(|_| FloorPlanError::UnknownPlan {
+            name: name.to_string(),
+            known: format!("`{PROCEDURAL_PREFIX}<seed>` needs a whole-number seed"),
+        })?;
+        return Ok(vec![generate(seed, &ProceduralConfig::default())?]);
+    }
+    if name == "bundled" {
+        return bundled::all(options);
+    }
+    let path = Path::new(name);
+    if path.exists() {
+        return load_path(path, options);
+    }
+    Ok(vec![bundled::by_name(name, options)?])
+}
+
+/// Resolves several names in order; an empty list means every bundled plan.
+pub fn resolve_all(names: &[String], options: &LoadOptions) -> Result<Vec<FloorPlan>, FloorPlanError> {
+    if names.is_empty() {
+        return bundled::all(options);
+    }
+    let mut plans = Vec::new();
+    for n in names {
+        plans.extend(resolve(n, options)?);
+    }
+    Ok(plans)
+}
+
+/// Resolves a name that must stand for exactly one plan.
+pub fn resolve_one(name: &str, options: &LoadOptions) -> Result<FloorPlan, FloorPlanError> {
+    let mut plans = resolve(name, options)?;
+    if plans.len() != 1 {
+        return Err(FloorPlanError::UnknownPlan {
+            name: name.to_string(),
+            known: format!("it names {} plans; give one file or id", plans.len()),
+        });
+    }
+    Ok(plans.remove(0))
+}

@@ -1,0 +1,35 @@
+//! `mantm-common`: everything the actor and the learner share.
+//!
+//! Data flows `floorplan` → `sim` (which uses `space`, `raycast`, `mapping`, `metrics`) →
+//! `policy` → back to `sim`; `render` draws an episode. Nothing here does network IO or knows a
+//! wire format; only the loaders and `render` touch files.
+//!
+//! | module | holds |
+//! |---|---|
+//! | [`grid`] | the 5 cm grid, cells and metres |
+//! | [`geometry`] | planar poses and relative motions |
+//! | [`floorplan`] | plan loading (HouseExpo PNG/JSON, ROS), bundled and procedural plans |
+//! | [`space`] | robot configuration space and explorable area |
+//! | [`raycast`] | exact grid ray traversal |
+//! | [`sim`] | the multi-agent simulator: noise, motion, depth, spawn, episodes |
+//! | [`mapping`] | per-agent and merged occupancy maps |
+//! | [`metrics`] | Steps, Coverage, Mutual Overlap |
+//! | [`policy`] | action policies that need no map reasoning (random, scripted walker) |
+//! | [`batch`] | parallel batches of episodes and their summaries |
+//! | [`render`] | PNG pictures of episodes |
+//! | [`hash`] | stable episode fingerprints |
+
+#![warn(missing_docs)]
+
+pub mod batch;
+pub mod floorplan;
+pub mod geometry;
+pub mod grid;
+pub mod hash;
+pub mod mapping;
+pub mod metrics;
+pub mod policy;
+pub mod raycast;
+pub mod render;
+pub mod sim;
+pub mod space;

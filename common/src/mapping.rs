@@ -1,0 +1,272 @@
+//! Occupancy mapping from depth and (noisy) pose: each agent's map and the team's merged map.
+//!
+//! Rules follow the official code (`map_builder.py`, `exploration_env.py`; reference §3): points
+//! within the vision range update the map; the cell a ray stops at becomes obstacle and stays so;
+//! every cell a ray crosses is explored; the visited channel traces the agent's estimated
+//! positions; a forward move whose odometry shows less than 0.20 m marks a collision block ahead.
+//! All maps share the world frame (relative spawn poses are known, as the paper assumes); each
+//! agent's map drifts with its own odometry. Mapping does no IO.
+
+use crate::geometry::Pose2;
+use crate::grid::{CELL_SIZE_M, Cell, Grid};
+use crate::raycast::{rotate, traverse_indexed};
+use crate::sim::sensor::{DepthScan, Fan, SensorConfig};
+
+/// Forward moves whose odometry shows less than this are taken as blocked, metres
+/// (`collision_threshold`).
+pub const COLLISION_THRESHOLD_M: f64 = 0.20;
+/// The collision block starts this many cells ahead of the pre-step pose (15 cm).
+const COLLISION_AHEAD_CELLS: i32 = 3;
+/// Depth of the collision block, cells.
+const COLLISION_DEPTH_CELLS: i32 = 2;
+/// Largest collision block width, cells.
+const COLLISION_MAX_WIDTH_CELLS: u32 = 9;
+/// A blocked forward that moved less than this in both x and y widens the next block, metres.
+const STUCK_MOVE_M: f64 = 0.05;
+
+/// Per-cell channels of one occupancy map. Invariant: every obstacle cell is explored.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct OccupancyMap {
+    obstacle: Grid<bool>,
+    explored: Grid<bool>,
+    visited: Grid<bool>,
+    collision: Grid<bool>,
+}
+
+impl OccupancyMap {
+    /// An empty (all unknown) map of the given size.
+    pub fn new(width: usize, height: usize) -> Self {
+        let empty = Grid::filled(width, height, false);
+        Self {
+            obstacle: empty.clone(),
+            explored: empty.clone(),
+            visited: empty.clone(),
+            collision: empty,
+        }
+    }
+
+    /// Cells seen as obstacles.
+    pub fn obstacle(&self) -> &Grid<bool> {
+        &self.obstacle
+    }
+
+    /// Cells seen at all (free or obstacle).
+    pub fn explored(&self) -> &Grid<bool> {
+        &self.explored
+    }
+
+    /// Cells the agent's estimated position has passed through.
+    pub fn visited(&self) -> &Grid<bool> {
+        &self.visited
+    }
+
+    /// Cells blocked by detected collisions.
+    pub fn collision(&self) -> &Grid<bool> {
+        &self.collision
+    }
+
+    /// True when the cell is explored and not an obstacle.
+    pub fn is_free_explored(&self, cell: Cell) -> bool {
+        self.explored.is_set(cell) && !self.obstacle.is_set(cell)
+    }
+
+    /// Number of explored cells.
+    pub fn explored_count(&self) -> usize {
+        self.explored.count_true()
+    }
+
+    fn set(grid: &mut Grid<bool>, cell: Cell) {
+        if let Some(v) = grid.get_mut(cell) {
+            *v = true;
+        }
+    }
+}
+
+/// Each agent's map plus the merged team map (element-wise max, kept up to date as agents map).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TeamMaps {
+    agents: Vec<OccupancyMap>,
+    merged: OccupancyMap,
+    collision_width: Vec<u32>,
+}
+
+impl TeamMaps {
+    /// Empty maps for `n_agents` agents.
+    pub fn new(n_agents: usize, width: usize, height: usize) -> Self {
+        Self {
+            agents: vec![OccupancyMap::new(width, height); n_agents],
+            merged: OccupancyMap::new(width, height),
+            collision_width: vec![1; n_agents],
+        }
+    }
+
+    /// The map of one agent.
+    pub fn agent(&self, agent: usize) -> &OccupancyMap {
+        &self.agents[agent]
+    }
+
+    /// The merged team map.
+    pub fn merged(&self) -> &OccupancyMap {
+        &self.merged
+    }
+
+    /// Number of agents.
+    pub fn n_agents(&self) -> usize {
+        self.agents.len()
+    }
+
+    /// Projects a depth scan taken at (what the agent believes is) `estimated` into the agent's
+    /// map and the merged map; each ray maps from its fan start distance on.
+    pub fn integrate_scan(&mut self, agent: usize, estimated: Pose2, scan: &DepthScan, cfg: &SensorConfig, fan: &Fan) {
+        let origin = (estimated.x_m / CELL_SIZE_M, estimated.y_m / CELL_SIZE_M);
+        let vision_t = cfg.vision_range_m / CELL_SIZE_M;
+        let heading = (estimated.heading_rad.cos(), estimated.heading_rad.sin());
+        let (width, height) = (self.merged.explored.width(), self.merged.explored.height());
+        let own = &mut self.agents[agent];
+        let merged = &mut self.merged;
+        let rays = fan.offsets.iter().zip(&fan.start_cells).zip(scan.ranges_m.iter().zip(&scan.hits));
+        for ((&offset, &start_t), (&range_m, &hit)) in rays {
+            let (c, s) = rotate(heading, offset);
+            let range_t = f64::from(range_m) / CELL_SIZE_M;
+            let reach_t = range_t.min(vision_t);
+            let (own_explored, merged_explored) = (own.explored.as_mut_slice(), merged.explored.as_mut_slice());
+            if start_t < reach_t {
+                let from = (origin.0 + c * start_t, origin.1 + s * start_t);
+                traverse_indexed(width, height, from, (c, s), reach_t - start_t, |index, dt| {
+                    if dt + start_t < reach_t {
+                        own_explored[index] = true;
+                        merged_explored[index] = true;
+                    }
+                    true
+                });
+            }
+            if hit && range_t <= vision_t {
+                // Nudge past the face the ray stopped at, into the obstacle cell.
+                let end_t = range_t + 1e-3;
+                let end = Cell::from_metres(
+                    (origin.0 + c * end_t) * CELL_SIZE_M,
+                    (origin.1 + s * end_t) * CELL_SIZE_M,
+                );
+                if let Some(i) = merged.obstacle.index(end) {
+                    for map in [&mut *own, &mut *merged] {
+                        map.obstacle.as_mut_slice()[i] = true;
+                        map.explored.as_mut_slice()[i] = true;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Marks the agent's estimated position as visited.
+    pub fn mark_visited(&mut self, agent: usize, estimated: Pose2) {
+        let cell = Cell::from_metres(estimated.x_m, estimated.y_m);
+        OccupancyMap::set(&mut self.agents[agent].visited, cell);
+        OccupancyMap::set(&mut self.merged.visited, cell);
+    }
+
+    /// After a forward action: if odometry moved less than [`COLLISION_THRESHOLD_M`], blocks a
+    /// 2-cell-deep strip ahead of `before` (its width grows by 2 cells per consecutive stuck move,
+    /// up to 9). Returns whether a collision was detected.
+    pub fn record_forward(&mut self, agent: usize, before: Pose2, after: Pose2) -> bool {
+        let moved = before.distance_m(after);
+        let stuck = (after.x_m - before.x_m).abs() < STUCK_MOVE_M && (after.y_m - before.y_m).abs() < STUCK_MOVE_M;
+        if moved >= COLLISION_THRESHOLD_M {
+            self.collision_width[agent] = 1;
+            return false;
+        }
+        let width = self.collision_width[agent];
+        let (s, c) = before.heading_rad.sin_cos();
+        let half = (width as i32 - 1) / 2;
+        for depth in 0..COLLISION_DEPTH_CELLS {
+            for lateral in -half..=half {
+                let ahead_m = f64::from(COLLISION_AHEAD_CELLS + depth) * CELL_SIZE_M;
+                let side_m = f64::from(lateral) * CELL_SIZE_M;
+                let x = before.x_m + c * ahead_m - s * side_m;
+                let y = before.y_m + s * ahead_m + c * side_m;
+                let cell = Cell::from_metres(x, y);
+                OccupancyMap::set(&mut self.agents[agent].collision, cell);
+                OccupancyMap::set(&mut self.merged.collision, cell);
+            }
+        }
+        self.collision_width[agent] = if stuck { (width + 2).min(COLLISION_MAX_WIDTH_CELLS) } else { 1 };
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::sensor::cast;
+
+    fn open_room() -> Grid<bool> {
+        let mut free = Grid::filled(200, 200, false);
+        for r in 10..190 {
+            for c in 10..190 {
+                *free.get_mut(Cell::new(r, c)).expect("on grid") = true;
+            }
+        }
+        free
+    }
+
+    #[test]
+    fn fan_within_vision_range_has_no_gaps() {
+        let free = open_room();
+        let cfg = SensorConfig::default();
+        let fan = Fan::new(&cfg);
+        let clearance = crate::space::clearance_cells(&free);
+        let pose = Pose2::new(100.5 * CELL_SIZE_M, 100.5 * CELL_SIZE_M, 0.4);
+        let mut scan = DepthScan::default();
+        cast(&free, &clearance, pose, &cfg, &fan, &mut scan, |_| {});
+        let mut maps = TeamMaps::new(1, 200, 200);
+        maps.integrate_scan(0, pose, &scan, &cfg, &fan);
+        // Every cell whose centre lies inside the fan, 0.2–3.1 m out, is explored.
+        let mut missing = 0;
+        for r in 0..200 {
+            for c in 0..200 {
+                let (x, y) = Cell::new(r, c).centre_m();
+                let (dx, dy) = (x - pose.x_m, y - pose.y_m);
+                let d = dx.hypot(dy);
+                let bearing = crate::geometry::wrap_angle(dy.atan2(dx) - pose.heading_rad);
+                if d > 0.2 && d < 3.1 && bearing.abs() < 44f64.to_radians() && !maps.agent(0).explored().is_set(Cell::new(r, c)) {
+                    missing += 1;
+                }
+            }
+        }
+        assert_eq!(missing, 0);
+        assert_eq!(maps.agent(0).obstacle().count_true(), 0, "no wall within 3.2 m");
+        assert_eq!(maps.merged(), maps.agent(0));
+    }
+
+    #[test]
+    fn wall_cells_become_obstacles() {
+        let free = open_room();
+        let cfg = SensorConfig::default();
+        let fan = Fan::new(&cfg);
+        let clearance = crate::space::clearance_cells(&free);
+        // 1 m from the left wall (col 10), facing it.
+        let pose = Pose2::new(30.5 * CELL_SIZE_M, 100.5 * CELL_SIZE_M, std::f64::consts::PI);
+        let mut scan = DepthScan::default();
+        cast(&free, &clearance, pose, &cfg, &fan, &mut scan, |_| {});
+        let mut maps = TeamMaps::new(1, 200, 200);
+        maps.integrate_scan(0, pose, &scan, &cfg, &fan);
+        let obstacles = maps.agent(0).obstacle();
+        assert!(obstacles.count_true() > 30);
+        for (cell, &o) in obstacles.iter_cells() {
+            if o {
+                assert!(!free.is_set(cell), "obstacle on free cell {cell:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn collision_block_widens_when_stuck() {
+        let mut maps = TeamMaps::new(1, 100, 100);
+        let p = Pose2::new(2.025, 2.025, 0.0);
+        assert!(maps.record_forward(0, p, p));
+        assert_eq!(maps.agent(0).collision().count_true(), 2);
+        assert!(maps.record_forward(0, p, p));
+        assert_eq!(maps.agent(0).collision().count_true(), 6);
+        let moved = Pose2::new(2.275, 2.025, 0.0);
+        assert!(!maps.record_forward(0, p, moved));
+    }
+}

@@ -1,0 +1,68 @@
+//! `mantm render`: one seeded episode to a PNG.
+
+use mantm_common::floorplan::catalog::resolve_one;
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use mantm_common::floorplan::LoadOptions;
+use mantm_common::policy::{by_name, run_to_horizon};
+use mantm_common::render::{Overlay, render_png};
+use mantm_common::sim::{Env, EnvConfig, PlanSpace};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Arguments of `mantm render`.
+#[derive(Debug, clap::Args)]
+pub struct RenderArgs {
+    /// Plan: a file (HouseExpo .png/.json, ROS .yaml), a bundled id, or `proc:<seed>`.
+    #[arg(long, default_value = "06bc4317")]
+    plan: String,
+    /// Number of agents (1..=8).
+    #[arg(long, default_value_t = 3)]
+    agents: usize,
+    /// Episode seed (spawn, noise and policy).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Env steps to run.
+    #[arg(long, default_value_t = 300)]
+    steps: u32,
+    /// Policy that picks the actions: `walker` (forward until blocked, then turn) or `random`.
+    #[arg(long, default_value = "walker")]
+    policy: String,
+    /// Output PNG.
+    #[arg(long, default_value = "map.png")]
+    out: PathBuf,
+}
+
+/// Runs the episode and writes the picture.
+pub fn run(args: RenderArgs) -> anyhow::Result<()> {
+    let plan = resolve_one(&args.plan, &LoadOptions::default())?;
+    let name = plan.name().to_string();
+    let space = Arc::new(PlanSpace::new(plan)?);
+    let cfg = EnvConfig {
+        n_agents: args.agents,
+        horizon: args.steps,
+        ..EnvConfig::default()
+    };
+    let mut env = Env::new(space, cfg, args.seed)?;
+    let mut policy = by_name(&args.policy, args.seed)?;
+    let bar = ProgressBar::new(u64::from(args.steps)).with_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} steps {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let metrics = run_to_horizon(&mut env, policy.as_mut(), |e| {
+        bar.set_position(u64::from(e.tracker().step()));
+        bar.set_message(format!("coverage {:.1}%", e.tracker().coverage() * 100.0));
+    })?;
+    bar.finish_and_clear();
+    let short: String = name.chars().take(8).collect();
+    let title = format!("{short} · {} agents · seed {} · {}", args.agents, args.seed, args.policy);
+    render_png(&env, &title, &Overlay::default(), &args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    tracing::info!(
+        out = %args.out.display(),
+        steps = metrics.steps,
+        coverage = metrics.coverage,
+        mutual_overlap = metrics.mutual_overlap,
+        fingerprint = format!("{:016x}", env.fingerprint()),
+        "rendered episode"
+    );
+    Ok(())
+}

@@ -1,0 +1,105 @@
+//! `mantm report`: the default job on a fresh machine. Runs seeded episodes of every available
+//! policy on the chosen plans (all bundled plans by default) in parallel and writes a folder with
+//! a Markdown report, a JSON file of every episode, and one rendered episode per plan.
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use mantm_common::batch::{EpisodeOutcome, EpisodeSpec, Summary, run_batch};
+use mantm_common::floorplan::LoadOptions;
+use mantm_common::floorplan::catalog::resolve_all;
+use mantm_common::policy::{POLICY_NAMES, by_name, run_to_horizon};
+use mantm_common::render::{Overlay, render_png};
+use mantm_common::sim::{Env, EnvConfig, PlanSpace, default_horizon};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Arguments of `mantm report`.
+#[derive(Debug, clap::Args)]
+pub struct ReportArgs {
+    /// Plans: files, folders, bundled ids, `bundled` or `proc:<seed>` (default: all bundled).
+    #[arg(long = "maps", num_args = 1..)]
+    maps: Vec<String>,
+    /// Agents per episode (1..=8).
+    #[arg(long, default_value_t = 3)]
+    agents: usize,
+    /// Episodes per plan and policy.
+    #[arg(long, default_value_t = 3)]
+    episodes: u64,
+    /// Base seed; episode k uses seed + k.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder.
+    #[arg(long, default_value = "runs/report")]
+    out: PathBuf,
+}
+
+/// Runs the batch and writes the report.
+pub fn run(args: ReportArgs) -> anyhow::Result<()> {
+    let plans = resolve_all(&args.maps, &LoadOptions::default())?;
+    let spaces: Vec<Arc<PlanSpace>> = plans
+        .into_iter()
+        .map(|p| PlanSpace::new(p).map(Arc::new))
+        .collect::<Result<_, _>>()?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let base = EnvConfig { n_agents: args.agents, ..EnvConfig::default() };
+    let specs: Vec<EpisodeSpec> = (0..spaces.len())
+        .flat_map(|plan| (0..args.episodes).map(move |k| EpisodeSpec { plan, seed: args.seed + k }))
+        .collect();
+    let bar = ProgressBar::new((specs.len() * POLICY_NAMES.len()) as u64).with_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} episodes {elapsed}").unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut results: Vec<(&str, Vec<EpisodeOutcome>)> = Vec::new();
+    for &policy in POLICY_NAMES {
+        let outcomes = run_batch(&spaces, &specs, policy, base, None, &|_| bar.inc(1))?;
+        results.push((policy, outcomes));
+    }
+    bar.finish_and_clear();
+    let mut md = String::new();
+    writeln!(md, "# mantm report\n")?;
+    writeln!(md, "{} plans × {} episodes, N = {} agents, seeds {}..{}, horizon 300 (600 for plans ≥ 200 m²).\n", spaces.len(), args.episodes, args.agents, args.seed, args.seed + args.episodes)?;
+    writeln!(md, "| policy | Steps ↓ | Coverage ↑ | Mutual Overlap ↓ |\n|---|---|---|---|")?;
+    for (policy, outcomes) in &results {
+        let s = Summary::of(outcomes);
+        writeln!(
+            md,
+            "| {policy} | {:.1} ± {:.1} | {:.3} ± {:.3} | {:.3} ± {:.3} |",
+            s.steps.mean, s.steps.ci95, s.coverage.mean, s.coverage.ci95, s.mutual_overlap.mean, s.mutual_overlap.ci95
+        )?;
+    }
+    writeln!(md, "\n## Per plan (first policy: {})\n", POLICY_NAMES[0])?;
+    writeln!(md, "| plan | free m² | Steps | Coverage | Mutual Overlap | picture |\n|---|---|---|---|---|---|")?;
+    for space in &spaces {
+        let name = space.plan().name();
+        let mine: Vec<EpisodeOutcome> = results[0].1.iter().filter(|o| o.map == name).cloned().collect();
+        let s = Summary::of(&mine);
+        let picture = format!("{name}.png");
+        render_episode(space, &base, args.seed, &args.out.join(&picture))?;
+        writeln!(
+            md,
+            "| {name} | {:.1} | {:.1} | {:.3} | {:.3} | ![]({picture}) |",
+            space.plan().free_area_m2(),
+            s.steps.mean,
+            s.coverage.mean,
+            s.mutual_overlap.mean
+        )?;
+    }
+    std::fs::write(args.out.join("report.md"), md)?;
+    let json = serde_json::json!({
+        "agents": args.agents,
+        "policies": results.iter().map(|(p, o)| serde_json::json!({"policy": p, "episodes": o, "summary": Summary::of(o)})).collect::<Vec<_>>(),
+    });
+    std::fs::write(args.out.join("episodes.json"), serde_json::to_string_pretty(&json)?)?;
+    tracing::info!(out = %args.out.display(), plans = spaces.len(), "report written");
+    Ok(())
+}
+
+fn render_episode(space: &Arc<PlanSpace>, base: &EnvConfig, seed: u64, out: &std::path::Path) -> anyhow::Result<()> {
+    let cfg = EnvConfig { horizon: default_horizon(space.plan()), ..*base };
+    let mut env = Env::new(space.clone(), cfg, seed)?;
+    let mut policy = by_name(POLICY_NAMES[0], seed)?;
+    run_to_horizon(&mut env, policy.as_mut(), |_| {})?;
+    let short: String = space.plan().name().chars().take(8).collect();
+    render_png(&env, &format!("{short} · {}", POLICY_NAMES[0]), &Overlay::default(), out)?;
+    Ok(())
+}

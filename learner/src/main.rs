@@ -1,0 +1,55 @@
+//! `mantm`: the user CLI. Subcommands: `report` (every policy on the bundled plans, with
+//! pictures), `render` (a seeded episode as a PNG), `plans` (inspect
+//! floor plans), `bench` (simulator throughput on this machine). Training, serving and evaluation
+//! grow here over the next milestones.
+
+mod cmd;
+
+use clap::{Parser, Subcommand};
+
+/// Multi-agent exploration with topological maps (MANTM), on a laptop-class machine.
+#[derive(Debug, Parser)]
+#[command(name = "mantm", version, about)]
+struct Cli {
+    /// Log filter, e.g. `info`, `debug`, `mantm=trace` (overrides RUST_LOG).
+    #[arg(long, global = true, env = "MANTM_LOG", default_value = "info")]
+    log: String,
+    /// Emit logs as JSON lines.
+    #[arg(long, global = true, env = "MANTM_LOG_JSON")]
+    log_json: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run every policy on the bundled plans (or `--maps`) and write a report with pictures.
+    Report(cmd::report::ReportArgs),
+    /// Run one seeded episode and write a PNG of maps, trajectories and coverage.
+    Render(cmd::render::RenderArgs),
+    /// List floor plans (bundled, or from files and folders) with their sizes.
+    Plans(cmd::plans::PlansArgs),
+    /// Measure simulator throughput (agent-steps per second per core) on this machine.
+    Bench(cmd::bench::BenchArgs),
+}
+
+fn init_tracing(filter: &str, json: bool) {
+    let filter = tracing_subscriber::EnvFilter::try_new(filter).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    if json {
+        builder.json().init();
+    } else {
+        builder.init();
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    init_tracing(&cli.log, cli.log_json);
+    match cli.command {
+        Command::Report(args) => cmd::report::run(args),
+        Command::Render(args) => cmd::render::run(args),
+        Command::Plans(args) => cmd::plans::run(args),
+        Command::Bench(args) => cmd::bench::run(args),
+    }
+}

@@ -11,9 +11,11 @@
 //! | [`floorplan`] | plan loading (HouseExpo PNG/JSON, ROS), bundled and procedural plans |
 //! | [`space`] | robot configuration space and explorable area |
 //! | [`raycast`] | exact grid ray traversal |
+//! | [`fmm`] | Fast Marching geodesic distance fields |
 //! | [`sim`] | the multi-agent simulator: noise, motion, depth, spawn, episodes |
 //! | [`mapping`] | per-agent and merged occupancy maps |
 //! | [`metrics`] | Steps, Coverage, Mutual Overlap |
+//! | [`planners`] | frontier baselines, the FMM local planner, `Explorer` |
 //! | [`policy`] | action policies that need no map reasoning (random, scripted walker) |
 //! | [`batch`] | parallel batches of episodes and their summaries |
 //! | [`render`] | PNG pictures of episodes |
@@ -23,11 +25,13 @@
 
 pub mod batch;
 pub mod floorplan;
+pub mod fmm;
 pub mod geometry;
 pub mod grid;
 pub mod hash;
 pub mod mapping;
 pub mod metrics;
+pub mod planners;
 pub mod policy;
 pub mod raycast;
 pub mod render;

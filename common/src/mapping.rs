@@ -12,6 +12,10 @@ use crate::grid::{CELL_SIZE_M, Cell, Grid};
 use crate::raycast::{rotate, traverse_indexed};
 use crate::sim::sensor::{DepthScan, Fan, SensorConfig};
 
+/// Offsets of the cells within the robot's radius (2 cells) of a cell's centre.
+static BLOCK_DISC: std::sync::LazyLock<Vec<(i32, i32)>> =
+    std::sync::LazyLock::new(|| crate::grid::disc_offsets(crate::space::agent_radius_cells()));
+
 /// Forward moves whose odometry shows less than this are taken as blocked, metres
 /// (`collision_threshold`).
 pub const COLLISION_THRESHOLD_M: f64 = 0.20;
@@ -24,13 +28,17 @@ const COLLISION_MAX_WIDTH_CELLS: u32 = 9;
 /// A blocked forward that moved less than this in both x and y widens the next block, metres.
 const STUCK_MOVE_M: f64 = 0.05;
 
-/// Per-cell channels of one occupancy map. Invariant: every obstacle cell is explored.
+/// Per-cell channels of one occupancy map. Invariants: every obstacle cell is explored;
+/// `blocked_near` counts the obstacle and collision cells within the robot's radius of each cell.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct OccupancyMap {
     obstacle: Grid<bool>,
     explored: Grid<bool>,
     visited: Grid<bool>,
     collision: Grid<bool>,
+    blocked_near: Grid<u8>,
+    blocked_version: u64,
+    bounds: Option<(Cell, Cell)>,
 }
 
 impl OccupancyMap {
@@ -42,6 +50,68 @@ impl OccupancyMap {
             explored: empty.clone(),
             visited: empty.clone(),
             collision: empty,
+            blocked_near: Grid::filled(width, height, 0),
+            blocked_version: 0,
+            bounds: None,
+        }
+    }
+
+    /// Corners (smallest and largest row/column) of a box holding every explored cell.
+    pub fn explored_bounds(&self) -> Option<(Cell, Cell)> {
+        self.bounds
+    }
+
+    fn grow_bounds(&mut self, cell: Cell) {
+        self.bounds = Some(match self.bounds {
+            None => (cell, cell),
+            Some((lo, hi)) => (
+                Cell::new(lo.row.min(cell.row), lo.col.min(cell.col)),
+                Cell::new(hi.row.max(cell.row), hi.col.max(cell.col)),
+            ),
+        });
+    }
+
+    /// True when a robot centred on `cell` would touch no known obstacle or collision cell, or
+    /// the agent has stood there (so odometry drift cannot wall it in); unknown counts as free.
+    pub fn is_traversable(&self, cell: Cell) -> bool {
+        self.blocked_near.get(cell).is_some_and(|&n| n == 0) || self.visited.is_set(cell)
+    }
+
+    /// Row-major form of [`OccupancyMap::is_traversable`] for an on-grid index.
+    #[inline]
+    pub fn is_traversable_index(&self, index: usize) -> bool {
+        self.blocked_near.as_slice()[index] == 0 || self.visited.as_slice()[index]
+    }
+
+    /// Grows each time an obstacle or collision cell is added: planners replan when it changes.
+    pub fn blocked_version(&self) -> u64 {
+        self.blocked_version
+    }
+
+    fn add_blocked(&mut self, cell: Cell) {
+        self.blocked_version += 1;
+        for &(dr, dc) in BLOCK_DISC.iter() {
+            if let Some(v) = self.blocked_near.get_mut(cell.offset(dr, dc)) {
+                *v = v.saturating_add(1);
+            }
+        }
+    }
+
+    fn set_obstacle(&mut self, index: usize) {
+        self.explored.as_mut_slice()[index] = true;
+        if !self.obstacle.as_slice()[index] {
+            self.obstacle.as_mut_slice()[index] = true;
+            let cell = self.obstacle.cell_at(index);
+            self.add_blocked(cell);
+        }
+    }
+
+    fn set_collision(&mut self, cell: Cell) {
+        if let Some(v) = self.collision.get_mut(cell)
+            && !*v
+        {
+            *v = true;
+            self.add_blocked(cell);
         }
     }
 
@@ -124,11 +194,17 @@ impl TeamMaps {
         let (width, height) = (self.merged.explored.width(), self.merged.explored.height());
         let own = &mut self.agents[agent];
         let merged = &mut self.merged;
+        let here = Cell::from_metres(estimated.x_m, estimated.y_m);
+        own.grow_bounds(here);
+        merged.grow_bounds(here);
         let rays = fan.offsets.iter().zip(&fan.start_cells).zip(scan.ranges_m.iter().zip(&scan.hits));
         for ((&offset, &start_t), (&range_m, &hit)) in rays {
             let (c, s) = rotate(heading, offset);
             let range_t = f64::from(range_m) / CELL_SIZE_M;
             let reach_t = range_t.min(vision_t);
+            let far = Cell::from_metres((origin.0 + c * reach_t) * CELL_SIZE_M, (origin.1 + s * reach_t) * CELL_SIZE_M);
+            own.grow_bounds(far);
+            merged.grow_bounds(far);
             let (own_explored, merged_explored) = (own.explored.as_mut_slice(), merged.explored.as_mut_slice());
             if start_t < reach_t {
                 let from = (origin.0 + c * start_t, origin.1 + s * start_t);
@@ -148,10 +224,8 @@ impl TeamMaps {
                     (origin.1 + s * end_t) * CELL_SIZE_M,
                 );
                 if let Some(i) = merged.obstacle.index(end) {
-                    for map in [&mut *own, &mut *merged] {
-                        map.obstacle.as_mut_slice()[i] = true;
-                        map.explored.as_mut_slice()[i] = true;
-                    }
+                    own.set_obstacle(i);
+                    merged.set_obstacle(i);
                 }
             }
         }
@@ -184,8 +258,8 @@ impl TeamMaps {
                 let x = before.x_m + c * ahead_m - s * side_m;
                 let y = before.y_m + s * ahead_m + c * side_m;
                 let cell = Cell::from_metres(x, y);
-                OccupancyMap::set(&mut self.agents[agent].collision, cell);
-                OccupancyMap::set(&mut self.merged.collision, cell);
+                self.agents[agent].set_collision(cell);
+                self.merged.set_collision(cell);
             }
         }
         self.collision_width[agent] = if stuck { (width + 2).min(COLLISION_MAX_WIDTH_CELLS) } else { 1 };

@@ -93,19 +93,22 @@ pub fn run_to_horizon(
     Ok(env.metrics())
 }
 
-/// Names of the policies [`by_name`] builds.
-pub const POLICY_NAMES: &[&str] = &["walker", "random"];
+/// Names of the policies [`by_name`] builds: the planners of [`crate::planners`], then the
+/// map-free `walker` and `random-actions`.
+pub const POLICY_NAMES: &[&str] = &["nearest", "utility", "coscan", "voronoi", "random", "walker", "random-actions"];
 
 /// A policy name that is not known.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
-#[error("unknown policy `{0}`; known: walker, random")]
+#[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, random, walker, random-actions")]
 pub struct UnknownPolicy(pub String);
 
 /// Builds a policy from its name, seeded.
 pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, UnknownPolicy> {
     match name {
         "walker" => Ok(Box::new(BounceWalker::new(seed))),
-        "random" => Ok(Box::new(RandomActions::new(seed))),
-        other => Err(UnknownPolicy(other.to_string())),
+        "random-actions" => Ok(Box::new(RandomActions::new(seed))),
+        other => crate::planners::by_name(other, seed)
+            .map(|p| Box::new(crate::planners::Explorer::new(p)) as Box<dyn ActionPolicy + Send>)
+            .map_err(|_| UnknownPolicy(other.to_string())),
     }
 }

@@ -66,6 +66,14 @@ pub struct Overlay {
     pub crosses: Vec<(Cell, RGBColor)>,
 }
 
+/// Registers the bundled font for all plotters text (idempotent).
+pub fn register_fonts() {
+    REGISTER_FONT.call_once(|| {
+        // The bundled font is valid; a failure would only lose text, never pixels.
+        let _ = register_font("sans-serif", FontStyle::Normal, FONT_TTF);
+    });
+}
+
 /// Pixels per cell so the longer side is near [`TARGET_MAP_SIDE_PX`], at least 1.
 fn scale_for(width: usize, height: usize) -> usize {
     (TARGET_MAP_SIDE_PX / width.max(height).max(1)).max(1)
@@ -73,10 +81,7 @@ fn scale_for(width: usize, height: usize) -> usize {
 
 /// Renders `env` (its state now) to an RGB buffer; returns `(width, height, pixels)`.
 pub fn render_rgb(env: &Env, title: &str, overlay: &Overlay) -> Result<(u32, u32, Vec<u8>), RenderError> {
-    REGISTER_FONT.call_once(|| {
-        // The bundled font is valid; a failure would only lose text, never pixels.
-        let _ = register_font("sans-serif", FontStyle::Normal, FONT_TTF);
-    });
+    register_fonts();
     let free = env.space().plan().free();
     let (gw, gh) = (free.width(), free.height());
     let scale = scale_for(gw, gh);

@@ -25,10 +25,16 @@ struct Cli {
 enum Command {
     /// Run every policy on the bundled plans (or `--maps`) and write a report with pictures.
     Report(cmd::report::ReportArgs),
+    /// Evaluate planners on the same seeded episodes: the paper's table, JSON and a chart.
+    Eval(cmd::eval::EvalArgs),
     /// Run one seeded episode and write a PNG of maps, trajectories and coverage.
     Render(cmd::render::RenderArgs),
     /// List floor plans (bundled, or from files and folders) with their sizes.
     Plans(cmd::plans::PlansArgs),
+    /// Solve one Fast Marching distance field on a PGM map and write it as `.npy`.
+    Fmm(cmd::fmm::FmmArgs),
+    /// Write a plan as a ROS map_server map (`.yaml` + `.pgm`).
+    Export(cmd::export::ExportArgs),
     /// Measure simulator throughput (agent-steps per second per core) on this machine.
     Bench(cmd::bench::BenchArgs),
 }
@@ -48,8 +54,11 @@ fn main() -> anyhow::Result<()> {
     init_tracing(&cli.log, cli.log_json);
     match cli.command {
         Command::Report(args) => cmd::report::run(args),
+        Command::Eval(args) => cmd::eval::run(args),
         Command::Render(args) => cmd::render::run(args),
         Command::Plans(args) => cmd::plans::run(args),
         Command::Bench(args) => cmd::bench::run(args),
+        Command::Fmm(args) => cmd::fmm::run(args),
+        Command::Export(args) => cmd::export::run(args),
     }
 }

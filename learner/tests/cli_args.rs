@@ -8,7 +8,7 @@ fn mantm(args: &[&str]) -> std::process::Output {
 
 #[test]
 fn every_subcommand_has_help() {
-    for sub in ["report", "render", "plans", "bench"] {
+    for sub in ["report", "render", "plans", "bench", "eval", "fmm", "export"] {
         let o = mantm(&[sub, "--help"]);
         assert!(o.status.success(), "{sub}");
         let text = String::from_utf8_lossy(&o.stdout);

@@ -32,10 +32,10 @@ fn render_writes_a_picture_with_map_trajectories_and_plot() {
 fn report_job_writes_markdown_json_and_pictures() {
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("report");
-    let o = run("mantm", &["report", "--maps", "61b1d655", "06bc4317", "--episodes", "2", "--out", out.to_str().expect("utf8")]);
+    let o = run("mantm", &["report", "--maps", "61b1d655", "06bc4317", "--episodes", "2", "--planners", "nearest", "walker", "--out", out.to_str().expect("utf8")]);
     assert!(o.status.success(), "{}", stderr(&o));
     let md = std::fs::read_to_string(out.join("report.md")).expect("report.md");
-    assert!(md.contains("| walker |") && md.contains("| random |"), "{md}");
+    assert!(md.contains("| nearest |") && md.contains("| walker |"), "{md}");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("episodes.json")).expect("json")).expect("valid JSON");
     let policies = json["policies"].as_array().expect("policies");
     assert_eq!(policies.len(), 2);
@@ -88,5 +88,5 @@ fn bad_input_fails_with_a_clear_message() {
 
     let o = run("mantm-actor", &["--policy", "teleport", "--episodes", "1"]);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("unknown policy `teleport`"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("unknown planner `teleport`"), "{}", stderr(&o));
 }

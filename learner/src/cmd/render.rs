@@ -4,8 +4,10 @@ use mantm_common::floorplan::catalog::resolve_one;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use mantm_common::floorplan::LoadOptions;
-use mantm_common::policy::{by_name, run_to_horizon};
-use mantm_common::render::{Overlay, render_png};
+use mantm_common::planners::{self, Explorer, frontier::clusters};
+use mantm_common::policy::{ActionPolicy, by_name, run_to_horizon};
+use plotters::style::RGBColor;
+use mantm_common::render::{AGENT_COLOURS, Overlay, render_png};
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -25,8 +27,9 @@ pub struct RenderArgs {
     /// Env steps to run.
     #[arg(long, default_value_t = 300)]
     steps: u32,
-    /// Policy that picks the actions: `walker` (forward until blocked, then turn) or `random`.
-    #[arg(long, default_value = "walker")]
+    /// Planner (`nearest`, `utility`, `coscan`, `voronoi`, `random`) or map-free policy
+    /// (`walker`, `random-actions`).
+    #[arg(long, alias = "planner", default_value = "nearest")]
     policy: String,
     /// Output PNG.
     #[arg(long, default_value = "map.png")]
@@ -44,18 +47,42 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
         ..EnvConfig::default()
     };
     let mut env = Env::new(space, cfg, args.seed)?;
-    let mut policy = by_name(&args.policy, args.seed)?;
+    // Planners are driven directly so their goals and the frontiers can be drawn.
+    let mut explorer = match planners::by_name(&args.policy, args.seed) {
+        Ok(p) => Some(Explorer::new(p)),
+        Err(_) => None,
+    };
+    let mut walker = match explorer {
+        Some(_) => None,
+        None => Some(by_name(&args.policy, args.seed)?),
+    };
+    let policy: &mut dyn ActionPolicy = match (&mut explorer, &mut walker) {
+        (Some(e), _) => e,
+        (None, Some(w)) => w.as_mut(),
+        (None, None) => anyhow::bail!("no policy"),
+    };
     let bar = ProgressBar::new(u64::from(args.steps)).with_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} steps {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let metrics = run_to_horizon(&mut env, policy.as_mut(), |e| {
+    let metrics = run_to_horizon(&mut env, policy, |e| {
         bar.set_position(u64::from(e.tracker().step()));
         bar.set_message(format!("coverage {:.1}%", e.tracker().coverage() * 100.0));
     })?;
     bar.finish_and_clear();
     let short: String = name.chars().take(8).collect();
     let title = format!("{short} · {} agents · seed {} · {}", args.agents, args.seed, args.policy);
-    render_png(&env, &title, &Overlay::default(), &args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    let mut overlay = Overlay::default();
+    if let Some(e) = &explorer {
+        for cluster in clusters(env.maps().merged()) {
+            overlay.dots.extend(cluster.cells.iter().map(|&c| (c, RGBColor(255, 120, 0))));
+        }
+        for (i, goal) in e.goals().iter().enumerate() {
+            if let Some(g) = goal {
+                overlay.crosses.push((*g, AGENT_COLOURS[i % AGENT_COLOURS.len()]));
+            }
+        }
+    }
+    render_png(&env, &title, &overlay, &args.out).with_context(|| format!("writing {}", args.out.display()))?;
     tracing::info!(
         out = %args.out.display(),
         steps = metrics.steps,

@@ -1,5 +1,4 @@
-//! `mantm report`: the default job on a fresh machine. Runs seeded episodes of every available
-//! policy on the chosen plans (all bundled plans by default) in parallel and writes a folder with
+//! `mantm report`: the default job on a fresh machine. Runs seeded episodes of every planner on the chosen plans (all bundled plans by default) in parallel and writes a folder with
 //! a Markdown report, a JSON file of every episode, and one rendered episode per plan.
 
 use anyhow::Context;
@@ -7,7 +6,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use mantm_common::batch::{EpisodeOutcome, EpisodeSpec, Summary, run_batch};
 use mantm_common::floorplan::LoadOptions;
 use mantm_common::floorplan::catalog::resolve_all;
-use mantm_common::policy::{POLICY_NAMES, by_name, run_to_horizon};
+use mantm_common::planners::PLANNER_NAMES;
+use mantm_common::policy::{by_name, run_to_horizon};
 use mantm_common::render::{Overlay, render_png};
 use mantm_common::sim::{Env, EnvConfig, PlanSpace, default_horizon};
 use std::fmt::Write as _;
@@ -29,6 +29,9 @@ pub struct ReportArgs {
     /// Base seed; episode k uses seed + k.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Planners and policies to compare (default: every planner); the first is rendered.
+    #[arg(long, num_args = 1.., default_values_t = PLANNER_NAMES.iter().map(|s| s.to_string()).collect::<Vec<_>>())]
+    planners: Vec<String>,
     /// Output folder.
     #[arg(long, default_value = "runs/report")]
     out: PathBuf,
@@ -46,11 +49,15 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     let specs: Vec<EpisodeSpec> = (0..spaces.len())
         .flat_map(|plan| (0..args.episodes).map(move |k| EpisodeSpec { plan, seed: args.seed + k }))
         .collect();
-    let bar = ProgressBar::new((specs.len() * POLICY_NAMES.len()) as u64).with_style(
+    for p in &args.planners {
+        by_name(p, 0)?;
+    }
+    let bar = ProgressBar::new((specs.len() * args.planners.len()) as u64).with_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} episodes {elapsed}").unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let mut results: Vec<(&str, Vec<EpisodeOutcome>)> = Vec::new();
-    for &policy in POLICY_NAMES {
+    for policy in &args.planners {
+        let policy = policy.as_str();
         let outcomes = run_batch(&spaces, &specs, policy, base, None, &|_| bar.inc(1))?;
         results.push((policy, outcomes));
     }
@@ -67,14 +74,14 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
             s.steps.mean, s.steps.ci95, s.coverage.mean, s.coverage.ci95, s.mutual_overlap.mean, s.mutual_overlap.ci95
         )?;
     }
-    writeln!(md, "\n## Per plan (first policy: {})\n", POLICY_NAMES[0])?;
+    writeln!(md, "\n## Per plan (first policy: {})\n", args.planners[0])?;
     writeln!(md, "| plan | free m² | Steps | Coverage | Mutual Overlap | picture |\n|---|---|---|---|---|---|")?;
     for space in &spaces {
         let name = space.plan().name();
         let mine: Vec<EpisodeOutcome> = results[0].1.iter().filter(|o| o.map == name).cloned().collect();
         let s = Summary::of(&mine);
         let picture = format!("{name}.png");
-        render_episode(space, &base, args.seed, &args.out.join(&picture))?;
+        render_episode(space, &base, &args.planners[0], args.seed, &args.out.join(&picture))?;
         writeln!(
             md,
             "| {name} | {:.1} | {:.1} | {:.3} | {:.3} | ![]({picture}) |",
@@ -94,12 +101,12 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn render_episode(space: &Arc<PlanSpace>, base: &EnvConfig, seed: u64, out: &std::path::Path) -> anyhow::Result<()> {
+fn render_episode(space: &Arc<PlanSpace>, base: &EnvConfig, policy_name: &str, seed: u64, out: &std::path::Path) -> anyhow::Result<()> {
     let cfg = EnvConfig { horizon: default_horizon(space.plan()), ..*base };
     let mut env = Env::new(space.clone(), cfg, seed)?;
-    let mut policy = by_name(POLICY_NAMES[0], seed)?;
+    let mut policy = by_name(policy_name, seed)?;
     run_to_horizon(&mut env, policy.as_mut(), |_| {})?;
     let short: String = space.plan().name().chars().take(8).collect();
-    render_png(&env, &format!("{short} · {}", POLICY_NAMES[0]), &Overlay::default(), out)?;
+    render_png(&env, &format!("{short} · {policy_name}"), &Overlay::default(), out)?;
     Ok(())
 }

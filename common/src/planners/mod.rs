@@ -1,0 +1,60 @@
+//! Exploration planners: a global planner picks each agent's goal cell every 15 env steps; the
+//! [`local::LocalPlanner`] turns goals into actions; [`Explorer`] ties both into an
+//! [`ActionPolicy`](crate::policy::ActionPolicy).
+//!
+//! | name | planner | source |
+//! |---|---|---|
+//! | `nearest` | [`nearest::NearestFrontier`] | Yamauchi 1997 |
+//! | `utility` | [`utility::UtilityFrontier`] | Burgard et al. 2005 |
+//! | `coscan` | [`coscan::CoScan`] | Dong et al. 2019 |
+//! | `voronoi` | [`voronoi::VoronoiPlanner`] | Hu et al. 2020 |
+//! | `random` | [`random_goal::RandomGoal`] | — |
+
+pub mod coscan;
+mod explorer;
+pub mod frontier;
+pub mod hungarian;
+pub mod local;
+pub mod nearest;
+pub mod random_goal;
+pub mod utility;
+pub mod voronoi;
+
+pub use explorer::{Explorer, GLOBAL_STEP_ENV_STEPS, PlanContext};
+
+use crate::grid::Cell;
+
+/// Chooses a goal cell for every agent at each global step.
+pub trait GlobalPlanner: Send {
+    /// The planner's command-line name.
+    fn name(&self) -> &'static str;
+    /// Goals for every agent, in agent order.
+    fn plan(&mut self, ctx: &mut PlanContext<'_>) -> Vec<Cell>;
+
+    /// A new goal for one agent between global steps (it reached its goal early), the others
+    /// keeping theirs. Planners whose choices do not depend on each other override this to
+    /// skip the other agents' work.
+    fn replan_agent(&mut self, ctx: &mut PlanContext<'_>, agent: usize) -> Cell {
+        self.plan(ctx)[agent]
+    }
+}
+
+/// Names [`by_name`] accepts, in table order.
+pub const PLANNER_NAMES: &[&str] = &["nearest", "utility", "coscan", "voronoi", "random"];
+
+/// A planner name that is not known.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+#[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, random")]
+pub struct UnknownPlanner(pub String);
+
+/// Builds a global planner by name, seeded.
+pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, UnknownPlanner> {
+    Ok(match name {
+        "nearest" => Box::new(nearest::NearestFrontier),
+        "utility" => Box::new(utility::UtilityFrontier),
+        "coscan" => Box::new(coscan::CoScan::new(seed)),
+        "voronoi" => Box::new(voronoi::VoronoiPlanner),
+        "random" => Box::new(random_goal::RandomGoal::new(seed)),
+        other => return Err(UnknownPlanner(other.to_string())),
+    })
+}

@@ -1,0 +1,121 @@
+//! Planners on real and hand-built plans: the local planner reaches goals around walls and falls
+//! back from unreachable ones; every baseline completes episodes and covers most of a home.
+
+use mantm_common::floorplan::{FloorPlan, LoadOptions, bundled};
+use mantm_common::grid::{CELL_SIZE_M, Cell, Grid};
+use mantm_common::planners::local::LocalPlanner;
+use mantm_common::planners::{Explorer, PLANNER_NAMES, by_name};
+use mantm_common::policy::run_to_horizon;
+use mantm_common::sim::noise::{NoiseConfig, OdometryNoise};
+use mantm_common::sim::{Env, EnvConfig, PlanSpace};
+use std::sync::Arc;
+
+fn plan_from_ascii(rows: &[&str], k: usize) -> FloorPlan {
+    let h = rows.len() * k;
+    let w = rows[0].len() * k;
+    let mut free = Grid::filled(w, h, false);
+    for (r, line) in rows.iter().enumerate() {
+        for (c, ch) in line.chars().enumerate() {
+            for dr in 0..k {
+                for dc in 0..k {
+                    *free.get_mut(Cell::new((r * k + dr) as i32, (c * k + dc) as i32)).expect("on grid") = ch == '.';
+                }
+            }
+        }
+    }
+    FloorPlan::new("ascii", free).expect("free cells")
+}
+
+/// Drives agent 0 with the local planner towards `goal`; returns the steps taken to get within
+/// 4 cells, if it does within `limit`.
+fn drive(env: &mut Env, goal: Cell, limit: u32) -> Option<u32> {
+    let mut planner = LocalPlanner::new();
+    for step in 0..limit {
+        let pose = env.agents()[0].true_pose;
+        if Cell::from_metres(pose.x_m, pose.y_m).distance_cells(goal) < 4.0 {
+            return Some(step);
+        }
+        let action = planner.act(env.maps().agent(0), env.agents()[0].estimated_pose, goal);
+        env.step(&[action]).ok()?;
+    }
+    None
+}
+
+#[test]
+fn local_planner_goes_through_the_door_to_the_other_room() {
+    // Characters are 10 × 10 cells (0.5 m); the door is 1 m wide.
+    let rows = [
+        "#############",
+        "#.....#.....#",
+        "#.....#.....#",
+        "#...........#",
+        "#...........#",
+        "#.....#.....#",
+        "#.....#.....#",
+        "#############",
+    ];
+    let plan = plan_from_ascii(&rows, 10);
+    let space = Arc::new(PlanSpace::new(plan).expect("space"));
+    let cfg = EnvConfig { n_agents: 1, horizon: 400, ..EnvConfig::default() };
+    for seed in 0..4 {
+        let mut env = Env::new(space.clone(), cfg, seed).expect("env");
+        let start = env.agents()[0].true_pose;
+        // Goal: the middle of the room the agent did not spawn in.
+        let goal = if start.x_m < 6.5 * 10.0 * CELL_SIZE_M { Cell::new(20, 95) } else { Cell::new(20, 35) };
+        let steps = drive(&mut env, goal, 400);
+        assert!(steps.is_some_and(|s| s < 200), "seed {seed}: goal not reached ({steps:?})");
+    }
+}
+
+#[test]
+fn unreachable_goal_falls_back_to_the_nearest_reachable_cell() {
+    let rows = [
+        "#########",
+        "#...#...#",
+        "#...#...#",
+        "#...#...#",
+        "#########",
+    ];
+    let plan = plan_from_ascii(&rows, 10);
+    let space = Arc::new(PlanSpace::new(plan).expect("space"));
+    let cfg = EnvConfig {
+        n_agents: 1,
+        horizon: 300,
+        noise: NoiseConfig { actuation: false, odometry: OdometryNoise::Off, odometry_level: 0.0 },
+        ..EnvConfig::default()
+    };
+    let mut env = Env::new(space, cfg, 1).expect("env");
+    // The sealed right room's centre; spawn is in the left room.
+    let goal = Cell::new(25, 65);
+    let mut planner = LocalPlanner::new();
+    for _ in 0..250 {
+        let action = planner.act(env.maps().agent(0), env.agents()[0].estimated_pose, goal);
+        env.step(&[action]).expect("step");
+    }
+    let fallback = planner.goal().expect("a goal");
+    assert_ne!(fallback, goal);
+    assert!(fallback.col < 40, "fallback {fallback:?} must lie in the left room");
+    let pose = env.agents()[0].true_pose;
+    let here = Cell::from_metres(pose.x_m, pose.y_m);
+    assert!(here.distance_cells(fallback) < 8.0, "agent at {here:?}, fallback {fallback:?}");
+}
+
+#[test]
+fn every_planner_explores_a_small_home() {
+    let plan = bundled::by_name("61b1d655", &LoadOptions::default()).expect("plan");
+    let space = Arc::new(PlanSpace::new(plan).expect("space"));
+    let cfg = EnvConfig { n_agents: 2, horizon: 300, ..EnvConfig::default() };
+    for &name in PLANNER_NAMES {
+        let mut coverage = Vec::new();
+        for seed in 0..2 {
+            let mut env = Env::new(space.clone(), cfg, seed).expect("env");
+            let mut explorer = Explorer::new(by_name(name, seed).expect("planner"));
+            let m = run_to_horizon(&mut env, &mut explorer, |_| {}).expect("episode");
+            assert!(explorer.decisions() >= 20, "{name}: {} decisions", explorer.decisions());
+            coverage.push(m.coverage);
+        }
+        let mean = coverage.iter().sum::<f64>() / coverage.len() as f64;
+        let floor = if name == "random" { 0.5 } else { 0.85 };
+        assert!(mean >= floor, "{name}: mean coverage {mean:.3} below {floor}");
+    }
+}

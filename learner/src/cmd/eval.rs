@@ -1,0 +1,191 @@
+//! `mantm eval`: runs planners on the same seeded episodes (same spawns) in parallel and prints
+//! the paper's table (mean and 95 % CI of Steps, Coverage, Mutual Overlap); `--json` writes every
+//! episode, `--planner all` compares every planner and draws a bar chart.
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use mantm_common::batch::{EpisodeOutcome, EpisodeSpec, Summary, run_batch};
+use mantm_common::floorplan::LoadOptions;
+use mantm_common::floorplan::catalog::resolve_all;
+use mantm_common::planners::PLANNER_NAMES;
+use mantm_common::sim::{EnvConfig, PlanSpace};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Arguments of `mantm eval`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Planner: nearest, utility, coscan, voronoi, random (also walker, random-actions), or `all`.
+    #[arg(long, default_value = "all")]
+    planner: String,
+    /// Plans: files, folders, bundled ids, `bundled` or `proc:<seed>` (default: all bundled).
+    #[arg(long = "maps", num_args = 1..)]
+    maps: Vec<String>,
+    /// Agents per episode (1..=8).
+    #[arg(long, default_value_t = 3)]
+    agents: usize,
+    /// Episodes per plan; episode k on each plan uses seed + k.
+    #[arg(long, default_value_t = 3)]
+    episodes: u64,
+    /// Base seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Env steps per episode (default: 300, or 600 on plans of 200 m² and more).
+    #[arg(long)]
+    horizon: Option<u32>,
+    /// Write every episode and the summary as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Bar chart of the comparison (with `--planner all`; default `<json stem>.png` or `eval.png`).
+    #[arg(long)]
+    chart: Option<PathBuf>,
+}
+
+/// One planner's results.
+struct PlannerResult {
+    name: String,
+    outcomes: Vec<EpisodeOutcome>,
+}
+
+impl PlannerResult {
+    fn to_json(&self, agents: usize) -> serde_json::Value {
+        let s = Summary::of(&self.outcomes);
+        let horizon = self.outcomes.iter().map(|o| o.horizon).max().unwrap_or(0);
+        json!({
+            "planner": self.name,
+            "agents": agents,
+            "horizon": horizon,
+            "episodes": self.outcomes.iter().map(|o| json!({
+                "map": o.map, "seed": o.seed, "horizon": o.horizon, "steps": o.metrics.steps,
+                "coverage": o.metrics.coverage, "mutual_overlap": o.metrics.mutual_overlap,
+            })).collect::<Vec<_>>(),
+            "summary": {
+                "steps": {"mean": s.steps.mean, "ci95": s.steps.ci95},
+                "coverage": {"mean": s.coverage.mean, "ci95": s.coverage.ci95},
+                "mutual_overlap": {"mean": s.mutual_overlap.mean, "ci95": s.mutual_overlap.ci95},
+            },
+        })
+    }
+}
+
+/// Runs the evaluation and reports it.
+pub fn run(args: EvalArgs) -> anyhow::Result<()> {
+    let names: Vec<String> = if args.planner == "all" {
+        PLANNER_NAMES.iter().map(|s| s.to_string()).collect()
+    } else {
+        vec![args.planner.clone()]
+    };
+    for n in &names {
+        mantm_common::policy::by_name(n, 0)?;
+    }
+    anyhow::ensure!(args.episodes >= 1, "--episodes must be at least 1");
+    let plans = resolve_all(&args.maps, &LoadOptions::default())?;
+    let spaces: Vec<Arc<PlanSpace>> = plans
+        .into_iter()
+        .map(|p| PlanSpace::new(p).map(Arc::new))
+        .collect::<Result<_, _>>()?;
+    let specs: Vec<EpisodeSpec> = (0..spaces.len())
+        .flat_map(|plan| (0..args.episodes).map(move |k| EpisodeSpec { plan, seed: args.seed + k }))
+        .collect();
+    let base = EnvConfig { n_agents: args.agents, ..EnvConfig::default() };
+    base.validate()?;
+    let bar = ProgressBar::new((specs.len() * names.len()) as u64).with_style(
+        ProgressStyle::with_template("{msg:>8} {bar:40} {pos}/{len} episodes {elapsed}").unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut results = Vec::new();
+    for name in &names {
+        bar.set_message(name.clone());
+        let outcomes = run_batch(&spaces, &specs, name, base, args.horizon, &|_| bar.inc(1))?;
+        results.push(PlannerResult { name: name.clone(), outcomes });
+    }
+    bar.finish_and_clear();
+    print_table(&results, args.agents, spaces.len(), args.episodes);
+    let value = if names.len() == 1 {
+        results[0].to_json(args.agents)
+    } else {
+        json!({"planners": results.iter().map(|r| r.to_json(args.agents)).collect::<Vec<_>>()})
+    };
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&value)?).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if names.len() > 1 {
+        let chart = args.chart.clone().unwrap_or_else(|| match &args.json {
+            Some(j) => j.with_extension("png"),
+            None => PathBuf::from("eval.png"),
+        });
+        draw_chart(&results, &chart)?;
+        tracing::info!(chart = %chart.display(), "comparison chart written");
+    }
+    Ok(())
+}
+
+fn print_table(results: &[PlannerResult], agents: usize, plans: usize, episodes: u64) {
+    println!("N = {agents} agents, {plans} plans × {episodes} episodes");
+    println!("{:<15} {:>18} {:>18} {:>18}", "planner", "Steps ↓", "Coverage ↑", "Mutual Overlap ↓");
+    for r in results {
+        let s = Summary::of(&r.outcomes);
+        println!(
+            "{:<15} {:>10.1} ± {:<5.1} {:>10.3} ± {:<5.3} {:>10.3} ± {:<5.3}",
+            r.name, s.steps.mean, s.steps.ci95, s.coverage.mean, s.coverage.ci95, s.mutual_overlap.mean, s.mutual_overlap.ci95
+        );
+    }
+}
+
+/// One chart panel: title, the (mean, ci95) it shows, and a fixed y maximum (0 = from the data).
+type ChartPanel = (&'static str, fn(&Summary) -> (f64, f64), f64);
+
+fn draw_chart(results: &[PlannerResult], path: &Path) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    mantm_common::render::register_fonts();
+    let (w, h) = (1000u32, 420u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+    let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let panels = root.split_evenly((1, 3));
+    let metrics: [ChartPanel; 3] = [
+        ("Steps (lower is better)", |s| (s.steps.mean, s.steps.ci95), 0.0),
+        ("Coverage (higher is better)", |s| (s.coverage.mean, s.coverage.ci95), 1.0),
+        ("Mutual Overlap (lower is better)", |s| (s.mutual_overlap.mean, s.mutual_overlap.ci95), 1.0),
+    ];
+    for (panel, (title, get, fixed_max)) in panels.iter().zip(metrics) {
+        let values: Vec<(f64, f64)> = results.iter().map(|r| get(&Summary::of(&r.outcomes))).collect();
+        let top = if fixed_max > 0.0 { fixed_max } else { values.iter().map(|(m, c)| m + c).fold(1.0, f64::max) * 1.1 };
+        let n = results.len();
+        let mut chart = ChartBuilder::on(panel)
+            .caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d((0..n).into_segmented(), 0f64..top)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let labels: Vec<String> = results.iter().map(|r| r.name.clone()).collect();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_label_formatter(&|v| match v {
+                SegmentValue::CenterOf(i) => labels.get(*i).cloned().unwrap_or_default(),
+                _ => String::new(),
+            })
+            .label_style(("sans-serif", 12))
+            .draw()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        chart
+            .draw_series(values.iter().enumerate().map(|(i, (m, _))| {
+                let colour = mantm_common::render::AGENT_COLOURS[i % 8];
+                Rectangle::new([(SegmentValue::Exact(i), 0.0), (SegmentValue::Exact(i + 1), *m)], colour.mix(0.7).filled())
+            }))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        chart
+            .draw_series(values.iter().enumerate().map(|(i, (m, c))| {
+                ErrorBar::new_vertical(SegmentValue::CenterOf(i), m - c, *m, m + c, BLACK.stroke_width(2), 10)
+            }))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    let image = image::RgbImage::from_raw(w, h, buf).context("chart buffer size")?;
+    image.save(path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}

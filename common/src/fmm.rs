@@ -52,6 +52,39 @@ impl DistanceField {
     }
 }
 
+/// When a march may end early. Cells not settled by then read as unreachable.
+#[derive(Clone, Copy)]
+pub enum Stop<'a> {
+    /// Settle every reachable cell.
+    Never,
+    /// Settle up to `extra` cells farther than `cell` (a local planner needs the field only
+    /// between the goal and the agent).
+    After {
+        /// The cell whose distance sets the limit.
+        cell: Cell,
+        /// Margin past that distance, cells.
+        extra: f32,
+    },
+    /// Settle until the first cell with `is_target(row-major index)` at least `min_distance`
+    /// away (a nearest-target query).
+    FirstTarget {
+        /// Which cells are targets.
+        is_target: &'a dyn Fn(usize) -> bool,
+        /// Targets nearer than this do not end the march, cells.
+        min_distance: f32,
+    },
+}
+
+impl std::fmt::Debug for Stop<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Stop::Never => write!(f, "Never"),
+            Stop::After { cell, extra } => write!(f, "After({cell:?}, {extra})"),
+            Stop::FirstTarget { min_distance, .. } => write!(f, "FirstTarget({min_distance})"),
+        }
+    }
+}
+
 /// An axis-aligned window of a grid, half-open: rows `row0..row1`, columns `col0..col1`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Window {
@@ -210,14 +243,11 @@ impl FmmSolver {
     /// are ignored.
     pub fn solve_window(&mut self, passable: &Grid<bool>, sources: &[Cell], window: Window) -> DistanceField {
         let cells = passable.as_slice();
-        self.solve_window_with(passable.width(), passable.height(), |i| cells[i], sources, window, None)
+        self.solve_window_with(passable.width(), passable.height(), |i| cells[i], sources, window, Stop::Never)
     }
 
     /// [`FmmSolver::solve_window`] on a `width × height` grid whose passability is given per
-    /// row-major index (so callers need not build a grid first). With `stop` = `(cell, extra)`,
-    /// the march ends once every cell up to `extra` cells farther than `cell` is settled (a
-    /// planner needs the field only between the goal and the agent); farther cells read as
-    /// unreachable.
+    /// row-major index (so callers need not build a grid first), ending early as `stop` says.
     pub fn solve_window_with(
         &mut self,
         width: usize,
@@ -225,7 +255,7 @@ impl FmmSolver {
         is_passable: impl Fn(usize) -> bool,
         sources: &[Cell],
         window: Window,
-        stop: Option<(Cell, f32)>,
+        stop: Stop<'_>,
     ) -> DistanceField {
         let window = window.clipped(width, height);
         let (ww, wh) = (
@@ -258,7 +288,15 @@ impl FmmSolver {
                 }
             }
         }
-        let stop_index = stop.filter(|(c, _)| window.contains(*c)).map(|(c, extra)| (pad_index(c), extra));
+        let stop_index = match stop {
+            Stop::After { cell, extra } if window.contains(cell) => Some((pad_index(cell), extra)),
+            _ => None,
+        };
+        let (target, min_target) = match stop {
+            Stop::FirstTarget { is_target, min_distance } => (Some(is_target), min_distance),
+            _ => (None, 0.0),
+        };
+        let grid_index = |i: usize| (i / pw - 1 + window.row0 as usize) * width + (i % pw - 1 + window.col0 as usize);
         let mut limit = f32::INFINITY;
         while let Some(i) = self.queue.pop() {
             let i = i as usize;
@@ -274,6 +312,12 @@ impl FmmSolver {
                 && si == i
             {
                 limit = d + extra;
+            }
+            if let Some(is_target) = target
+                && d >= min_target
+                && is_target(grid_index(i))
+            {
+                break;
             }
             for j in [i - 1, i + 1, i - pw, i + pw] {
                 if !self.passable[j] || self.known[j].is_finite() {
@@ -335,9 +379,16 @@ mod tests {
     #[test]
     fn stop_settles_only_what_is_needed() {
         let passable = Grid::filled(100, 1, true);
-        let f = FmmSolver::new().solve_window_with(100, 1, |i| passable.as_slice()[i], &[Cell::new(0, 0)], Window::full(100, 1), Some((Cell::new(0, 10), 5.0)));
+        let full = Window::full(100, 1);
+        let open = |i: usize| passable.as_slice()[i];
+        let mut solver = FmmSolver::new();
+        let f = solver.solve_window_with(100, 1, open, &[Cell::new(0, 0)], full, Stop::After { cell: Cell::new(0, 10), extra: 5.0 });
         assert!((f.get(Cell::new(0, 15)).expect("settled") - 15.0).abs() < 1e-4);
         assert!(f.get(Cell::new(0, 40)).is_none());
+        let targets = |i: usize| i == 3 || i == 30 || i == 60;
+        let f = solver.solve_window_with(100, 1, open, &[Cell::new(0, 0)], full, Stop::FirstTarget { is_target: &targets, min_distance: 10.0 });
+        assert!(f.get(Cell::new(0, 30)).is_some());
+        assert!(f.get(Cell::new(0, 31)).is_none(), "stops at the first target beyond 10");
     }
 
     #[test]

@@ -3,7 +3,7 @@
 use super::GlobalPlanner;
 use super::frontier::{FrontierCluster, clusters};
 use super::local::{GOAL_REACHED_CELLS, LocalPlanner};
-use crate::fmm::{DistanceField, FmmSolver, Window};
+use crate::fmm::{DistanceField, FmmSolver, Stop, Window};
 use crate::geometry::Pose2;
 use crate::grid::Cell;
 use crate::mapping::TeamMaps;
@@ -71,10 +71,43 @@ impl<'a> PlanContext<'a> {
             let window = Window::around(corners.chain([here]), GLOBAL_PAD_CELLS, w, h).unwrap_or(Window::full(w, h));
             // Frontiers are reached through known free space: unknown cells are not crossed here.
             let explored = merged.explored().as_slice();
-            let f = self.solver.solve_window_with(w, h, |i| explored[i] && merged.is_traversable_index(i), &[here], window, None);
+            let f = self.solver.solve_window_with(w, h, |i| explored[i] && merged.is_traversable_index(i), &[here], window, Stop::Never);
             self.fields[agent] = Some(f);
         }
         self.fields[agent].as_ref().unwrap_or_else(|| unreachable!("field computed above"))
+    }
+
+    /// The frontier cell (of a kept cluster) nearest to an agent along known free space, at
+    /// least `min_distance` cells away if any such is reachable, else the nearest at all; the
+    /// march stops at the first one, so this is much cheaper than a full field.
+    pub fn nearest_frontier_cell(&mut self, agent: usize, min_distance: f32) -> Option<Cell> {
+        let merged = self.maps.merged();
+        let (w, h) = (merged.explored().width(), merged.explored().height());
+        let mut mask = vec![false; w * h];
+        for cluster in self.frontiers() {
+            for c in &cluster.cells {
+                mask[c.row as usize * w + c.col as usize] = true;
+            }
+        }
+        let here = self.agent_cell(agent);
+        let corners = merged.explored_bounds().into_iter().flat_map(|(a, b)| [a, b]);
+        let window = Window::around(corners.chain([here]), GLOBAL_PAD_CELLS, w, h).unwrap_or(Window::full(w, h));
+        let explored = merged.explored().as_slice();
+        let passable = |i: usize| explored[i] && merged.is_traversable_index(i);
+        let is_target = |i: usize| mask[i];
+        let field = self.solver.solve_window_with(w, h, passable, &[here], window, Stop::FirstTarget { is_target: &is_target, min_distance });
+        let best = field
+            .iter_finite()
+            .filter(|(c, _)| mask[c.row as usize * w + c.col as usize])
+            .fold(None::<(f32, f32, Cell)>, |best, (c, d)| {
+                // Prefer targets beyond the minimum distance, then the nearest.
+                let key = (if d >= min_distance { 0.0 } else { 1.0 }, d);
+                match best {
+                    Some((k0, k1, _)) if (k0, k1) <= key => best,
+                    _ => Some((key.0, key.1, c)),
+                }
+            });
+        best.map(|(_, _, c)| c)
     }
 
     /// Geodesic distance from an agent to the nearest member of a cluster; `None` if unreachable.

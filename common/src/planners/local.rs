@@ -8,13 +8,13 @@
 //! - The distance-to-goal field is computed with FMM on a window around the explored area, the
 //!   agent and the goal, settled only up to a little past the agent's own distance, and reused
 //!   while it stays valid: it is recomputed when the goal changes, when the agent leaves the
-//!   settled area, or when a newly blocked cell lies on the descent path from the agent.
+//!   settled area, or when a newly blocked cell lies on the next 2 m of the descent path.
 //! - Short-term goal: the point 5 cells (25 cm) down the steepest-descent path to the goal (the
 //!   official code takes the best cell of a 5-cell disc, which flips as the agent's cell changes).
 //!   Action: forward if it lies within ±15° of the heading, else turn towards it.
 //! - An unreachable goal is replaced by the reachable cell nearest to it.
 
-use crate::fmm::{DistanceField, FmmSolver, Window};
+use crate::fmm::{DistanceField, FmmSolver, Stop, Window};
 use crate::geometry::{Pose2, wrap_angle};
 use crate::grid::{Cell, NEIGHBOURS_8, disc_offsets};
 use crate::mapping::OccupancyMap;
@@ -26,11 +26,14 @@ const STG_RADIUS_CELLS: f64 = 5.0;
 const FORWARD_CONE_DEG: f64 = 15.0;
 /// The planning window extends this many cells past the explored area, agent and goal.
 const WINDOW_PAD_CELLS: i32 = 40;
-/// The descent path checked for new obstacles is followed at most this many cells.
-const PATH_CHECK_CELLS: usize = 400;
+/// The descent path is checked for new obstacles this many cells ahead (2 m): a wall found
+/// farther along is dealt with when the agent gets there, as the map will have changed again.
+const PATH_CHECK_CELLS: usize = 40;
 /// The goal's field is settled this many cells past the agent's own distance, enough for the
 /// short-term-goal disc and for drift off the path.
 const FIELD_EXTRA_CELLS: f32 = 30.0;
+/// A requested goal this close (cells) to the current one does not trigger a replan.
+const GOAL_KEEP_CELLS: f64 = 6.0;
 /// A goal within this many cells (field value) counts as reached.
 pub const GOAL_REACHED_CELLS: f32 = 8.0;
 
@@ -69,8 +72,12 @@ impl LocalPlanner {
     /// One action towards `goal` for an agent at `pose` (its estimated pose) using `map`.
     pub fn act(&mut self, map: &OccupancyMap, pose: Pose2, goal: Cell) -> Action {
         let here = Cell::from_metres(pose.x_m, pose.y_m);
-        let goal_changed = self.requested_goal != Some(goal);
-        let off_field = self.field.as_ref().is_none_or(|f| f.get(here).is_none());
+        // A new goal within a few cells of the one being driven to keeps the current field.
+        let goal_changed = self.requested_goal != Some(goal)
+            && self.goal.is_none_or(|g| g.distance_cells(goal) > GOAL_KEEP_CELLS);
+        // Off the field: no settled cell around the agent (its own cell may be blocked when it
+        // brushes a wall, which a replan would not change).
+        let off_field = self.field.as_ref().is_none_or(|f| short_term_goal(f, here).is_none());
         if goal_changed || off_field || (map.blocked_version() != self.version && self.path_blocked(map, here)) {
             self.replan(map, here, goal);
         }
@@ -106,7 +113,7 @@ impl LocalPlanner {
     fn replan(&mut self, map: &OccupancyMap, here: Cell, goal: Cell) {
         let (w, h) = (map.explored().width(), map.explored().height());
         let passable = |i: usize| map.is_traversable_index(i);
-        let stop = Some((here, FIELD_EXTRA_CELLS));
+        let stop = Stop::After { cell: here, extra: FIELD_EXTRA_CELLS };
         // First a window around the agent and the goal only; most paths stay inside it.
         let pad = WINDOW_PAD_CELLS.max((here.distance_cells(goal) / 2.0) as i32);
         let near = Window::around([here, goal], pad, w, h).unwrap_or(Window::full(w, h));
@@ -120,7 +127,7 @@ impl LocalPlanner {
         let mut target = goal;
         if !STG_OFFSETS.iter().any(|&(dr, dc)| field.get(here.offset(dr, dc)).is_some()) {
             // Unreachable goal: head for the reachable cell nearest to it instead.
-            let from_agent = self.solver.solve_window_with(w, h, passable, &[here], window, None);
+            let from_agent = self.solver.solve_window_with(w, h, passable, &[here], window, Stop::Never);
             self.replans += 1;
             let nearest = from_agent
                 .iter_finite()

@@ -16,10 +16,7 @@ pub struct NearestFrontier;
 /// The nearest reachable frontier member for `agent`, preferring those at least
 /// [`MIN_GOAL_DISTANCE_CELLS`] away; `None` when no frontier is reachable.
 pub fn nearest_goal(ctx: &mut PlanContext<'_>, agent: usize) -> Option<Cell> {
-    let n = ctx.frontiers().len();
-    let options: Vec<(f32, Cell)> = (0..n).filter_map(|k| ctx.cluster_distance(agent, k)).collect();
-    let far = options.iter().filter(|(d, _)| *d >= MIN_GOAL_DISTANCE_CELLS).min_by(|a, b| a.0.total_cmp(&b.0));
-    far.or_else(|| options.iter().min_by(|a, b| a.0.total_cmp(&b.0))).map(|&(_, c)| c)
+    ctx.nearest_frontier_cell(agent, MIN_GOAL_DISTANCE_CELLS)
 }
 
 /// The goal when no frontier is reachable: keep the previous goal, else stay.

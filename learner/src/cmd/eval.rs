@@ -122,13 +122,25 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
 
 fn print_table(results: &[PlannerResult], agents: usize, plans: usize, episodes: u64) {
     println!("N = {agents} agents, {plans} plans × {episodes} episodes");
-    println!("{:<15} {:>18} {:>18} {:>18}", "planner", "Steps ↓", "Coverage ↑", "Mutual Overlap ↓");
-    for r in results {
-        let s = Summary::of(&r.outcomes);
-        println!(
-            "{:<15} {:>10.1} ± {:<5.1} {:>10.3} ± {:<5.3} {:>10.3} ± {:<5.3}",
-            r.name, s.steps.mean, s.steps.ci95, s.coverage.mean, s.coverage.ci95, s.mutual_overlap.mean, s.mutual_overlap.ci95
-        );
+    let mut horizons: Vec<u32> = results.iter().flat_map(|r| r.outcomes.iter().map(|o| o.horizon)).collect();
+    horizons.sort_unstable();
+    horizons.dedup();
+    let mut groups: Vec<(String, Option<u32>)> = vec![("all plans".to_string(), None)];
+    if horizons.len() > 1 {
+        groups.extend(horizons.iter().map(|&h| (format!("plans with horizon {h}"), Some(h))));
+    }
+    for (title, horizon) in groups {
+        println!("\n{title}");
+        println!("{:<15} {:>18} {:>18} {:>18} {:>9}", "planner", "Steps ↓", "Coverage ↑", "Mutual Overlap ↓", "≥90 %");
+        for r in results {
+            let chosen: Vec<EpisodeOutcome> = r.outcomes.iter().filter(|o| horizon.is_none_or(|h| o.horizon == h)).cloned().collect();
+            let s = Summary::of(&chosen);
+            let reached = chosen.iter().filter(|o| o.metrics.reached_target).count();
+            println!(
+                "{:<15} {:>10.1} ± {:<5.1} {:>10.3} ± {:<5.3} {:>10.3} ± {:<5.3} {:>5}/{:<3}",
+                r.name, s.steps.mean, s.steps.ci95, s.coverage.mean, s.coverage.ci95, s.mutual_overlap.mean, s.mutual_overlap.ci95, reached, chosen.len()
+            );
+        }
     }
 }
 
@@ -158,7 +170,7 @@ fn draw_chart(results: &[PlannerResult], path: &Path) -> anyhow::Result<()> {
             .margin(10)
             .x_label_area_size(40)
             .y_label_area_size(50)
-            .build_cartesian_2d((0..n).into_segmented(), 0f64..top)
+            .build_cartesian_2d((0..n.saturating_sub(1)).into_segmented(), 0f64..top)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         let labels: Vec<String> = results.iter().map(|r| r.name.clone()).collect();
         chart

@@ -194,17 +194,15 @@ impl TeamMaps {
         let (width, height) = (self.merged.explored.width(), self.merged.explored.height());
         let own = &mut self.agents[agent];
         let merged = &mut self.merged;
-        let here = Cell::from_metres(estimated.x_m, estimated.y_m);
-        own.grow_bounds(here);
-        merged.grow_bounds(here);
+        // Box (in cell units) of the sensor and every ray's end: what this scan can explore.
+        let mut reach_box = (origin.0, origin.1, origin.0, origin.1);
         let rays = fan.offsets.iter().zip(&fan.start_cells).zip(scan.ranges_m.iter().zip(&scan.hits));
         for ((&offset, &start_t), (&range_m, &hit)) in rays {
             let (c, s) = rotate(heading, offset);
             let range_t = f64::from(range_m) / CELL_SIZE_M;
             let reach_t = range_t.min(vision_t);
-            let far = Cell::from_metres((origin.0 + c * reach_t) * CELL_SIZE_M, (origin.1 + s * reach_t) * CELL_SIZE_M);
-            own.grow_bounds(far);
-            merged.grow_bounds(far);
+            let (fx, fy) = (origin.0 + c * reach_t, origin.1 + s * reach_t);
+            reach_box = (reach_box.0.min(fx), reach_box.1.min(fy), reach_box.2.max(fx), reach_box.3.max(fy));
             let (own_explored, merged_explored) = (own.explored.as_mut_slice(), merged.explored.as_mut_slice());
             if start_t < reach_t {
                 let from = (origin.0 + c * start_t, origin.1 + s * start_t);
@@ -228,6 +226,11 @@ impl TeamMaps {
                     merged.set_obstacle(i);
                 }
             }
+        }
+        for corner in [(reach_box.0, reach_box.1), (reach_box.2, reach_box.3)] {
+            let cell = Cell::new(corner.1.floor() as i32, corner.0.floor() as i32);
+            own.grow_bounds(cell);
+            merged.grow_bounds(cell);
         }
     }
 

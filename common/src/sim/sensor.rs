@@ -154,7 +154,9 @@ pub fn cast(
         let mut range_t = max_t;
         let mut hit = false;
         let mut inside = false;
-        traverse_indexed(free.width(), free.height(), from, dir, max_t - skip_t, |index, dt| {
+        // Cell by cell as far as the map is updated; past it only the hit matters.
+        let near_t = (vision_t + 1.0).min(max_t);
+        traverse_indexed(free.width(), free.height(), from, dir, near_t - skip_t, |index, dt| {
             inside = true;
             let t = dt + skip_t;
             if t <= vision_t && t >= start_t {
@@ -171,16 +173,98 @@ pub fn cast(
             // Off the grid counts as a wall at the origin.
             range_t = 0.0;
             hit = true;
+        } else if !hit && near_t < max_t {
+            if let Some(t) = march_to_hit(free, clearance, origin, dir, near_t, max_t) {
+                range_t = t;
+                hit = true;
+            }
         }
         scan.ranges_m.push((range_t.min(max_t) * CELL_SIZE_M) as f32);
         scan.hits.push(hit);
     }
 }
 
+/// Clearance (cells) from which the far-field march jumps instead of stepping cell by cell.
+const JUMP_CLEARANCE_CELLS: f64 = 3.0;
+/// Cells stepped exactly when the march is close to an obstacle.
+const EXACT_STRIDE_CELLS: f64 = 3.0;
+
+/// The entry distance (cells) of the first blocked cell along the ray from `t0` to `max_t`, by
+/// sphere tracing on the clearance field: from a cell whose centre is `c` cells from the nearest
+/// blocked centre, the ray can advance `c − 2` (> c − √2, the worst case from any point of the
+/// cell to any point of a blocked cell) without entering one; near obstacles it steps exactly.
+fn march_to_hit(free: &Grid<bool>, clearance: &Grid<f32>, origin: (f64, f64), dir: (f64, f64), t0: f64, max_t: f64) -> Option<f64> {
+    let (w, h) = (free.width(), free.height());
+    let free_cells = free.as_slice();
+    let mut t = t0;
+    while t <= max_t {
+        let (x, y) = (origin.0 + dir.0 * t, origin.1 + dir.1 * t);
+        let (col, row) = (x.floor(), y.floor());
+        if col < 0.0 || row < 0.0 || col >= w as f64 || row >= h as f64 {
+            return Some(t);
+        }
+        let c = f64::from(clearance.as_slice()[row as usize * w + col as usize]);
+        if c >= JUMP_CLEARANCE_CELLS {
+            t += c - 2.0;
+            continue;
+        }
+        let mut hit = None;
+        traverse_indexed(w, h, (x, y), dir, EXACT_STRIDE_CELLS, |i, dt| {
+            if free_cells[i] {
+                return true;
+            }
+            hit = Some(t + dt);
+            false
+        });
+        if let Some(th) = hit {
+            return (th <= max_t).then_some(th);
+        }
+        t += EXACT_STRIDE_CELLS;
+    }
+    None
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::grid::Cell;
+
+    #[test]
+    fn far_field_march_matches_exact_traversal() {
+        use crate::floorplan::{LoadOptions, bundled};
+        use crate::raycast::traverse;
+        let plan = bundled::by_name("cd2b548a", &LoadOptions::default()).expect("plan");
+        let free = plan.free();
+        let clearance = crate::space::clearance_cells(free);
+        let cfg = SensorConfig::default();
+        let fan = Fan::new(&cfg);
+        let mut scan = DepthScan::default();
+        let mut checked = 0;
+        for (k, (cell, &f)) in free.iter_cells().enumerate() {
+            if !f || k % 997 != 0 {
+                continue;
+            }
+            let (x, y) = cell.centre_m();
+            let pose = Pose2::new(x, y, k as f64 * 0.37);
+            cast(free, &clearance, pose, &cfg, &fan, &mut scan, |_| {});
+            let origin = (x / CELL_SIZE_M, y / CELL_SIZE_M);
+            for (i, &offset) in fan.offsets.iter().enumerate() {
+                let dir = rotate((pose.heading_rad.cos(), pose.heading_rad.sin()), offset);
+                let mut exact = cfg.max_range_m / CELL_SIZE_M;
+                traverse(origin, dir, exact, |c, t| {
+                    if free.is_set(c) {
+                        return true;
+                    }
+                    exact = t;
+                    false
+                });
+                let exact_m = (exact * CELL_SIZE_M) as f32;
+                assert!((scan.ranges_m[i] - exact_m).abs() < 1e-4, "{cell:?} ray {i}: {} vs {exact_m}", scan.ranges_m[i]);
+                checked += 1;
+            }
+        }
+        assert!(checked > 1000);
+    }
 
     #[test]
     fn wall_distance_is_measured() {

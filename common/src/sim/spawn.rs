@@ -6,7 +6,7 @@ use crate::geometry::Pose2;
 use crate::grid::{CELL_SIZE_M, Cell, Grid, NEIGHBOURS_8};
 use rand::Rng;
 use std::cmp::Ordering;
-use std::collections::{BinaryHeap, HashMap};
+use std::collections::{BinaryHeap, HashSet};
 use std::f64::consts::PI;
 
 /// Tries for each later agent before the first agent is redrawn.
@@ -32,20 +32,28 @@ impl PartialOrd for Entry {
 }
 
 /// 8-connected Dijkstra distances (cells; diagonal √2, no corner cutting) from `source` over
-/// `navigable`, up to `max_cells`; returns cell index → distance for the cells reached.
-pub fn geodesic_within(navigable: &Grid<bool>, source: Cell, max_cells: f64) -> HashMap<usize, f64> {
-    let mut dist: HashMap<usize, f64> = HashMap::new();
-    let Some(start) = navigable.index(source).filter(|_| navigable.is_set(source)) else {
-        return dist;
-    };
+/// `navigable`, up to `max_cells`; returns `(cell index, distance)` for the cells reached, in
+/// the order they were settled. Works in the square around `source` that `max_cells` can reach.
+pub fn geodesic_within(navigable: &Grid<bool>, source: Cell, max_cells: f64) -> Vec<(usize, f64)> {
+    let mut out = Vec::new();
+    if !navigable.is_set(source) {
+        return out;
+    }
+    let reach = max_cells.ceil() as i32 + 1;
+    let side = (2 * reach + 1) as usize;
+    let local = |c: Cell| ((c.row - source.row + reach) as usize) * side + (c.col - source.col + reach) as usize;
+    let mut dist = vec![f64::INFINITY; side * side];
     let mut heap = BinaryHeap::new();
-    dist.insert(start, 0.0);
-    heap.push(Entry { dist: 0.0, index: start });
+    dist[local(source)] = 0.0;
+    heap.push(Entry { dist: 0.0, index: local(source) });
     while let Some(Entry { dist: d, index }) = heap.pop() {
-        if dist.get(&index).is_some_and(|&best| d > best) {
+        if d > dist[index] {
             continue;
         }
-        let cell = navigable.cell_at(index);
+        let cell = Cell::new(source.row - reach + (index / side) as i32, source.col - reach + (index % side) as i32);
+        if let Some(global) = navigable.index(cell) {
+            out.push((global, d));
+        }
         for (dr, dc) in NEIGHBOURS_8 {
             let next = cell.offset(dr, dc);
             if !navigable.is_set(next) {
@@ -59,14 +67,14 @@ pub fn geodesic_within(navigable: &Grid<bool>, source: Cell, max_cells: f64) -> 
             if nd > max_cells {
                 continue;
             }
-            let Some(ni) = navigable.index(next) else { continue };
-            if dist.get(&ni).is_none_or(|&best| nd < best) {
-                dist.insert(ni, nd);
+            let ni = local(next);
+            if nd < dist[ni] {
+                dist[ni] = nd;
                 heap.push(Entry { dist: nd, index: ni });
             }
         }
     }
-    dist
+    out
 }
 
 /// Draws `n` poses on `candidates` (navigable cell indices of one component) with every pair
@@ -86,15 +94,19 @@ pub fn spawn(
     for _ in 0..RESTARTS {
         let first = candidates[rng.random_range(0..candidates.len())];
         let mut chosen = vec![first];
-        let mut fields = vec![geodesic_within(navigable, navigable.cell_at(first), max_cells)];
-        let mut near: Vec<usize> = fields[0].keys().copied().collect();
+        let within = |from: usize| -> HashSet<usize> {
+            geodesic_within(navigable, navigable.cell_at(from), max_cells).into_iter().map(|(i, _)| i).collect()
+        };
+        let first_field = geodesic_within(navigable, navigable.cell_at(first), max_cells);
+        let mut near: Vec<usize> = first_field.iter().map(|&(i, _)| i).collect();
         near.sort_unstable();
+        let mut fields = vec![near.iter().copied().collect::<HashSet<usize>>()];
         'agents: while chosen.len() < n {
             for _ in 0..TRIES_PER_AGENT {
                 let pick = near[rng.random_range(0..near.len())];
-                if fields.iter().all(|f| f.contains_key(&pick)) {
+                if fields.iter().all(|f| f.contains(&pick)) {
                     chosen.push(pick);
-                    fields.push(geodesic_within(navigable, navigable.cell_at(pick), max_cells));
+                    fields.push(within(pick));
                     continue 'agents;
                 }
             }
@@ -128,8 +140,9 @@ mod tests {
         let nav = Grid::from_vec(20, 20, (0..400).map(|i| !(i % 20 == 10 && i / 20 <= 15)).collect()).expect("shape");
         let d = geodesic_within(&nav, Cell::new(0, 9), 100.0);
         let idx = nav.index(Cell::new(0, 11)).expect("on grid");
+        let found = d.iter().find(|(i, _)| *i == idx).map(|(_, v)| *v).expect("reached");
         // Straight line is 2 cells; around the wall is far longer.
-        assert!(d[&idx] > 30.0, "{}", d[&idx]);
+        assert!(found > 30.0, "{found}");
     }
 
     #[test]

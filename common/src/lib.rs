@@ -18,6 +18,7 @@
 //! | [`planners`] | frontier baselines, the FMM local planner, `Explorer` |
 //! | [`policy`] | action policies that need no map reasoning (random, scripted walker) |
 //! | [`batch`] | parallel batches of episodes and their summaries |
+//! | [`topo`] | the topological map: main nodes, ghost nodes, place descriptors |
 //! | [`render`] | PNG pictures of episodes |
 //! | [`hash`] | stable episode fingerprints |
 
@@ -37,3 +38,4 @@ pub mod raycast;
 pub mod render;
 pub mod sim;
 pub mod space;
+pub mod topo;

@@ -18,20 +18,8 @@ pub fn traverse(origin: (f64, f64), dir: (f64, f64), max_t: f64, mut visit: impl
     let step_r: i32 = if dy > 0.0 { 1 } else { -1 };
     let t_delta_x = if dx != 0.0 { (1.0 / dx).abs() } else { f64::INFINITY };
     let t_delta_y = if dy != 0.0 { (1.0 / dy).abs() } else { f64::INFINITY };
-    let mut t_max_x = if dx > 0.0 {
-        (f64::from(col) + 1.0 - x0) * t_delta_x
-    } else if dx < 0.0 {
-        (x0 - f64::from(col)) * t_delta_x
-    } else {
-        f64::INFINITY
-    };
-    let mut t_max_y = if dy > 0.0 {
-        (f64::from(row) + 1.0 - y0) * t_delta_y
-    } else if dy < 0.0 {
-        (y0 - f64::from(row)) * t_delta_y
-    } else {
-        f64::INFINITY
-    };
+    let mut t_max_x = first_crossing(x0, f64::from(col), dx, t_delta_x);
+    let mut t_max_y = first_crossing(y0, f64::from(row), dy, t_delta_y);
     let mut t = 0.0;
     loop {
         if t > max_t || !visit(Cell::new(row, col), t) {
@@ -73,20 +61,8 @@ pub fn traverse_indexed(
     let step_r: i64 = if dy > 0.0 { 1 } else { -1 };
     let t_delta_x = if dx != 0.0 { (1.0 / dx).abs() } else { f64::INFINITY };
     let t_delta_y = if dy != 0.0 { (1.0 / dy).abs() } else { f64::INFINITY };
-    let mut t_max_x = if dx > 0.0 {
-        (col as f64 + 1.0 - x0) * t_delta_x
-    } else if dx < 0.0 {
-        (x0 - col as f64) * t_delta_x
-    } else {
-        f64::INFINITY
-    };
-    let mut t_max_y = if dy > 0.0 {
-        (row as f64 + 1.0 - y0) * t_delta_y
-    } else if dy < 0.0 {
-        (y0 - row as f64) * t_delta_y
-    } else {
-        f64::INFINITY
-    };
+    let mut t_max_x = first_crossing(x0, col as f64, dx, t_delta_x);
+    let mut t_max_y = first_crossing(y0, row as f64, dy, t_delta_y);
     let mut t = 0.0;
     let mut index = row * w + col;
     let step_index_r = step_r * w;
@@ -104,6 +80,19 @@ pub fn traverse_indexed(
         if (col as u64) >= w as u64 || (row as u64) >= h as u64 {
             return;
         }
+    }
+}
+
+/// Distance along the ray from coordinate `x0` (in cell `cell`) to the first cell boundary on
+/// that axis; infinite when the ray does not move along it.
+#[inline]
+fn first_crossing(x0: f64, cell: f64, d: f64, t_delta: f64) -> f64 {
+    if d > 0.0 {
+        (cell + 1.0 - x0) * t_delta
+    } else if d < 0.0 {
+        (x0 - cell) * t_delta
+    } else {
+        f64::INFINITY
     }
 }
 

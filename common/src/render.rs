@@ -64,6 +64,31 @@ pub struct Overlay {
     pub dots: Vec<(Cell, RGBColor)>,
     /// Cells drawn as crosses (e.g. the current global goals), in their colour.
     pub crosses: Vec<(Cell, RGBColor)>,
+    /// Graph nodes: cell, colour, and whether the marker is filled (main) or hollow (ghost).
+    pub nodes: Vec<(Cell, RGBColor, bool)>,
+    /// Graph edges between two cells.
+    pub edges: Vec<(Cell, Cell)>,
+}
+
+impl Overlay {
+    /// Adds a topological map: links in grey, main nodes filled navy, ghosts hollow purple.
+    pub fn add_topo(&mut self, topo: &crate::topo::TopoMap) {
+        let cell = |p: (f64, f64)| Cell::from_metres(p.0, p.1);
+        let main_pos = |i| match &topo.graph()[i] {
+            crate::topo::TopoNode::Main(m) => m.pos_m,
+            crate::topo::TopoNode::Ghost(g) => g.pos_m,
+        };
+        for (a, b, _) in topo.main_edges() {
+            self.edges.push((cell(main_pos(a)), cell(main_pos(b))));
+        }
+        for (_, m) in topo.main_nodes() {
+            self.nodes.push((cell(m.pos_m), RGBColor(20, 30, 110), true));
+        }
+        for (_, g) in topo.ghosts() {
+            self.edges.push((cell(main_pos(g.parent)), cell(g.pos_m)));
+            self.nodes.push((cell(g.pos_m), RGBColor(150, 40, 200), false));
+        }
+    }
 }
 
 /// Registers the bundled font for all plotters text (idempotent).
@@ -176,6 +201,14 @@ fn draw_overlay<DB: DrawingBackend>(overlay: &Overlay, scale: usize, area: &Draw
     };
     for &(cell, colour) in &overlay.dots {
         area.draw(&Circle::new(centre(cell), (scale as i32).max(1), colour.filled())).map_err(draw_err)?;
+    }
+    for &(a, b) in &overlay.edges {
+        area.draw(&PathElement::new(vec![centre(a), centre(b)], RGBColor(120, 120, 120).stroke_width(1))).map_err(draw_err)?;
+    }
+    let node_radius = (scale as i32 * 2).max(4);
+    for &(cell, colour, filled) in &overlay.nodes {
+        let style = if filled { colour.filled() } else { colour.stroke_width(2) };
+        area.draw(&Circle::new(centre(cell), node_radius, style)).map_err(draw_err)?;
     }
     for &(cell, colour) in &overlay.crosses {
         area.draw(&Cross::new(centre(cell), (scale as i32 * 3).max(5), colour.stroke_width(3))).map_err(draw_err)?;

@@ -2,7 +2,7 @@
 //! back from unreachable ones; every baseline completes episodes and covers most of a home.
 
 use mantm_common::floorplan::{FloorPlan, LoadOptions, bundled};
-use mantm_common::grid::{CELL_SIZE_M, Cell, Grid};
+use mantm_common::grid::{CELL_SIZE_M, Cell};
 use mantm_common::planners::local::LocalPlanner;
 use mantm_common::planners::{Explorer, PLANNER_NAMES, by_name};
 use mantm_common::policy::run_to_horizon;
@@ -11,19 +11,7 @@ use mantm_common::sim::{Env, EnvConfig, PlanSpace};
 use std::sync::Arc;
 
 fn plan_from_ascii(rows: &[&str], k: usize) -> FloorPlan {
-    let h = rows.len() * k;
-    let w = rows[0].len() * k;
-    let mut free = Grid::filled(w, h, false);
-    for (r, line) in rows.iter().enumerate() {
-        for (c, ch) in line.chars().enumerate() {
-            for dr in 0..k {
-                for dc in 0..k {
-                    *free.get_mut(Cell::new((r * k + dr) as i32, (c * k + dc) as i32)).expect("on grid") = ch == '.';
-                }
-            }
-        }
-    }
-    FloorPlan::new("ascii", free).expect("free cells")
+    FloorPlan::from_ascii("ascii", rows, k).expect("a valid picture with free cells")
 }
 
 /// Drives agent 0 with the local planner towards `goal`; returns the steps taken to get within

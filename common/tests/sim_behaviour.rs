@@ -3,7 +3,7 @@
 
 use mantm_common::floorplan::{FloorPlan, LoadOptions, bundled};
 use mantm_common::geometry::{Pose2, RelativeMotion};
-use mantm_common::grid::{CELL_SIZE_M, Cell, Grid};
+use mantm_common::grid::{CELL_SIZE_M, Grid};
 use mantm_common::metrics::CoverageTracker;
 use mantm_common::policy::{ActionPolicy, BounceWalker, run_to_horizon};
 use mantm_common::sim::motion::{Action, commanded_motion, execute};
@@ -13,21 +13,8 @@ use rand::SeedableRng;
 use rayon::prelude::*;
 use std::sync::Arc;
 
-/// A plan from an ASCII picture: `#` blocked, `.` free; each character is `k × k` cells.
 fn plan_from_ascii(rows: &[&str], k: usize) -> FloorPlan {
-    let h = rows.len() * k;
-    let w = rows[0].len() * k;
-    let mut free = Grid::filled(w, h, false);
-    for (r, line) in rows.iter().enumerate() {
-        for (c, ch) in line.chars().enumerate() {
-            for dr in 0..k {
-                for dc in 0..k {
-                    *free.get_mut(Cell::new((r * k + dr) as i32, (c * k + dc) as i32)).expect("on grid") = ch == '.';
-                }
-            }
-        }
-    }
-    FloorPlan::new("ascii", free).expect("has free cells")
+    FloorPlan::from_ascii("ascii", rows, k).expect("a valid picture with free cells")
 }
 
 #[test]

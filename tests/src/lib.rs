@@ -31,3 +31,8 @@ pub fn shared_floorplans() -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/floorplans");
     p.is_dir().then_some(p)
 }
+
+/// A process's standard error as text.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}

@@ -1,12 +1,8 @@
 //! End to end through the real binaries: rendering a real plan, the default report job, the
 //! actor's env loop, determinism across processes, and clear failures on bad input.
 
-use mantm_tests::{run, shared_floorplans};
+use mantm_tests::{run, shared_floorplans, stderr};
 use std::path::Path;
-
-fn stderr(o: &std::process::Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 #[test]
 fn render_writes_a_picture_with_map_trajectories_and_plot() {

@@ -97,16 +97,7 @@ pub fn from_json_bytes(
         serde_json::from_slice(bytes).map_err(|e| poly_err(format!("invalid JSON: {e}")))?;
     let verts = validate_polygon(&parsed.verts).map_err(poly_err)?;
     let (min_x, min_y, max_x, max_y) = bounds(&verts);
-    let width_m = max_x - min_x;
-    let height_m = max_y - min_y;
-    if width_m > options.max_side_m || height_m > options.max_side_m {
-        return Err(FloorPlanError::TooLarge {
-            path: path.to_path_buf(),
-            width_m,
-            height_m,
-            limit_m: options.max_side_m,
-        });
-    }
+    resample::check_extent(max_x - min_x, max_y - min_y, path, options)?;
     let raster = rasterise_polygon(&verts);
     resample::to_grid(name, &raster, HOUSEEXPO_PIXEL_M, path, options)
 }

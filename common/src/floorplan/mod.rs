@@ -42,6 +42,30 @@ impl FloorPlan {
         })
     }
 
+    /// A plan drawn in text: `.` is free, anything else blocked; each character becomes a square
+    /// of `cells_per_char` × `cells_per_char` cells. Rows must have equal lengths. Handy for
+    /// hand-built test plans whose answers are known.
+    pub fn from_ascii(name: &str, rows: &[&str], cells_per_char: usize) -> Option<Self> {
+        let width_chars = rows.first()?.chars().count();
+        if cells_per_char == 0 || rows.iter().any(|r| r.chars().count() != width_chars) {
+            return None;
+        }
+        let k = cells_per_char;
+        let mut free = Grid::filled(width_chars * k, rows.len() * k, false);
+        for (r, line) in rows.iter().enumerate() {
+            for (c, ch) in line.chars().enumerate() {
+                if ch != '.' {
+                    continue;
+                }
+                for dr in 0..k {
+                    let start = (r * k + dr) * free.width() + c * k;
+                    free.as_mut_slice()[start..start + k].fill(true);
+                }
+            }
+        }
+        Self::new(name, free)
+    }
+
     /// The plan's name (file stem, bundled id or procedural seed).
     pub fn name(&self) -> &str {
         &self.name

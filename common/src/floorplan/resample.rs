@@ -19,8 +19,11 @@ pub fn check_size(
     path: &Path,
     options: &LoadOptions,
 ) -> Result<(), FloorPlanError> {
-    let width_m = width_px as f64 * resolution_m;
-    let height_m = height_px as f64 * resolution_m;
+    check_extent(width_px as f64 * resolution_m, height_px as f64 * resolution_m, path, options)
+}
+
+/// Checks a plan's extent in metres against the size limit.
+pub fn check_extent(width_m: f64, height_m: f64, path: &Path, options: &LoadOptions) -> Result<(), FloorPlanError> {
     if width_m > options.max_side_m || height_m > options.max_side_m {
         return Err(FloorPlanError::TooLarge {
             path: path.to_path_buf(),

@@ -14,6 +14,8 @@ use crate::sim::{Action, Env};
 pub const GLOBAL_STEP_ENV_STEPS: u32 = 15;
 /// Geodesic fields for global planning extend this many cells past the explored area.
 const GLOBAL_PAD_CELLS: i32 = 20;
+/// Fields through unknown space extend this many cells (4 m) past the explored area.
+const UNKNOWN_PAD_CELLS: i32 = 80;
 
 /// What a global planner sees at a decision: the merged map, the agents' estimated poses, their
 /// previous goals, and lazily computed frontiers and geodesic distance fields.
@@ -110,6 +112,17 @@ impl<'a> PlanContext<'a> {
         best.map(|(_, _, c)| c)
     }
 
+    /// Geodesic distance field from an agent over the merged map with unknown space counted as
+    /// free (for goals in unexplored space, such as ghost nodes), out to 4 m past the explored box.
+    pub fn field_through_unknown(&mut self, agent: usize) -> DistanceField {
+        let merged = self.maps.merged();
+        let (w, h) = (merged.explored().width(), merged.explored().height());
+        let here = self.agent_cell(agent);
+        let corners = merged.explored_bounds().into_iter().flat_map(|(a, b)| [a, b]);
+        let window = Window::around(corners.chain([here]), UNKNOWN_PAD_CELLS, w, h).unwrap_or(Window::full(w, h));
+        self.solver.solve_window_with(w, h, |i| merged.is_traversable_index(i), &[here], window, Stop::Never)
+    }
+
     /// Geodesic distance from an agent to the nearest member of a cluster; `None` if unreachable.
     pub fn cluster_distance(&mut self, agent: usize, cluster: usize) -> Option<(f32, Cell)> {
         let cells = self.frontiers()[cluster].cells.clone();
@@ -158,6 +171,11 @@ impl Explorer {
         self.locals.iter().map(LocalPlanner::replans).sum()
     }
 
+    /// The global planner's topological map, if it keeps one.
+    pub fn topo_map(&self) -> Option<&crate::topo::TopoMap> {
+        self.planner.topo_map()
+    }
+
     /// The global planner's name.
     pub fn name(&self) -> &'static str {
         self.planner.name()
@@ -171,6 +189,7 @@ impl ActionPolicy for Explorer {
             self.locals = vec![LocalPlanner::new(); n];
             self.goals = vec![None; n];
         }
+        self.planner.observe(env);
         let poses: Vec<Pose2> = env.agents().iter().map(|a| a.estimated_pose).collect();
         let step = env.tracker().step();
         // A goal is done when the agent is there: waiting out the 15 steps would idle it.

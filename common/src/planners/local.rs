@@ -153,14 +153,7 @@ impl LocalPlanner {
             if d < 1.0 {
                 break;
             }
-            let next = NEIGHBOURS_8
-                .iter()
-                .filter_map(|&(dr, dc)| {
-                    let n = cell.offset(dr, dc);
-                    field.get(n).map(|v| (v, n))
-                })
-                .min_by(|a, b| a.0.total_cmp(&b.0));
-            let Some((v, n)) = next.filter(|(v, _)| *v < d) else { break };
+            let Some((v, n)) = descend(field, cell, d) else { break };
             if !map.is_traversable(n) {
                 return true;
             }
@@ -189,22 +182,24 @@ fn short_term_goal(field: &DistanceField, here: Cell) -> Option<Cell> {
     let mut cell = here;
     let mut d = field.get(here)?;
     while cell.distance_cells(here) < STG_RADIUS_CELLS {
-        let next = NEIGHBOURS_8
-            .iter()
-            .filter_map(|&(dr, dc)| {
-                let n = cell.offset(dr, dc);
-                field.get(n).map(|v| (v, n))
-            })
-            .min_by(|a, b| a.0.total_cmp(&b.0));
-        match next {
-            Some((v, n)) if v < d => {
-                cell = n;
-                d = v;
-            }
-            _ => break,
-        }
+        let Some((v, n)) = descend(field, cell, d) else { break };
+        cell = n;
+        d = v;
     }
     Some(cell)
+}
+
+/// The 8-neighbour of `cell` with the lowest field value, if lower than `d` (one step of
+/// steepest descent).
+fn descend(field: &DistanceField, cell: Cell, d: f32) -> Option<(f32, Cell)> {
+    NEIGHBOURS_8
+        .iter()
+        .filter_map(|&(dr, dc)| {
+            let n = cell.offset(dr, dc);
+            field.get(n).map(|v| (v, n))
+        })
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .filter(|(v, _)| *v < d)
 }
 
 /// Offsets of the short-term-goal disc.

@@ -8,6 +8,7 @@
 //! | `utility` | [`utility::UtilityFrontier`] | Burgard et al. 2005 |
 //! | `coscan` | [`coscan::CoScan`] | Dong et al. 2019 |
 //! | `voronoi` | [`voronoi::VoronoiPlanner`] | Hu et al. 2020 |
+//! | `tf` | [`topo_frontier::TopologicalFrontier`] | ghost nodes of the topological map |
 //! | `random` | [`random_goal::RandomGoal`] | — |
 
 pub mod coscan;
@@ -17,6 +18,7 @@ pub mod hungarian;
 pub mod local;
 pub mod nearest;
 pub mod random_goal;
+pub mod topo_frontier;
 pub mod utility;
 pub mod voronoi;
 
@@ -37,14 +39,23 @@ pub trait GlobalPlanner: Send {
     fn replan_agent(&mut self, ctx: &mut PlanContext<'_>, agent: usize) -> Cell {
         self.plan(ctx)[agent]
     }
+
+    /// Sees the episode after every env step (planners that keep their own state, such as a
+    /// topological map, update it here).
+    fn observe(&mut self, _env: &crate::sim::Env) {}
+
+    /// The planner's topological map, if it keeps one (for pictures).
+    fn topo_map(&self) -> Option<&crate::topo::TopoMap> {
+        None
+    }
 }
 
 /// Names [`by_name`] accepts, in table order.
-pub const PLANNER_NAMES: &[&str] = &["nearest", "utility", "coscan", "voronoi", "random"];
+pub const PLANNER_NAMES: &[&str] = &["nearest", "utility", "coscan", "voronoi", "tf", "random"];
 
 /// A planner name that is not known.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
-#[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, random")]
+#[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random")]
 pub struct UnknownPlanner(pub String);
 
 /// Builds a global planner by name, seeded.
@@ -54,6 +65,7 @@ pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, UnknownP
         "utility" => Box::new(utility::UtilityFrontier),
         "coscan" => Box::new(coscan::CoScan::new(seed)),
         "voronoi" => Box::new(voronoi::VoronoiPlanner),
+        "tf" => Box::new(topo_frontier::TopologicalFrontier::new()),
         "random" => Box::new(random_goal::RandomGoal::new(seed)),
         other => return Err(UnknownPlanner(other.to_string())),
     })

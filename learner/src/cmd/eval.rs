@@ -4,14 +4,11 @@
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use mantm_common::batch::{EpisodeOutcome, EpisodeSpec, Summary, run_batch};
-use mantm_common::floorplan::LoadOptions;
-use mantm_common::floorplan::catalog::resolve_all;
+use mantm_common::batch::{EpisodeOutcome, Summary, run_batch};
 use mantm_common::planners::PLANNER_NAMES;
-use mantm_common::sim::{EnvConfig, PlanSpace};
+use mantm_common::sim::EnvConfig;
 use serde_json::json;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 /// Arguments of `mantm eval`.
 #[derive(Debug, clap::Args)]
@@ -19,18 +16,8 @@ pub struct EvalArgs {
     /// Planner: nearest, utility, coscan, voronoi, random (also walker, random-actions), or `all`.
     #[arg(long, default_value = "all")]
     planner: String,
-    /// Plans: files, folders, bundled ids, `bundled` or `proc:<seed>` (default: all bundled).
-    #[arg(long = "maps", num_args = 1..)]
-    maps: Vec<String>,
-    /// Agents per episode (1..=8).
-    #[arg(long, default_value_t = 3)]
-    agents: usize,
-    /// Episodes per plan; episode k on each plan uses seed + k.
-    #[arg(long, default_value_t = 3)]
-    episodes: u64,
-    /// Base seed.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[command(flatten)]
+    set: super::EpisodeSet,
     /// Env steps per episode (default: 300, or 600 on plans of 200 m² and more).
     #[arg(long)]
     horizon: Option<u32>,
@@ -79,16 +66,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     for n in &names {
         mantm_common::policy::by_name(n, 0)?;
     }
-    anyhow::ensure!(args.episodes >= 1, "--episodes must be at least 1");
-    let plans = resolve_all(&args.maps, &LoadOptions::default())?;
-    let spaces: Vec<Arc<PlanSpace>> = plans
-        .into_iter()
-        .map(|p| PlanSpace::new(p).map(Arc::new))
-        .collect::<Result<_, _>>()?;
-    let specs: Vec<EpisodeSpec> = (0..spaces.len())
-        .flat_map(|plan| (0..args.episodes).map(move |k| EpisodeSpec { plan, seed: args.seed + k }))
-        .collect();
-    let base = EnvConfig { n_agents: args.agents, ..EnvConfig::default() };
+    let (spaces, specs) = args.set.prepare()?;
+    let base = EnvConfig { n_agents: args.set.agents, ..EnvConfig::default() };
     base.validate()?;
     let bar = ProgressBar::new((specs.len() * names.len()) as u64).with_style(
         ProgressStyle::with_template("{msg:>8} {bar:40} {pos}/{len} episodes {elapsed}").unwrap_or_else(|_| ProgressStyle::default_bar()),
@@ -100,11 +79,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         results.push(PlannerResult { name: name.clone(), outcomes });
     }
     bar.finish_and_clear();
-    print_table(&results, args.agents, spaces.len(), args.episodes);
+    print_table(&results, args.set.agents, spaces.len(), args.set.episodes);
     let value = if names.len() == 1 {
-        results[0].to_json(args.agents)
+        results[0].to_json(args.set.agents)
     } else {
-        json!({"planners": results.iter().map(|r| r.to_json(args.agents)).collect::<Vec<_>>()})
+        json!({"planners": results.iter().map(|r| r.to_json(args.set.agents)).collect::<Vec<_>>()})
     };
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&value)?).with_context(|| format!("writing {}", path.display()))?;

@@ -73,6 +73,9 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     let title = format!("{short} · {} agents · seed {} · {}", args.agents, args.seed, args.policy);
     let mut overlay = Overlay::default();
     if let Some(e) = &explorer {
+        if let Some(topo) = e.topo_map() {
+            overlay.add_topo(topo);
+        }
         for cluster in clusters(env.maps().merged()) {
             overlay.dots.extend(cluster.cells.iter().map(|&c| (c, RGBColor(255, 120, 0))));
         }

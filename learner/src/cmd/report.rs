@@ -3,9 +3,7 @@
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use mantm_common::batch::{EpisodeOutcome, EpisodeSpec, Summary, run_batch};
-use mantm_common::floorplan::LoadOptions;
-use mantm_common::floorplan::catalog::resolve_all;
+use mantm_common::batch::{EpisodeOutcome, Summary, run_batch};
 use mantm_common::planners::PLANNER_NAMES;
 use mantm_common::policy::{by_name, run_to_horizon};
 use mantm_common::render::{Overlay, render_png};
@@ -17,18 +15,8 @@ use std::sync::Arc;
 /// Arguments of `mantm report`.
 #[derive(Debug, clap::Args)]
 pub struct ReportArgs {
-    /// Plans: files, folders, bundled ids, `bundled` or `proc:<seed>` (default: all bundled).
-    #[arg(long = "maps", num_args = 1..)]
-    maps: Vec<String>,
-    /// Agents per episode (1..=8).
-    #[arg(long, default_value_t = 3)]
-    agents: usize,
-    /// Episodes per plan and policy.
-    #[arg(long, default_value_t = 3)]
-    episodes: u64,
-    /// Base seed; episode k uses seed + k.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[command(flatten)]
+    set: super::EpisodeSet,
     /// Planners and policies to compare (default: every planner); the first is rendered.
     #[arg(long, num_args = 1.., default_values_t = PLANNER_NAMES.iter().map(|s| s.to_string()).collect::<Vec<_>>())]
     planners: Vec<String>,
@@ -39,16 +27,10 @@ pub struct ReportArgs {
 
 /// Runs the batch and writes the report.
 pub fn run(args: ReportArgs) -> anyhow::Result<()> {
-    let plans = resolve_all(&args.maps, &LoadOptions::default())?;
-    let spaces: Vec<Arc<PlanSpace>> = plans
-        .into_iter()
-        .map(|p| PlanSpace::new(p).map(Arc::new))
-        .collect::<Result<_, _>>()?;
+    let (spaces, specs) = args.set.prepare()?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let base = EnvConfig { n_agents: args.agents, ..EnvConfig::default() };
-    let specs: Vec<EpisodeSpec> = (0..spaces.len())
-        .flat_map(|plan| (0..args.episodes).map(move |k| EpisodeSpec { plan, seed: args.seed + k }))
-        .collect();
+    let (agents, episodes, seed) = (args.set.agents, args.set.episodes, args.set.seed);
+    let base = EnvConfig { n_agents: agents, ..EnvConfig::default() };
     for p in &args.planners {
         by_name(p, 0)?;
     }
@@ -64,7 +46,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let mut md = String::new();
     writeln!(md, "# mantm report\n")?;
-    writeln!(md, "{} plans × {} episodes, N = {} agents, seeds {}..{}, horizon 300 (600 for plans ≥ 200 m²).\n", spaces.len(), args.episodes, args.agents, args.seed, args.seed + args.episodes)?;
+    writeln!(md, "{} plans × {} episodes, N = {} agents, seeds {}..{}, horizon 300 (600 for plans ≥ 200 m²).\n", spaces.len(), episodes, agents, seed, seed + episodes)?;
     writeln!(md, "| policy | Steps ↓ | Coverage ↑ | Mutual Overlap ↓ |\n|---|---|---|---|")?;
     for (policy, outcomes) in &results {
         let s = Summary::of(outcomes);
@@ -81,7 +63,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
         let mine: Vec<EpisodeOutcome> = results[0].1.iter().filter(|o| o.map == name).cloned().collect();
         let s = Summary::of(&mine);
         let picture = format!("{name}.png");
-        render_episode(space, &base, &args.planners[0], args.seed, &args.out.join(&picture))?;
+        render_episode(space, &base, &args.planners[0], seed, &args.out.join(&picture))?;
         writeln!(
             md,
             "| {name} | {:.1} | {:.1} | {:.3} | {:.3} | ![]({picture}) |",
@@ -93,7 +75,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     }
     std::fs::write(args.out.join("report.md"), md)?;
     let json = serde_json::json!({
-        "agents": args.agents,
+        "agents": agents,
         "policies": results.iter().map(|(p, o)| serde_json::json!({"policy": p, "episodes": o, "summary": Summary::of(o)})).collect::<Vec<_>>(),
     });
     std::fs::write(args.out.join("episodes.json"), serde_json::to_string_pretty(&json)?)?;

@@ -1,0 +1,7 @@
+//! The Topological Mapper: main and ghost nodes over the merged metric map ([`graph::TopoMap`])
+//! and the place descriptor that decides when a spot is new ([`descriptor`]).
+
+pub mod descriptor;
+pub mod graph;
+
+pub use graph::{GhostNode, MainNode, TopoMap, TopoNode};

@@ -19,17 +19,21 @@ fn planners(c: &mut Criterion) {
     let cfg = EnvConfig::default();
     let mut env = Env::new(space.clone(), cfg, 3).expect("env");
     let mut explorer = Explorer::new(by_name("nearest", 3).expect("planner"));
+    // Every planner sees the same 100 steps (the topological one builds its graph from them).
+    let mut planners: Vec<_> = PLANNER_NAMES.iter().map(|&n| (n, by_name(n, 0).expect("planner"))).collect();
     for _ in 0..100 {
         let a = explorer.act(&env);
         env.step(&a).expect("step");
+        for (_, p) in &mut planners {
+            p.observe(&env);
+        }
     }
     let poses: Vec<_> = env.agents().iter().map(|a| a.estimated_pose).collect();
     let previous = vec![None; 3];
     let mut group = c.benchmark_group("decision");
-    for &name in PLANNER_NAMES {
-        let mut planner = by_name(name, 0).expect("planner");
+    for (name, planner) in &mut planners {
         let mut solver = FmmSolver::new();
-        group.bench_function(name, |b| {
+        group.bench_function(*name, |b| {
             b.iter(|| {
                 let mut ctx = PlanContext::new(env.maps(), poses.clone(), &previous, &mut solver);
                 planner.plan(&mut ctx)

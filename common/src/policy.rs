@@ -93,10 +93,6 @@ pub fn run_to_horizon(
     Ok(env.metrics())
 }
 
-/// Names of the policies [`by_name`] builds: the planners of [`crate::planners`], then the
-/// map-free `walker` and `random-actions`.
-pub const POLICY_NAMES: &[&str] = &["nearest", "utility", "coscan", "voronoi", "tf", "random", "walker", "random-actions"];
-
 /// A policy name that is not known.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, walker, random-actions")]

@@ -55,6 +55,26 @@ impl<'a> PlanContext<'a> {
         Cell::from_metres(self.poses[agent].x_m, self.poses[agent].y_m)
     }
 
+    /// The explored area's box plus the agent, grown by `pad` cells: where global fields are solved.
+    fn window(&self, agent: usize, pad: i32) -> Window {
+        let merged = self.maps.merged();
+        let (w, h) = (merged.explored().width(), merged.explored().height());
+        let corners = merged.explored_bounds().into_iter().flat_map(|(a, b)| [a, b]);
+        Window::around(corners.chain([self.agent_cell(agent)]), pad, w, h).unwrap_or(Window::full(w, h))
+    }
+
+    /// Distances from an agent through known free space (frontiers are reached that way:
+    /// unknown cells are not crossed), ending as `stop` says.
+    fn known_free_field(&mut self, agent: usize, stop: Stop<'_>) -> DistanceField {
+        let merged = self.maps.merged();
+        let (w, h) = (merged.explored().width(), merged.explored().height());
+        let window = self.window(agent, GLOBAL_PAD_CELLS);
+        let here = self.agent_cell(agent);
+        let explored = merged.explored().as_slice();
+        self.solver
+            .solve_window_with(w, h, |i| explored[i] && merged.is_traversable_index(i), &[here], window, stop)
+    }
+
     /// Frontier clusters of the merged map.
     pub fn frontiers(&mut self) -> &[FrontierCluster] {
         if self.frontiers.is_none() {
@@ -66,14 +86,7 @@ impl<'a> PlanContext<'a> {
     /// Geodesic distance field from an agent over the merged map's traversable cells.
     pub fn field(&mut self, agent: usize) -> &DistanceField {
         if self.fields[agent].is_none() {
-            let merged = self.maps.merged();
-            let (w, h) = (merged.explored().width(), merged.explored().height());
-            let here = self.agent_cell(agent);
-            let corners = merged.explored_bounds().into_iter().flat_map(|(a, b)| [a, b]);
-            let window = Window::around(corners.chain([here]), GLOBAL_PAD_CELLS, w, h).unwrap_or(Window::full(w, h));
-            // Frontiers are reached through known free space: unknown cells are not crossed here.
-            let explored = merged.explored().as_slice();
-            let f = self.solver.solve_window_with(w, h, |i| explored[i] && merged.is_traversable_index(i), &[here], window, Stop::Never);
+            let f = self.known_free_field(agent, Stop::Never);
             self.fields[agent] = Some(f);
         }
         self.fields[agent].as_ref().unwrap_or_else(|| unreachable!("field computed above"))
@@ -83,33 +96,21 @@ impl<'a> PlanContext<'a> {
     /// least `min_distance` cells away if any such is reachable, else the nearest at all; the
     /// march stops at the first one, so this is much cheaper than a full field.
     pub fn nearest_frontier_cell(&mut self, agent: usize, min_distance: f32) -> Option<Cell> {
-        let merged = self.maps.merged();
-        let (w, h) = (merged.explored().width(), merged.explored().height());
-        let mut mask = vec![false; w * h];
+        let w = self.maps.merged().explored().width();
+        let mut mask = vec![false; self.maps.merged().explored().len()];
         for cluster in self.frontiers() {
             for c in &cluster.cells {
                 mask[c.row as usize * w + c.col as usize] = true;
             }
         }
-        let here = self.agent_cell(agent);
-        let corners = merged.explored_bounds().into_iter().flat_map(|(a, b)| [a, b]);
-        let window = Window::around(corners.chain([here]), GLOBAL_PAD_CELLS, w, h).unwrap_or(Window::full(w, h));
-        let explored = merged.explored().as_slice();
-        let passable = |i: usize| explored[i] && merged.is_traversable_index(i);
         let is_target = |i: usize| mask[i];
-        let field = self.solver.solve_window_with(w, h, passable, &[here], window, Stop::FirstTarget { is_target: &is_target, min_distance });
-        let best = field
+        let field = self.known_free_field(agent, Stop::FirstTarget { is_target: &is_target, min_distance });
+        // Targets beyond the minimum distance first, then the nearest.
+        field
             .iter_finite()
             .filter(|(c, _)| mask[c.row as usize * w + c.col as usize])
-            .fold(None::<(f32, f32, Cell)>, |best, (c, d)| {
-                // Prefer targets beyond the minimum distance, then the nearest.
-                let key = (if d >= min_distance { 0.0 } else { 1.0 }, d);
-                match best {
-                    Some((k0, k1, _)) if (k0, k1) <= key => best,
-                    _ => Some((key.0, key.1, c)),
-                }
-            });
-        best.map(|(_, _, c)| c)
+            .min_by(|a, b| (a.1 < min_distance, a.1).partial_cmp(&(b.1 < min_distance, b.1)).unwrap_or(std::cmp::Ordering::Equal))
+            .map(|(c, _)| c)
     }
 
     /// Geodesic distance field from an agent over the merged map with unknown space counted as
@@ -117,9 +118,8 @@ impl<'a> PlanContext<'a> {
     pub fn field_through_unknown(&mut self, agent: usize) -> DistanceField {
         let merged = self.maps.merged();
         let (w, h) = (merged.explored().width(), merged.explored().height());
+        let window = self.window(agent, UNKNOWN_PAD_CELLS);
         let here = self.agent_cell(agent);
-        let corners = merged.explored_bounds().into_iter().flat_map(|(a, b)| [a, b]);
-        let window = Window::around(corners.chain([here]), UNKNOWN_PAD_CELLS, w, h).unwrap_or(Window::full(w, h));
         self.solver.solve_window_with(w, h, |i| merged.is_traversable_index(i), &[here], window, Stop::Never)
     }
 
@@ -164,11 +164,6 @@ impl Explorer {
     /// Global decisions made so far.
     pub fn decisions(&self) -> u64 {
         self.decisions
-    }
-
-    /// FMM solves made by the local planners so far.
-    pub fn local_replans(&self) -> u64 {
-        self.locals.iter().map(LocalPlanner::replans).sum()
     }
 
     /// The global planner's topological map, if it keeps one.

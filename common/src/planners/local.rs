@@ -45,23 +45,12 @@ pub struct LocalPlanner {
     goal: Option<Cell>,
     field: Option<DistanceField>,
     version: u64,
-    replans: u64,
 }
 
 impl LocalPlanner {
     /// A planner with no goal.
     pub fn new() -> Self {
         Self::default()
-    }
-
-    /// Number of FMM solves so far (for benchmarks and tests).
-    pub fn replans(&self) -> u64 {
-        self.replans
-    }
-
-    /// Distance from the agent's cell to the goal in the current field, if known.
-    pub fn distance_to_goal(&self, pose: Pose2) -> Option<f32> {
-        self.field.as_ref()?.get(Cell::from_metres(pose.x_m, pose.y_m))
     }
 
     /// The goal being driven to (after any fallback to the nearest reachable cell).
@@ -77,15 +66,13 @@ impl LocalPlanner {
             && self.goal.is_none_or(|g| g.distance_cells(goal) > GOAL_KEEP_CELLS);
         // Off the field: no settled cell around the agent (its own cell may be blocked when it
         // brushes a wall, which a replan would not change).
-        let off_field = self.field.as_ref().is_none_or(|f| short_term_goal(f, here).is_none());
-        if goal_changed || off_field || (map.blocked_version() != self.version && self.path_blocked(map, here)) {
+        let mut stg = self.field.as_ref().and_then(|f| short_term_goal(f, here));
+        if goal_changed || stg.is_none() || (map.blocked_version() != self.version && self.path_blocked(map, here)) {
             self.replan(map, here, goal);
+            stg = self.field.as_ref().and_then(|f| short_term_goal(f, here));
         }
         self.requested_goal = Some(goal);
-        let Some(field) = &self.field else {
-            return Action::TurnLeft;
-        };
-        let Some(stg) = short_term_goal(field, here) else {
+        let Some(stg) = stg else {
             return Action::TurnLeft;
         };
         if stg == here {
@@ -118,26 +105,22 @@ impl LocalPlanner {
         let pad = WINDOW_PAD_CELLS.max((here.distance_cells(goal) / 2.0) as i32);
         let near = Window::around([here, goal], pad, w, h).unwrap_or(Window::full(w, h));
         let mut field = self.solver.solve_window_with(w, h, passable, &[goal], near, stop);
-        self.replans += 1;
         let window = Self::wide_window(map, &[here, goal]);
         if field.get(here).is_none() && window != near {
             field = self.solver.solve_window_with(w, h, passable, &[goal], window, stop);
-            self.replans += 1;
-        }
+            }
         let mut target = goal;
         if !STG_OFFSETS.iter().any(|&(dr, dc)| field.get(here.offset(dr, dc)).is_some()) {
             // Unreachable goal: head for the reachable cell nearest to it instead.
             let from_agent = self.solver.solve_window_with(w, h, passable, &[here], window, Stop::Never);
-            self.replans += 1;
-            let nearest = from_agent
+                let nearest = from_agent
                 .iter_finite()
                 .map(|(c, _)| c)
                 .min_by(|a, b| a.distance_cells(goal).total_cmp(&b.distance_cells(goal)));
             if let Some(n) = nearest.filter(|&n| n != goal) {
                 target = n;
                 field = self.solver.solve_window_with(w, h, passable, &[n], window, stop);
-                self.replans += 1;
-            }
+                    }
         }
         self.goal = Some(target);
         self.field = Some(field);

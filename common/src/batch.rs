@@ -2,7 +2,7 @@
 //! with its own env and policy, so results do not depend on the thread count.
 
 use crate::metrics::{EpisodeMetrics, MeanCi};
-use crate::policy::{UnknownPolicy, by_name, run_to_horizon};
+use crate::policy::{PolicyError, by_name, run_to_horizon};
 use crate::sim::{Env, EnvConfig, PlanSpace, SimError, default_horizon};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -36,7 +36,7 @@ pub struct EpisodeOutcome {
 pub enum BatchError {
     /// The policy name is unknown.
     #[error(transparent)]
-    Policy(#[from] UnknownPolicy),
+    Policy(#[from] PolicyError),
     /// An episode could not be built or stepped.
     #[error(transparent)]
     Sim(#[from] SimError),

@@ -19,8 +19,10 @@
 //! | [`policy`] | action policies that need no map reasoning (random, scripted walker) |
 //! | [`batch`] | parallel batches of episodes and their summaries |
 //! | [`topo`] | the topological map: main nodes, ghost nodes, place descriptors |
+//! | [`rl`] | rewards, advantages and HTP rollouts for training |
 //! | [`render`] | PNG pictures of episodes |
 //! | [`hash`] | stable episode fingerprints |
+//! | [`htp`] | the Hierarchical Topological Planner network (burn) and its planner |
 
 #![warn(missing_docs)]
 
@@ -30,12 +32,14 @@ pub mod fmm;
 pub mod geometry;
 pub mod grid;
 pub mod hash;
+pub mod htp;
 pub mod mapping;
 pub mod metrics;
 pub mod planners;
 pub mod policy;
 pub mod raycast;
 pub mod render;
+pub mod rl;
 pub mod sim;
 pub mod space;
 pub mod topo;

@@ -35,7 +35,7 @@ enum Command {
     Fmm(cmd::fmm::FmmArgs),
     /// Write a plan as a ROS map_server map (`.yaml` + `.pgm`).
     Export(cmd::export::ExportArgs),
-    /// Measure simulator throughput (agent-steps per second per core) on this machine.
+    /// Measure speed on this machine: simulator, HTP network (optionally against PyTorch), mapper.
     Bench(cmd::bench::BenchArgs),
 }
 

@@ -50,16 +50,36 @@ pub trait GlobalPlanner: Send {
     }
 }
 
-/// Names [`by_name`] accepts, in table order.
+/// Baseline names [`by_name`] accepts, in table order (`htp:PATH` and `htp:fresh` also work).
 pub const PLANNER_NAMES: &[&str] = &["nearest", "utility", "coscan", "voronoi", "tf", "random"];
 
-/// A planner name that is not known.
-#[derive(Debug, thiserror::Error, PartialEq, Eq)]
-#[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random")]
-pub struct UnknownPlanner(pub String);
+/// A planner that cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum PlannerError {
+    /// The name is not known.
+    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, htp:PATH, htp:fresh")]
+    Unknown(String),
+    /// An HTP weight file could not be used.
+    #[error("planner `{name}`: {source}")]
+    Weights {
+        /// The planner name.
+        name: String,
+        /// Why the weights failed.
+        source: crate::htp::checkpoint::CheckpointError,
+    },
+}
 
-/// Builds a global planner by name, seeded.
-pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, UnknownPlanner> {
+/// Builds a global planner by name, seeded: a baseline, `htp:PATH` (HTP with weights from a
+/// safetensors file, greedy) or `htp:fresh` (HTP with the fixed untrained weights of
+/// [`crate::htp::planner::fresh_model`]).
+pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, PlannerError> {
+    if let Some(rest) = name.strip_prefix("htp:") {
+        return Ok(Box::new(match rest {
+            "fresh" => crate::htp::HtpPlanner::fresh(),
+            path => crate::htp::HtpPlanner::from_file(std::path::Path::new(path))
+                .map_err(|source| PlannerError::Weights { name: name.to_string(), source })?,
+        }));
+    }
     Ok(match name {
         "nearest" => Box::new(nearest::NearestFrontier),
         "utility" => Box::new(utility::UtilityFrontier),
@@ -67,6 +87,6 @@ pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, UnknownP
         "voronoi" => Box::new(voronoi::VoronoiPlanner),
         "tf" => Box::new(topo_frontier::TopologicalFrontier::new()),
         "random" => Box::new(random_goal::RandomGoal::new(seed)),
-        other => return Err(UnknownPlanner(other.to_string())),
+        other => return Err(PlannerError::Unknown(other.to_string())),
     })
 }

@@ -1,24 +1,59 @@
-//! `mantm bench`: simulator throughput on this machine, single-threaded and across all cores.
+//! `mantm bench`: speed on this machine. `sim`: simulator agent-steps/s, single-threaded and
+//! across all cores. `htp`: the HTP network's forward (batch 1 and 32) and training step
+//! (forward + backward + Adam, batch 32) on burn's CPU backend, then, with `--torch`, the same
+//! network in PyTorch (`common/benches/htp_torch.py`) in the same run. `mapper`: topological
+//! mapper update per agent-step, replayed over recorded episodes.
 
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 use mantm_common::floorplan::{LoadOptions, bundled};
-use mantm_common::policy::{BounceWalker, run_to_horizon};
+use mantm_common::htp::observation::SyntheticSizes;
+use mantm_common::htp::{HtpBatch, HtpConfig, HtpModel, HtpObservation};
+use mantm_common::policy::{BounceWalker, by_name, run_to_horizon};
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
+use mantm_common::topo::TopoMap;
 use rayon::prelude::*;
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
+
+/// What to measure.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum BenchTarget {
+    /// Simulator agent-steps per second.
+    Sim,
+    /// HTP network forward and training step.
+    Htp,
+    /// Topological mapper update per agent-step.
+    Mapper,
+}
 
 /// Arguments of `mantm bench`.
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
-    /// Episodes per measurement.
+    /// What to measure.
+    #[arg(value_enum, default_value = "sim")]
+    target: BenchTarget,
+    /// Episodes per measurement (`sim`, `mapper`).
     #[arg(long, default_value_t = 8)]
     episodes: u64,
     /// Agents per episode.
     #[arg(long, default_value_t = 3)]
     agents: usize,
-    /// Env steps per episode.
+    /// Env steps per episode (`sim`, `mapper`).
     #[arg(long, default_value_t = 300)]
     steps: u32,
+    /// Main nodes per synthetic graph (`htp`).
+    #[arg(long, default_value_t = 100)]
+    main: usize,
+    /// Ghosts per main node (`htp`).
+    #[arg(long, default_value_t = 12)]
+    ghosts_per_main: usize,
+    /// Timed repetitions; the median is printed (`htp`).
+    #[arg(long, default_value_t = 5)]
+    reps: usize,
+    /// Also time the PyTorch reference (`python3 common/benches/htp_torch.py`) in this run.
+    #[arg(long)]
+    torch: bool,
 }
 
 fn run_episodes(spaces: &[Arc<PlanSpace>], args: &BenchArgs, parallel: bool) -> anyhow::Result<f64> {
@@ -39,16 +74,119 @@ fn run_episodes(spaces: &[Arc<PlanSpace>], args: &BenchArgs, parallel: bool) -> 
     Ok(agent_steps / start.elapsed().as_secs_f64())
 }
 
-/// Prints agent-steps/s (sensing + mapping + metrics every step) on the bundled plans.
-pub fn run(args: BenchArgs) -> anyhow::Result<()> {
-    let spaces: Vec<Arc<PlanSpace>> = bundled::all(&LoadOptions::default())?
+fn bundled_spaces() -> anyhow::Result<Vec<Arc<PlanSpace>>> {
+    Ok(bundled::all(&LoadOptions::default())?
         .into_iter()
         .map(|p| PlanSpace::new(p).map(Arc::new))
-        .collect::<Result<_, _>>()?;
-    let single = run_episodes(&spaces, &args, false)?;
-    let all = run_episodes(&spaces, &args, true)?;
+        .collect::<Result<_, _>>()?)
+}
+
+fn sim(args: &BenchArgs) -> anyhow::Result<()> {
+    let spaces = bundled_spaces()?;
+    let single = run_episodes(&spaces, args, false)?;
+    let all = run_episodes(&spaces, args, true)?;
     let threads = rayon::current_num_threads();
     println!("sim agent-steps/s, 1 thread: {single:.0}");
     println!("sim agent-steps/s, {threads} threads: {all:.0} ({:.0} per core)", all / threads as f64);
     Ok(())
+}
+
+/// Median wall time of `reps` runs of `f` after one warm-up run, milliseconds.
+fn median_ms(reps: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+    f()?;
+    let mut times: Vec<Duration> = Vec::with_capacity(reps);
+    for _ in 0..reps.max(1) {
+        let t = Instant::now();
+        f()?;
+        times.push(t.elapsed());
+    }
+    times.sort();
+    Ok(times[times.len() / 2].as_secs_f64() * 1e3)
+}
+
+fn htp(args: &BenchArgs) -> anyhow::Result<()> {
+    let sizes = SyntheticSizes { agents: args.agents, main: args.main, ghosts_per_main: args.ghosts_per_main, history_steps: 20 };
+    let tag = format!("n{}_m{}_g{}", args.agents, args.main, args.main * args.ghosts_per_main);
+    let observations: Vec<HtpObservation> = (0..32).map(|seed| HtpObservation::synthetic(sizes, seed)).collect();
+    let refs: Vec<&HtpObservation> = observations.iter().collect();
+    let config = HtpConfig::default();
+    let device = Device::flex();
+    device.seed(0);
+    let model = HtpModel::new(&config, &device)?;
+    for b in [1usize, 32] {
+        let ms = median_ms(args.reps, || {
+            let batch = HtpBatch::new(&refs[..b], &device)?;
+            model.actor.forward(&batch).log_probs.into_data();
+            Ok(())
+        })?;
+        println!("burn flex forward {tag} b{b}: {ms:.2} ms");
+    }
+    let device = Device::flex().autodiff();
+    device.seed(0);
+    let mut model = Some(HtpModel::new(&config, &device)?);
+    let mut optim = AdamConfig::new().init();
+    let g = args.main * args.ghosts_per_main;
+    let actions: Vec<i64> = (0..32 * args.agents).map(|i| (i * 37 % g) as i64).collect();
+    let ms = median_ms(args.reps, || {
+        let m = model.take().ok_or_else(|| anyhow::anyhow!("model lost"))?;
+        let batch = HtpBatch::new(&refs, &device)?;
+        let out = m.actor.forward(&batch);
+        let a = Tensor::<3, Int>::from_data(TensorData::new(actions.clone(), [32, args.agents, 1]), &device);
+        let loss = out.log_probs.gather(2, a).mean().neg() + m.critic.forward(&batch).powi_scalar(2).mean();
+        let grads = GradientsParams::from_grads(loss.backward(), &m);
+        model = Some(optim.step(1e-4, m, grads));
+        Ok(())
+    })?;
+    println!("burn flex train_step {tag} b32: {ms:.1} ms");
+    if args.torch {
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../common/benches/htp_torch.py");
+        let status = std::process::Command::new("python3")
+            .arg(script)
+            .args(["--main", &args.main.to_string(), "--ghosts-per-main", &args.ghosts_per_main.to_string(), "--reps", &args.reps.to_string()])
+            .status()?;
+        anyhow::ensure!(status.success(), "{script} failed ({status}); is torch installed (pip install torch)?");
+    }
+    Ok(())
+}
+
+/// Replays recorded episodes through a topological map: µs per agent-step for the per-step
+/// update, and for the per-decision ghost pruning spread over its 15 steps.
+fn mapper(args: &BenchArgs) -> anyhow::Result<()> {
+    let spaces = bundled_spaces()?;
+    let cfg = EnvConfig { n_agents: args.agents, horizon: args.steps, ..EnvConfig::default() };
+    let (mut observe, mut prune, mut agent_steps) = (Duration::ZERO, Duration::ZERO, 0u64);
+    for seed in 0..args.episodes {
+        let mut env = Env::new(spaces[seed as usize % spaces.len()].clone(), cfg, seed)?;
+        let mut policy = by_name("nearest", seed)?;
+        let mut topo = TopoMap::new(args.agents);
+        let mut solver = mantm_common::fmm::FmmSolver::new();
+        run_to_horizon(&mut env, policy.as_mut(), |env| {
+            let t = Instant::now();
+            for (i, a) in env.agents().iter().enumerate() {
+                topo.observe(i, a.estimated_pose, a.true_pose, env.space().plan().free());
+            }
+            observe += t.elapsed();
+            agent_steps += env.agents().len() as u64;
+            if env.tracker().step() % mantm_common::planners::GLOBAL_STEP_ENV_STEPS == 0 {
+                let t = Instant::now();
+                topo.prune_ghosts_with(env.maps().merged(), &mut solver);
+                topo.refresh_edges(env.maps().merged(), &mut solver);
+                prune += t.elapsed();
+            }
+        })?;
+    }
+    let per = |d: Duration| d.as_secs_f64() * 1e6 / agent_steps.max(1) as f64;
+    println!("mapper update: {:.1} µs per agent-step ({agent_steps} agent-steps)", per(observe));
+    println!("mapper pruning + edge refresh: {:.1} µs per agent-step amortised", per(prune));
+    println!("mapper total: {:.1} µs per agent-step", per(observe + prune));
+    Ok(())
+}
+
+/// Runs the chosen measurement and prints its figures.
+pub fn run(args: BenchArgs) -> anyhow::Result<()> {
+    match args.target {
+        BenchTarget::Sim => sim(&args),
+        BenchTarget::Htp => htp(&args),
+        BenchTarget::Mapper => mapper(&args),
+    }
 }

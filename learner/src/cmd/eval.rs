@@ -13,7 +13,8 @@ use std::path::{Path, PathBuf};
 /// Arguments of `mantm eval`.
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
-    /// Planner: nearest, utility, coscan, voronoi, random (also walker, random-actions), or `all`.
+    /// Planner: nearest, utility, coscan, voronoi, tf, random, htp:PATH (HTP weights), htp:fresh
+    /// (untrained HTP), walker, random-actions, or `all` (every baseline).
     #[arg(long, default_value = "all")]
     planner: String,
     #[command(flatten)]

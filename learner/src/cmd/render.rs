@@ -27,8 +27,8 @@ pub struct RenderArgs {
     /// Env steps to run.
     #[arg(long, default_value_t = 300)]
     steps: u32,
-    /// Planner (`nearest`, `utility`, `coscan`, `voronoi`, `random`) or map-free policy
-    /// (`walker`, `random-actions`).
+    /// Planner (`nearest`, `utility`, `coscan`, `voronoi`, `tf`, `random`, `htp:PATH`,
+    /// `htp:fresh`) or map-free policy (`walker`, `random-actions`).
     #[arg(long, alias = "planner", default_value = "nearest")]
     policy: String,
     /// Output PNG.
@@ -50,7 +50,8 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     // Planners are driven directly so their goals and the frontiers can be drawn.
     let mut explorer = match planners::by_name(&args.policy, args.seed) {
         Ok(p) => Some(Explorer::new(p)),
-        Err(_) => None,
+        Err(planners::PlannerError::Unknown(_)) => None,
+        Err(e) => return Err(e.into()),
     };
     let mut walker = match explorer {
         Some(_) => None,

@@ -1,0 +1,229 @@
+//! The Hierarchical Topological Planner ([`Htp`], the actor) and its graph [`Critic`], as burn
+//! modules over an [`HtpBatch`].
+//!
+//! Actor data flow (paper, HTP; reference §7.2): one shared [`Mlp`] encodes every node of every
+//! set in a single call; Memory Fusion updates each current graph (agents, main nodes, ghosts)
+//! with its history graph through an [`IndividualEncoder`] on both and a [`CrossAttention`];
+//! the Main Node Selector ([Individual, Relation] × `main_layers`, with FMM distances) gives
+//! agent → main-node scores `S_m`; the Ghost Node Selector (× `ghost_layers`) gives agent →
+//! ghost scores `S_g`; each ghost's probability is `softmax(S_g) × softmax(S_m)[parent]`,
+//! renormalised over the valid ghosts (the paper's Eq. for Ŝ_g), computed in log space. One call
+//! scores every agent of a graph: agent k's row is its categorical Action Generator.
+//!
+//! The official code instead multiplies the main score into every ghost cross layer and runs
+//! Sinkhorn (reference §10); we follow the paper.
+
+use super::batch::{HtpBatch, MASK_BIAS, NodeSet};
+use super::config::{ConfigError, HtpConfig};
+use super::layers::{CrossAttention, IndividualEncoder, Mlp, RelationEncoder};
+use super::observation::{GLOBAL_FEATURES, NODE_FEATURES};
+use burn::module::Module;
+use burn::tensor::activation::log_softmax;
+use burn::tensor::{Device, Tensor};
+
+/// The HTP actor.
+#[derive(Module, Debug)]
+pub struct Htp {
+    encoder: Mlp,
+    fusion_self: Vec<IndividualEncoder>,
+    fusion_cross: Vec<CrossAttention>,
+    main_individual: Vec<IndividualEncoder>,
+    main_relation: Vec<RelationEncoder>,
+    ghost_individual: Vec<IndividualEncoder>,
+    ghost_relation: Vec<RelationEncoder>,
+}
+
+/// The actor's outputs for a batch.
+#[derive(Debug, Clone)]
+pub struct PolicyOutput {
+    /// Log-probability of each ghost for each agent `[b, a, g]`; padding ghosts are ≈ −10⁹
+    /// (probability exactly 0).
+    pub log_probs: Tensor<3>,
+    /// Log-probability of each main node for each agent `[b, a, m]` (the Main Node Selector).
+    pub main_log_probs: Tensor<3>,
+}
+
+fn encoder_widths(config: &HtpConfig) -> Vec<usize> {
+    let mut w = vec![NODE_FEATURES];
+    w.extend(&config.encoder_widths);
+    w.push(config.hidden);
+    w
+}
+
+/// Encodes several node sets with one MLP call and splits the result back.
+fn encode_sets(encoder: &Mlp, sets: &[&NodeSet]) -> Vec<Tensor<3>> {
+    let encoded = encoder.forward(Tensor::cat(sets.iter().map(|s| s.features.clone()).collect(), 1));
+    let mut start = 0;
+    sets.iter()
+        .map(|s| {
+            let part = encoded.clone().narrow(1, start, s.len());
+            start += s.len();
+            part
+        })
+        .collect()
+}
+
+impl Htp {
+    /// A freshly initialised actor.
+    pub fn new(config: &HtpConfig, device: &Device) -> Result<Self, ConfigError> {
+        config.validate()?;
+        let (d, h, r) = (config.hidden, config.heads, config.relation_hidden);
+        Ok(Self {
+            encoder: Mlp::new(&encoder_widths(config), device),
+            fusion_self: (0..3).map(|_| IndividualEncoder::new(d, h, device)).collect(),
+            fusion_cross: (0..3).map(|_| CrossAttention::new(d, h, device)).collect(),
+            main_individual: (0..config.main_layers).map(|_| IndividualEncoder::new(d, h, device)).collect(),
+            main_relation: (0..config.main_layers).map(|i| RelationEncoder::new(d, r, i + 1 < config.main_layers, device)).collect(),
+            ghost_individual: (0..config.ghost_layers).map(|_| IndividualEncoder::new(d, h, device)).collect(),
+            ghost_relation: (0..config.ghost_layers).map(|i| RelationEncoder::new(d, r, i + 1 < config.ghost_layers, device)).collect(),
+        })
+    }
+
+    /// Scores every agent's candidate ghosts.
+    pub fn forward(&self, batch: &HtpBatch) -> PolicyOutput {
+        let current = [&batch.agents, &batch.main, &batch.ghosts];
+        let history = [&batch.agent_history, &batch.main_history, &batch.ghost_history];
+        let encoded = encode_sets(&self.encoder, &[current[0], current[1], current[2], history[0], history[1], history[2]]);
+        let fused: Vec<Tensor<3>> = (0..3)
+            .map(|i| {
+                let own = self.fusion_self[i].forward(encoded[i].clone(), current[i].padding());
+                let past = self.fusion_self[i].forward(encoded[3 + i].clone(), history[i].padding());
+                self.fusion_cross[i].forward(own, past, history[i].padding())
+            })
+            .collect();
+        let main_scores = select(&self.main_individual, &self.main_relation, fused[0].clone(), fused[1].clone(), &batch.agents, &batch.main, batch.agent_main_distance.clone());
+        let ghost_scores = select(&self.ghost_individual, &self.ghost_relation, fused[0].clone(), fused[2].clone(), &batch.agents, &batch.ghosts, batch.agent_ghost_distance.clone());
+        let main_log_probs = log_softmax(main_scores + batch.main.key_bias(), 2);
+        let a = batch.agents.len();
+        let parent = batch.ghost_parent.clone().unsqueeze_dim::<3>(1).repeat_dim(1, a);
+        let parent_log_probs = main_log_probs.clone().gather(2, parent);
+        let log_probs = log_softmax(ghost_scores + parent_log_probs + batch.ghosts.key_bias(), 2);
+        PolicyOutput { log_probs, main_log_probs }
+    }
+}
+
+/// One selector: [Individual, Relation] layers over agents and nodes; returns the last scores.
+fn select(
+    individual: &[IndividualEncoder],
+    relation: &[RelationEncoder],
+    mut agents: Tensor<3>,
+    mut nodes: Tensor<3>,
+    agent_set: &NodeSet,
+    node_set: &NodeSet,
+    distance: Tensor<3>,
+) -> Tensor<3> {
+    let (agent_bias, node_bias) = (agent_set.key_bias(), node_set.key_bias());
+    let (agent_padding, node_padding) = (agent_set.padding(), node_set.padding());
+    let mut scores = None;
+    for (ind, rel) in individual.iter().zip(relation) {
+        agents = ind.forward(agents, agent_padding.clone());
+        nodes = ind.forward(nodes, node_padding.clone());
+        let out = rel.forward(agents, nodes, distance.clone(), agent_bias.clone(), node_bias.clone());
+        (agents, nodes, scores) = (out.agents, out.nodes, Some(out.scores));
+    }
+    scores.unwrap_or_else(|| unreachable!("configs have at least one layer"))
+}
+
+/// The centralised critic: a value per agent from the team graph.
+///
+/// The official critic is a CNN over 8 × 240 × 240 team maps (reference §7.3). We use a graph
+/// critic instead: it reads the same graph as the actor (so it needs no map rendering and no
+/// map-size assumption, and generalises to any plan), costs a fraction of a millisecond per
+/// graph on a CPU where the CNN would dominate our 2-core budget, and still sees the privileged
+/// team state MAPPO's centralised value wants through its global features (merged coverage,
+/// episode progress, team size, ghost count). Layers: an encoder, an Individual Encoder over
+/// the agents, a Relation Encoder between agents and main nodes (with FMM distances), masked
+/// mean/max pooling of the ghosts, and an MLP head per agent.
+#[derive(Module, Debug)]
+pub struct Critic {
+    encoder: Mlp,
+    agents: IndividualEncoder,
+    relation: RelationEncoder,
+    head: Mlp,
+}
+
+/// Masked mean over dim 1 of `[b, n, d]` → `[b, d]`.
+fn masked_mean(x: Tensor<3>, mask: &Tensor<2>) -> Tensor<2> {
+    let m = mask.clone().unsqueeze_dim::<3>(2);
+    let total = (x * m.clone()).sum_dim(1).squeeze_dim(1);
+    total / m.sum_dim(1).squeeze_dim::<2>(1).clamp_min(1.0)
+}
+
+/// Masked max over dim 1 of `[b, n, d]` → `[b, d]`.
+fn masked_max(x: Tensor<3>, mask: &Tensor<2>) -> Tensor<2> {
+    let bias = (mask.clone() - 1.0).mul_scalar(-MASK_BIAS).unsqueeze_dim::<3>(2);
+    (x + bias).max_dim(1).squeeze_dim(1)
+}
+
+impl Critic {
+    /// A freshly initialised critic.
+    pub fn new(config: &HtpConfig, device: &Device) -> Result<Self, ConfigError> {
+        config.validate()?;
+        let d = config.hidden;
+        let c = config.critic_hidden;
+        Ok(Self {
+            encoder: Mlp::new(&[NODE_FEATURES, 2 * d, d], device),
+            agents: IndividualEncoder::new(d, config.heads, device),
+            relation: RelationEncoder::new(d, config.relation_hidden, true, device),
+            head: Mlp::new(&[5 * d + GLOBAL_FEATURES + 1, c, c, 1], device),
+        })
+    }
+
+    /// Values `[b, a]` (padding agents hold garbage; mask them).
+    pub fn forward(&self, batch: &HtpBatch) -> Tensor<2> {
+        let encoded = encode_sets(&self.encoder, &[&batch.agents, &batch.main, &batch.ghosts]);
+        let agent_bias = batch.agents.key_bias();
+        let agents = self.agents.forward(encoded[0].clone(), batch.agents.padding());
+        let related = self
+            .relation
+            .forward(agents, encoded[1].clone(), batch.agent_main_distance.clone(), agent_bias, batch.main.key_bias());
+        let [b, a, _] = related.agents.dims();
+        let pooled = Tensor::cat(
+            vec![
+                masked_mean(related.agents.clone(), &batch.agents.mask),
+                masked_mean(related.nodes, &batch.main.mask),
+                masked_mean(encoded[2].clone(), &batch.ghosts.mask),
+                masked_max(encoded[2].clone(), &batch.ghosts.mask),
+                batch.globals.clone(),
+            ],
+            1,
+        );
+        let pooled = pooled.unsqueeze_dim::<3>(1).repeat_dim(1, a);
+        let unreachable_ghosts = (batch.ghosts.mask.clone() - 1.0).mul_scalar(-1.0e3).unsqueeze_dim::<3>(1);
+        let nearest_ghost = (batch.agent_ghost_distance.clone() + unreachable_ghosts).min_dim(2);
+        let input = Tensor::cat(vec![related.agents, pooled, nearest_ghost], 2);
+        self.head.forward(input).reshape([b, a])
+    }
+}
+
+/// Actor and critic together: the unit that is checkpointed and shipped.
+#[derive(Module, Debug)]
+pub struct HtpModel {
+    /// The policy.
+    pub actor: Htp,
+    /// The value function.
+    pub critic: Critic,
+}
+
+/// Touches every parameter, so burn's lazy initialisers run now, in module order, from the
+/// RNG state the caller seeded (otherwise they run at first use, in whatever order and thread
+/// that happens, and a seed would not fix the weights).
+struct Materialise;
+
+impl burn::module::ModuleVisitor for Materialise {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        drop(param.val());
+    }
+}
+
+impl HtpModel {
+    /// Fresh weights for `config` on `device`, drawn now from the device's current seed.
+    pub fn new(config: &HtpConfig, device: &Device) -> Result<Self, ConfigError> {
+        let model = Self {
+            actor: Htp::new(config, device)?,
+            critic: Critic::new(config, device)?,
+        };
+        model.visit(&mut Materialise);
+        Ok(model)
+    }
+}

@@ -1,0 +1,212 @@
+//! [`HtpPlanner`]: the HTP as a [`GlobalPlanner`]. It keeps the team's topological map up to
+//! date every env step; at each decision it prunes ghosts, builds an [`HtpObservation`], runs
+//! the actor once for all agents and sends each deciding agent to its chosen ghost (argmax for
+//! evaluation, a sample for training). Decisions can be recorded for training.
+
+use super::HtpBatch;
+use super::checkpoint::{self, CheckpointError};
+use super::config::HtpConfig;
+use super::features::{Candidates, EpisodeProgress, History, observe};
+use super::network::{Htp, HtpModel};
+use super::observation::HtpObservation;
+use crate::grid::Cell;
+use crate::planners::nearest::{fallback_goal, nearest_goal};
+use crate::planners::{GlobalPlanner, PlanContext};
+use crate::sim::Env;
+use crate::topo::TopoMap;
+use burn::tensor::Device;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+
+/// How an agent's ghost is picked from its distribution.
+#[derive(Debug, Clone)]
+pub enum ActionMode {
+    /// The most likely ghost (evaluation, as the official code).
+    Greedy,
+    /// A sample (training), from a seeded generator.
+    Sample(Box<ChaCha8Rng>),
+}
+
+impl ActionMode {
+    /// Sampling from a generator seeded with `seed`.
+    pub fn sampled(seed: u64) -> Self {
+        Self::Sample(Box::new(ChaCha8Rng::seed_from_u64(seed)))
+    }
+}
+
+/// One recorded decision: the observation, which agents chose, and what.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    /// Env step of the decision.
+    pub step: u32,
+    /// What the network saw.
+    pub observation: HtpObservation,
+    /// Agents that chose at this decision (all at a global step, one when it replans early).
+    pub acting: Vec<bool>,
+    /// Chosen ghost index per agent (meaningful where `acting`).
+    pub actions: Vec<u32>,
+    /// Log-probability of each chosen ghost.
+    pub log_probs: Vec<f32>,
+}
+
+/// The HTP global planner.
+pub struct HtpPlanner {
+    actor: Htp,
+    device: Device,
+    mode: ActionMode,
+    topo: Option<TopoMap>,
+    history: History,
+    episode: EpisodeProgress,
+    step: u32,
+    record: Option<Recorder>,
+}
+
+/// Where a recording planner appends its decisions (shared with whoever drives the episode,
+/// since the planner itself sits inside an [`Explorer`](crate::planners::Explorer)).
+pub type Recorder = std::sync::Arc<std::sync::Mutex<Vec<Decision>>>;
+
+impl std::fmt::Debug for HtpPlanner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HtpPlanner").field("mode", &self.mode).field("history", &self.history.len()).finish()
+    }
+}
+
+impl HtpPlanner {
+    /// A planner around an actor on `device`.
+    pub fn new(actor: Htp, device: Device, mode: ActionMode) -> Self {
+        Self {
+            actor,
+            device,
+            mode,
+            topo: None,
+            history: History::default(),
+            episode: EpisodeProgress { coverage: 0.0, progress: 0.0 },
+            step: 0,
+            record: None,
+        }
+    }
+
+    /// A greedy planner with weights from a file, on the CPU.
+    pub fn from_file(path: &Path) -> Result<Self, CheckpointError> {
+        let device = Device::flex();
+        let (model, _) = checkpoint::load(path, &device)?;
+        Ok(Self::new(model.actor, device, ActionMode::Greedy))
+    }
+
+    /// A greedy planner with the untrained network of [`fresh_model`] (explores poorly; the
+    /// end-to-end check that needs no weight file).
+    pub fn fresh() -> Self {
+        Self::new(fresh_model().actor.clone(), Device::flex(), ActionMode::Greedy)
+    }
+
+    /// Appends every decision to `recorder`.
+    pub fn with_recorder(mut self, recorder: Recorder) -> Self {
+        self.record = Some(recorder);
+        self
+    }
+
+    /// Chooses for the `acting` agents; `None` when the map has no ghosts.
+    fn decide(&mut self, ctx: &mut PlanContext<'_>, acting: &[bool]) -> Option<Vec<Option<Cell>>> {
+        let topo = self.topo.as_mut()?;
+        topo.prune_ghosts(ctx.maps.merged());
+        let (observation, candidates) = observe(topo, &self.history, ctx, self.episode)?;
+        let batch = HtpBatch::new(&[&observation], &self.device).ok()?;
+        let log_probs = self.actor.forward(&batch).log_probs.into_data().try_to_vec::<f32>().ok()?;
+        let g = observation.n_ghosts();
+        let mut actions = vec![0u32; acting.len()];
+        let mut chosen = vec![0.0f32; acting.len()];
+        let mut goals = vec![None; acting.len()];
+        for (a, _) in acting.iter().enumerate().filter(|(_, on)| **on) {
+            let row = &log_probs[a * g..(a + 1) * g];
+            let j = pick(row, &mut self.mode);
+            actions[a] = j as u32;
+            chosen[a] = row[j];
+            goals[a] = Some(self.commit(ctx, &candidates, a, j));
+        }
+        if let Some(record) = &self.record {
+            let decision = Decision { step: self.step, observation, acting: acting.to_vec(), actions, log_probs: chosen };
+            record.lock().unwrap_or_else(std::sync::PoisonError::into_inner).push(decision);
+        }
+        Some(goals)
+    }
+
+    /// Records agent `a`'s choice of ghost `j` in the history and returns its goal cell.
+    fn commit(&mut self, ctx: &PlanContext<'_>, candidates: &Candidates, a: usize, j: usize) -> Cell {
+        let here = (ctx.poses[a].x_m, ctx.poses[a].y_m);
+        self.history.push(here, candidates.parents_m[j], candidates.ghosts_m[j], ctx.n_agents());
+        let g = candidates.ghosts_m[j];
+        Cell::from_metres(g.0, g.1)
+    }
+}
+
+/// Seed of the untrained network behind `htp:fresh`.
+pub const FRESH_SEED: u64 = 0;
+
+/// The default-config network initialised from [`FRESH_SEED`] on the CPU, built once per
+/// process (burn's seeding is global, so concurrent initialisations would race).
+pub fn fresh_model() -> &'static HtpModel {
+    static MODEL: std::sync::OnceLock<HtpModel> = std::sync::OnceLock::new();
+    MODEL.get_or_init(|| {
+        let device = Device::flex();
+        device.seed(FRESH_SEED);
+        HtpModel::new(&HtpConfig::default(), &device).unwrap_or_else(|e| unreachable!("default config is valid: {e}"))
+    })
+}
+
+/// Index of the chosen entry of a log-probability row.
+fn pick(row: &[f32], mode: &mut ActionMode) -> usize {
+    match mode {
+        ActionMode::Greedy => row.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map_or(0, |(i, _)| i),
+        ActionMode::Sample(rng) => {
+            let u: f64 = rng.random_range(0.0..1.0);
+            let mut acc = 0.0;
+            for (i, lp) in row.iter().enumerate() {
+                acc += f64::from(lp.exp());
+                if u < acc {
+                    return i;
+                }
+            }
+            row.iter().rposition(|lp| lp.exp() > 0.0).unwrap_or(0)
+        }
+    }
+}
+
+/// The goal when the HTP cannot choose: the nearest frontier, else stay.
+fn fallback(ctx: &mut PlanContext<'_>, a: usize) -> Cell {
+    nearest_goal(ctx, a).unwrap_or_else(|| fallback_goal(ctx, a))
+}
+
+impl GlobalPlanner for HtpPlanner {
+    fn name(&self) -> &'static str {
+        "htp"
+    }
+
+    fn observe(&mut self, env: &Env) {
+        let topo = self.topo.get_or_insert_with(|| TopoMap::new(env.agents().len()));
+        for (i, a) in env.agents().iter().enumerate() {
+            topo.observe(i, a.estimated_pose, a.true_pose, env.space().plan().free());
+        }
+        self.step = env.tracker().step();
+        self.episode = EpisodeProgress {
+            coverage: env.tracker().coverage(),
+            progress: f64::from(self.step) / f64::from(env.config().horizon.max(1)),
+        };
+    }
+
+    fn topo_map(&self) -> Option<&TopoMap> {
+        self.topo.as_ref()
+    }
+
+    fn plan(&mut self, ctx: &mut PlanContext<'_>) -> Vec<Cell> {
+        let n = ctx.n_agents();
+        let goals = self.decide(ctx, &vec![true; n]).unwrap_or_else(|| vec![None; n]);
+        goals.into_iter().enumerate().map(|(a, g)| g.unwrap_or_else(|| fallback(ctx, a))).collect()
+    }
+
+    fn replan_agent(&mut self, ctx: &mut PlanContext<'_>, agent: usize) -> Cell {
+        let mut acting = vec![false; ctx.n_agents()];
+        acting[agent] = true;
+        self.decide(ctx, &acting).and_then(|g| g[agent]).unwrap_or_else(|| fallback(ctx, agent))
+    }
+}

@@ -1,0 +1,186 @@
+//! Rewards of the official MANTM code (reference §5), per agent and env step, each term kept
+//! apart so training logs show them separately.
+//!
+//! `r_i = 0.5 · r_ind,i + 0.5 · (r_team + bonus + time)`, with coverage terms at 0.02 per m² of
+//! newly explored explorable area, a one-off bonus at 90 % and 95 % coverage, a time penalty
+//! by coverage band, and at each global decision the goal-proximity penalty `1 / (10 d)` per
+//! other agent whose goal is `d` cells away. The paper's "overlap penalty" is this
+//! goal-proximity penalty in the official code (the overlap term there is never filled); we
+//! follow the code, which penalises crowding before it happens rather than after.
+
+use crate::grid::{CELL_SIZE_M, Cell};
+use serde::{Deserialize, Serialize};
+
+/// Reward weights, defaults from the official train script.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardConfig {
+    /// Reward per m² of newly explored area (team and individual terms).
+    pub coverage_per_m2: f64,
+    /// Weight of the individual term (the team part gets one minus it).
+    pub individual_weight: f64,
+    /// Bonus × coverage on first reaching 90 %.
+    pub bonus_90: f64,
+    /// Bonus × coverage on first reaching 95 %.
+    pub bonus_95: f64,
+    /// Time penalty per step below 90 % coverage.
+    pub time_below_90: f64,
+    /// Time penalty per step in [90 %, 95 %).
+    pub time_below_95: f64,
+    /// Time penalty per step in [95 %, 97 %).
+    pub time_below_97: f64,
+    /// Goal-proximity penalty numerator: `scale / d_cells` per other agent's goal.
+    pub goal_proximity: f64,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self {
+            coverage_per_m2: 0.02,
+            individual_weight: 0.5,
+            bonus_90: 0.5,
+            bonus_95: 1.0,
+            time_below_90: 0.002,
+            time_below_95: 0.001,
+            time_below_97: 0.0002,
+            goal_proximity: 0.1,
+        }
+    }
+}
+
+/// Reward terms of one agent, already weighted; `total` is their sum.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct RewardTerms {
+    /// Individual coverage gain.
+    pub individual: f64,
+    /// Team coverage gain.
+    pub team: f64,
+    /// 90 % / 95 % bonuses.
+    pub bonus: f64,
+    /// Time penalty (negative).
+    pub time: f64,
+    /// Goal-proximity penalty (negative).
+    pub proximity: f64,
+}
+
+impl RewardTerms {
+    /// The reward.
+    pub fn total(&self) -> f64 {
+        self.individual + self.team + self.bonus + self.time + self.proximity
+    }
+
+    /// Adds another set of terms.
+    pub fn add(&mut self, o: &RewardTerms) {
+        self.individual += o.individual;
+        self.team += o.team;
+        self.bonus += o.bonus;
+        self.time += o.time;
+        self.proximity += o.proximity;
+    }
+}
+
+/// Turns env steps into rewards; remembers which bonuses were paid.
+#[derive(Debug, Clone, Default)]
+pub struct RewardShaper {
+    config: RewardConfig,
+    paid_90: bool,
+    paid_95: bool,
+}
+
+impl RewardShaper {
+    /// A shaper for one episode.
+    pub fn new(config: RewardConfig) -> Self {
+        Self { config, paid_90: false, paid_95: false }
+    }
+
+    /// Per-agent terms for one env step: `new_cells[i]` explorable cells the team first saw
+    /// thanks to agent `i`, `coverage` after the step.
+    pub fn step(&mut self, new_cells: &[u32], coverage: f64) -> Vec<RewardTerms> {
+        let c = &self.config;
+        let cell_m2 = CELL_SIZE_M * CELL_SIZE_M;
+        let team_cells: u32 = new_cells.iter().sum();
+        let mut bonus = 0.0;
+        if !self.paid_95 && coverage >= 0.95 {
+            bonus += c.bonus_95 * coverage;
+            self.paid_95 = true;
+            self.paid_90 = true;
+        } else if !self.paid_90 && coverage >= 0.90 {
+            bonus += c.bonus_90 * coverage;
+            self.paid_90 = true;
+        }
+        let time = if coverage < 0.90 {
+            -c.time_below_90
+        } else if coverage < 0.95 {
+            -c.time_below_95
+        } else if coverage < 0.97 {
+            -c.time_below_97
+        } else {
+            0.0
+        };
+        let shared = 1.0 - c.individual_weight;
+        new_cells
+            .iter()
+            .map(|&n| RewardTerms {
+                individual: c.individual_weight * c.coverage_per_m2 * f64::from(n) * cell_m2,
+                team: shared * c.coverage_per_m2 * f64::from(team_cells) * cell_m2,
+                bonus: shared * bonus,
+                time: shared * time,
+                proximity: 0.0,
+            })
+            .collect()
+    }
+
+    /// Goal-proximity penalty per agent for goals chosen together (while coverage < 90 %).
+    pub fn proximity(&self, goals: &[Cell], coverage: f64) -> Vec<f64> {
+        if coverage >= 0.90 {
+            return vec![0.0; goals.len()];
+        }
+        goals
+            .iter()
+            .enumerate()
+            .map(|(a, ga)| {
+                -goals
+                    .iter()
+                    .enumerate()
+                    .filter(|(b, _)| *b != a)
+                    .map(|(_, gb)| ga.distance_cells(*gb))
+                    .filter(|&d| d > 0.0)
+                    .map(|d| self.config.goal_proximity / d)
+                    .sum::<f64>()
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn coverage_terms_bonuses_and_time_follow_the_official_rules() {
+        let mut s = RewardShaper::new(RewardConfig::default());
+        // 400 cells = 1 m²: individual 0.5·0.02·1, team 0.5·0.02·(1 + 0.25 m²).
+        let r = s.step(&[400, 100], 0.5);
+        assert!((r[0].individual - 0.01).abs() < 1e-12);
+        assert!((r[1].individual - 0.0025).abs() < 1e-12);
+        assert!((r[0].team - 0.0125).abs() < 1e-12 && r[0].team == r[1].team);
+        assert!((r[0].time + 0.001).abs() < 1e-12, "half of −0.002");
+        let r = s.step(&[0, 0], 0.91);
+        assert!((r[0].bonus - 0.5 * 0.5 * 0.91).abs() < 1e-12);
+        assert!(s.step(&[0, 0], 0.92)[0].bonus == 0.0, "paid once");
+        let r = s.step(&[0, 0], 0.96);
+        assert!((r[0].bonus - 0.5 * 0.96).abs() < 1e-12);
+        assert!((r[0].time + 0.0001).abs() < 1e-12);
+        assert_eq!(s.step(&[0, 0], 0.99)[0].time, 0.0);
+    }
+
+    #[test]
+    fn goal_proximity_penalises_near_goals_only_before_90_percent() {
+        let s = RewardShaper::new(RewardConfig::default());
+        let goals = [Cell::new(0, 0), Cell::new(0, 10), Cell::new(0, 0)];
+        let p = s.proximity(&goals, 0.5);
+        assert!((p[0] + 0.01).abs() < 1e-12, "d = 10 → 0.1/10, and d = 0 is skipped: {p:?}");
+        assert!((p[1] + 0.02).abs() < 1e-12);
+        assert_eq!(s.proximity(&goals, 0.95), vec![0.0; 3]);
+    }
+}

@@ -1,0 +1,91 @@
+//! One HTP episode with sampled actions, turned into training samples: each agent's decisions
+//! in time order, each with the reward earned until that agent's next decision (the official
+//! runner sums the 15 per-step rewards of a global step the same way), the goal-proximity
+//! penalty of full-team decisions, and a done flag on the agent's last decision.
+
+use super::reward::{RewardConfig, RewardShaper, RewardTerms};
+use crate::htp::{ActionMode, Decision, Htp, HtpPlanner, Recorder};
+use crate::metrics::EpisodeMetrics;
+use crate::planners::Explorer;
+use crate::policy::ActionPolicy;
+use crate::sim::{Env, EnvConfig, PlanSpace, SimError};
+use burn::tensor::Device;
+use std::sync::{Arc, Mutex};
+
+/// Stream the sampling generator is derived on, so action sampling never shares the
+/// simulator's noise stream.
+const ACTION_STREAM: u64 = 0x4854_5031;
+
+/// One agent's decision and what followed it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// Index into [`Rollout::decisions`].
+    pub decision: usize,
+    /// The agent.
+    pub agent: usize,
+    /// Chosen ghost index.
+    pub action: u32,
+    /// Its log-probability under the acting policy.
+    pub log_prob: f32,
+    /// Reward terms until the agent's next decision.
+    pub terms: RewardTerms,
+    /// The agent made no later decision in this episode.
+    pub done: bool,
+}
+
+/// A finished episode as training data.
+#[derive(Debug, Clone)]
+pub struct Rollout {
+    /// Every recorded decision (observations shared by the agents that chose together).
+    pub decisions: Vec<Decision>,
+    /// Samples, grouped by agent and in time order within an agent.
+    pub samples: Vec<Sample>,
+    /// The episode's metrics.
+    pub metrics: EpisodeMetrics,
+    /// Env steps taken.
+    pub env_steps: u64,
+}
+
+/// Runs one episode of `actor` (sampling actions from `seed`) and returns its samples.
+pub fn rollout(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, actor: Htp, device: Device, rewards: &RewardConfig) -> Result<Rollout, SimError> {
+    let mut env = Env::new(space, cfg, seed)?;
+    let n = env.agents().len();
+    let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
+    let planner = HtpPlanner::new(actor, device, ActionMode::sampled(seed ^ ACTION_STREAM)).with_recorder(recorder.clone());
+    let mut explorer = Explorer::new(Box::new(planner));
+    let mut shaper = RewardShaper::new(rewards.clone());
+    let mut decisions = Vec::new();
+    let mut per_agent: Vec<Vec<Sample>> = vec![Vec::new(); n];
+    let mut env_steps = 0u64;
+    while !env.is_done() {
+        let actions = explorer.act(&env);
+        let fresh: Vec<Decision> = std::mem::take(&mut *recorder.lock().unwrap_or_else(std::sync::PoisonError::into_inner));
+        for d in fresh {
+            let index = decisions.len();
+            let proximity = if d.acting.iter().all(|&a| a) {
+                let goals: Vec<_> = explorer.goals().iter().flatten().copied().collect();
+                shaper.proximity(&goals, env.tracker().coverage())
+            } else {
+                vec![0.0; n]
+            };
+            for (a, samples) in per_agent.iter_mut().enumerate().filter(|(a, _)| d.acting[*a]) {
+                let terms = RewardTerms { proximity: proximity.get(a).copied().unwrap_or(0.0), ..RewardTerms::default() };
+                samples.push(Sample { decision: index, agent: a, action: d.actions[a], log_prob: d.log_probs[a], terms, done: false });
+            }
+            decisions.push(d);
+        }
+        let report = env.step(&actions)?;
+        env_steps += 1;
+        for (samples, terms) in per_agent.iter_mut().zip(shaper.step(&report.new_team_cells, report.coverage)) {
+            if let Some(open) = samples.last_mut() {
+                open.terms.add(&terms);
+            }
+        }
+    }
+    for samples in &mut per_agent {
+        if let Some(last) = samples.last_mut() {
+            last.done = true;
+        }
+    }
+    Ok(Rollout { decisions, samples: per_agent.into_iter().flatten().collect(), metrics: env.metrics(), env_steps })
+}

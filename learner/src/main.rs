@@ -4,6 +4,7 @@
 //! grow here over the next milestones.
 
 mod cmd;
+mod mappo;
 
 use clap::{Parser, Subcommand};
 
@@ -35,6 +36,8 @@ enum Command {
     Fmm(cmd::fmm::FmmArgs),
     /// Write a plan as a ROS map_server map (`.yaml` + `.pgm`).
     Export(cmd::export::ExportArgs),
+    /// Train the HTP with MAPPO (`--local`: in this process) and write a run report.
+    Train(cmd::train::TrainArgs),
     /// Measure speed on this machine: simulator, HTP network (optionally against PyTorch), mapper.
     Bench(cmd::bench::BenchArgs),
 }
@@ -58,6 +61,7 @@ fn main() -> anyhow::Result<()> {
         Command::Render(args) => cmd::render::run(args),
         Command::Plans(args) => cmd::plans::run(args),
         Command::Bench(args) => cmd::bench::run(args),
+        Command::Train(args) => cmd::train::run(args),
         Command::Fmm(args) => cmd::fmm::run(args),
         Command::Export(args) => cmd::export::run(args),
     }

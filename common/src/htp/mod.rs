@@ -12,11 +12,13 @@
 //! | [`network`] | the actor, the graph critic, the model pair |
 //! | [`features`] | observations from the topological map, and the decision history |
 //! | [`planner`] | the HTP as a global planner, with decision recording |
+//! | [`imitation`] | a teacher planner's decisions recorded as labelled observations |
 
 pub mod batch;
 pub mod checkpoint;
 pub mod config;
 pub mod features;
+pub mod imitation;
 pub mod layers;
 pub mod network;
 pub mod observation;

@@ -89,3 +89,19 @@ pub fn rollout(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, actor: Htp, dev
     }
     Ok(Rollout { decisions, samples: per_agent.into_iter().flatten().collect(), metrics: env.metrics(), env_steps })
 }
+
+/// Runs one episode driven by `teacher` and returns its labelled decisions (behaviour cloning
+/// data) and metrics.
+pub fn teacher_episode(
+    space: Arc<PlanSpace>,
+    cfg: EnvConfig,
+    seed: u64,
+    teacher: Box<dyn crate::planners::GlobalPlanner>,
+) -> Result<(Vec<Decision>, EpisodeMetrics), SimError> {
+    let mut env = Env::new(space, cfg, seed)?;
+    let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
+    let mut explorer = Explorer::new(Box::new(crate::htp::imitation::Imitation::new(teacher, recorder.clone())));
+    let metrics = crate::policy::run_to_horizon(&mut env, &mut explorer, |_| {})?;
+    let decisions = std::mem::take(&mut *recorder.lock().unwrap_or_else(std::sync::PoisonError::into_inner));
+    Ok((decisions, metrics))
+}

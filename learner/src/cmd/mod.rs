@@ -12,6 +12,7 @@ pub mod export;
 pub mod fmm;
 pub mod plans;
 pub mod render;
+pub mod train;
 pub mod report;
 
 /// The plans, team size and seeds a batch of episodes runs on (shared by `eval` and `report`).

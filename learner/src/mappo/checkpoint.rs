@@ -1,0 +1,123 @@
+//! Resumable trainer checkpoints: `checkpoints/ckpt-<update>/` holds the weights in burn's
+//! burnpack format (`model.bpk`: unlike safetensors it keeps each tensor's parameter id, which
+//! the Adam states are keyed by), both Adam states
+//! (`optim-actor.bpk`, `optim-critic.bpk`) and `state.json` (value normaliser, counters, seed,
+//! config). A checkpoint is written into a temporary folder, synced and renamed into place; only
+//! then does the `latest` file (itself replaced atomically) name it. A crash therefore leaves
+//! the previous checkpoint as `latest`, never a torn one. The last `keep` checkpoints are kept.
+
+use super::config::TrainConfig;
+use super::trainer::Trainer;
+use anyhow::Context;
+use burn::optim::OptimizerRecord;
+use burn::tensor::{Bytes, Device};
+use burn::store::{BurnpackStore, ModuleSnapshot};
+use mantm_common::htp::HtpModel;
+use mantm_common::htp::checkpoint as weights;
+use mantm_common::rl::advantage::ValueNorm;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The non-tensor part of a checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainerState {
+    /// Updates done.
+    pub updates: u64,
+    /// Env steps consumed so far.
+    pub env_steps: u64,
+    /// Trainer seed.
+    pub seed: u64,
+    /// Return normaliser.
+    pub value_norm: ValueNorm,
+    /// Settings.
+    pub config: TrainConfig,
+}
+
+const LATEST: &str = "latest";
+
+fn sync_dir(dir: &Path) -> std::io::Result<()> {
+    std::fs::File::open(dir)?.sync_all()
+}
+
+fn write_synced(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    f.write_all(bytes)?;
+    f.sync_all()?;
+    Ok(())
+}
+
+impl Trainer {
+    /// Writes a checkpoint under `root` and returns its folder; keeps the newest `keep`.
+    pub fn save_checkpoint(&self, root: &Path, env_steps: u64, keep: usize) -> anyhow::Result<PathBuf> {
+        std::fs::create_dir_all(root).with_context(|| format!("creating {}", root.display()))?;
+        let name = format!("ckpt-{:08}", self.updates);
+        let tmp = root.join(format!(".{name}.tmp-{}", std::process::id()));
+        if tmp.exists() {
+            std::fs::remove_dir_all(&tmp)?;
+        }
+        std::fs::create_dir(&tmp)?;
+        let mut store = BurnpackStore::from_bytes(None);
+        self.model().save_into(&mut store).map_err(|e| anyhow::anyhow!("weights: {e}"))?;
+        write_synced(&tmp.join("model.bpk"), &store.get_bytes().map_err(|e| anyhow::anyhow!("weights: {e:?}"))?)?;
+        let (actor, critic) = self.optimizer_records();
+        write_synced(&tmp.join("optim-actor.bpk"), &actor.into_bytes().map_err(|e| anyhow::anyhow!("optimizer: {e:?}"))?)?;
+        write_synced(&tmp.join("optim-critic.bpk"), &critic.into_bytes().map_err(|e| anyhow::anyhow!("optimizer: {e:?}"))?)?;
+        let state = TrainerState { updates: self.updates, env_steps, seed: self.seed(), value_norm: self.value_norm.clone(), config: self.config.clone() };
+        write_synced(&tmp.join("state.json"), serde_json::to_string_pretty(&state)?.as_bytes())?;
+        sync_dir(&tmp)?;
+        let dest = root.join(&name);
+        if dest.exists() {
+            std::fs::remove_dir_all(&dest)?;
+        }
+        std::fs::rename(&tmp, &dest)?;
+        sync_dir(root)?;
+        weights::write_atomic(&root.join(LATEST), name.as_bytes())?;
+        let mut all: Vec<PathBuf> = std::fs::read_dir(root)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("ckpt-")))
+            .collect();
+        all.sort();
+        for old in all.iter().take(all.len().saturating_sub(keep.max(1))) {
+            std::fs::remove_dir_all(old).with_context(|| format!("removing {}", old.display()))?;
+        }
+        Ok(dest)
+    }
+
+    /// Loads the checkpoint `latest` names under `root`; `None` when there is none.
+    pub fn load_latest(root: &Path) -> anyhow::Result<Option<(Trainer, u64)>> {
+        let latest = root.join(LATEST);
+        if !latest.exists() {
+            return Ok(None);
+        }
+        let name = std::fs::read_to_string(&latest).with_context(|| format!("reading {}", latest.display()))?;
+        let dir = root.join(name.trim());
+        let state: TrainerState = serde_json::from_slice(&std::fs::read(dir.join("state.json")).with_context(|| format!("{}: no state.json", dir.display()))?)
+            .with_context(|| format!("{}: bad state.json", dir.display()))?;
+        let device = Device::flex().autodiff();
+        let path = dir.join("model.bpk");
+        let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+        let mut model = HtpModel::new(&state.config.network, &device)?;
+        let applied = model
+            .load_from(&mut BurnpackStore::from_bytes(Some(Bytes::from_bytes_vec(bytes))))
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        anyhow::ensure!(
+            applied.missing.is_empty() && applied.unused.is_empty() && applied.errors.is_empty(),
+            "{}: weights do not match the config ({} missing, {} unused, {} errors)",
+            path.display(),
+            applied.missing.len(),
+            applied.unused.len(),
+            applied.errors.len()
+        );
+        let read = |file: &str| -> anyhow::Result<OptimizerRecord> {
+            let path = dir.join(file);
+            let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+            OptimizerRecord::from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| anyhow::anyhow!("{}: {e:?}", path.display()))
+        };
+        let mut trainer = Trainer::with_model(model, state.config, state.seed, device);
+        trainer.load_optimizer_records(read("optim-actor.bpk")?, read("optim-critic.bpk")?);
+        trainer.value_norm = state.value_norm;
+        trainer.updates = state.updates;
+        Ok(Some((trainer, state.env_steps)))
+    }
+}

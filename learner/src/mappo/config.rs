@@ -1,0 +1,70 @@
+//! [`TrainConfig`]: every training hyper-parameter in one serde file, defaults from the official
+//! MANTM train script (reference §8) unless a doc comment says otherwise.
+
+use mantm_common::htp::HtpConfig;
+use mantm_common::rl::reward::RewardConfig;
+use serde::{Deserialize, Serialize};
+
+/// MAPPO settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PpoConfig {
+    /// Actor learning rate (official 5e-4).
+    pub actor_lr: f64,
+    /// Critic learning rate (official 2.5e-5).
+    pub critic_lr: f64,
+    /// Adam epsilon (official 1e-5).
+    pub adam_eps: f32,
+    /// PPO epochs per batch (official 4).
+    pub epochs: usize,
+    /// Minibatches per epoch (official 5).
+    pub minibatches: usize,
+    /// Policy and value clip (official 0.2).
+    pub clip: f64,
+    /// Entropy bonus (official 1e-4).
+    pub entropy_coef: f64,
+    /// Value-loss weight (official 3).
+    pub value_coef: f64,
+    /// Huber δ of the value loss (official 10).
+    pub huber_delta: f64,
+    /// Gradient-norm clip (official 10; burn clips each parameter tensor's gradient norm).
+    pub max_grad_norm: f32,
+    /// Discount per decision (official 0.99 per global step).
+    pub gamma: f64,
+    /// GAE λ (official 0.95).
+    pub gae_lambda: f64,
+    /// Value normaliser decay (official 0.99999).
+    pub value_norm_beta: f64,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            actor_lr: 5e-4,
+            critic_lr: 2.5e-5,
+            adam_eps: 1e-5,
+            epochs: 4,
+            minibatches: 5,
+            clip: 0.2,
+            entropy_coef: 1e-4,
+            value_coef: 3.0,
+            huber_delta: 10.0,
+            max_grad_norm: 10.0,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            value_norm_beta: 0.99999,
+        }
+    }
+}
+
+/// Everything a training run is configured by.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Network sizes.
+    pub network: HtpConfig,
+    /// MAPPO settings.
+    pub ppo: PpoConfig,
+    /// Reward weights.
+    pub rewards: RewardConfig,
+}

@@ -1,0 +1,16 @@
+//! MAPPO for the HTP, written once for the local trainer and the distributed learner.
+//!
+//! | module | holds |
+//! |---|---|
+//! | [`checkpoint`] | atomic, resumable trainer checkpoints |
+//! | [`config`] | every hyper-parameter, official defaults |
+//! | [`loss`] | clipped surrogate and clipped Huber value loss |
+//! | [`trainer`] | advantages per agent, minibatch epochs, two Adams |
+
+pub mod checkpoint;
+pub mod config;
+pub mod loss;
+pub mod trainer;
+
+#[cfg(test)]
+mod tests;

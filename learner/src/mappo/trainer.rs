@@ -1,0 +1,316 @@
+//! [`Trainer`]: MAPPO updates of the HTP from rollouts. Advantages come from GAE on each agent's
+//! own sequence of decisions (agents replan at different times when they reach a goal early);
+//! the critic learns value-normalised returns; actor and critic have their own Adam.
+
+use super::config::TrainConfig;
+use super::loss::{policy_loss, value_loss};
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
+use burn::optim::grad_clipping::GradientClippingConfig;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use mantm_common::htp::{Decision, HtpBatch, HtpModel, HtpObservation};
+use mantm_common::rl::advantage::{ValueNorm, gae};
+use mantm_common::rl::rollout::Rollout;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Observations per critic call when computing old values.
+const VALUE_CHUNK: usize = 64;
+
+/// Figures of one update.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct UpdateStats {
+    /// Samples (agent decisions) used.
+    pub samples: usize,
+    /// Mean policy loss over minibatches.
+    pub policy_loss: f64,
+    /// Mean value loss.
+    pub value_loss: f64,
+    /// Mean policy entropy (nats).
+    pub entropy: f64,
+    /// Mean approximate KL between old and new policy.
+    pub approx_kl: f64,
+    /// Fraction of samples whose ratio left the clip range.
+    pub clip_fraction: f64,
+    /// Mean return (reward units).
+    pub mean_return: f64,
+}
+
+/// One sample ready for minibatches.
+#[derive(Debug, Clone, Copy)]
+struct Prepared {
+    observation: usize,
+    agent: usize,
+    action: u32,
+    old_log_prob: f32,
+    old_value: f32,
+    advantage: f32,
+    target: f32,
+}
+
+/// MAPPO state: model, optimisers, value normaliser, counters and the minibatch RNG.
+pub struct Trainer {
+    /// Actor and critic (on an autodiff device); `None` only while an optimiser step holds them.
+    model: Option<HtpModel>,
+    actor_optim: ModuleOptimizer,
+    critic_optim: ModuleOptimizer,
+    /// Return normaliser.
+    pub value_norm: ValueNorm,
+    /// Settings.
+    pub config: TrainConfig,
+    /// Updates done.
+    pub updates: u64,
+    device: Device,
+    seed: u64,
+}
+
+fn adam(config: &TrainConfig) -> ModuleOptimizer {
+    AdamConfig::new()
+        .with_epsilon(config.ppo.adam_eps)
+        .with_grad_clipping(Some(GradientClippingConfig::Norm(config.ppo.max_grad_norm)))
+        .init()
+}
+
+impl Trainer {
+    /// A trainer with fresh weights from `seed` on an autodiff CPU device.
+    pub fn new(config: TrainConfig, seed: u64) -> anyhow::Result<Self> {
+        let device = Device::flex().autodiff();
+        device.seed(seed);
+        let model = HtpModel::new(&config.network, &device)?;
+        Ok(Self::with_model(model, config, seed, device))
+    }
+
+    /// A trainer around existing weights (on `device`, which must be autodiff).
+    pub fn with_model(model: HtpModel, config: TrainConfig, seed: u64, device: Device) -> Self {
+        Self {
+            actor_optim: adam(&config),
+            critic_optim: adam(&config),
+            value_norm: ValueNorm::new(config.ppo.value_norm_beta),
+            model: Some(model),
+            config,
+            updates: 0,
+            device,
+            seed,
+        }
+    }
+
+    /// The trainer's seed.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// Adam states of the actor and the critic.
+    pub fn optimizer_records(&self) -> (OptimizerRecord, OptimizerRecord) {
+        (self.actor_optim.to_record(), self.critic_optim.to_record())
+    }
+
+    /// Restores Adam states saved by [`Trainer::optimizer_records`].
+    pub fn load_optimizer_records(&mut self, actor: OptimizerRecord, critic: OptimizerRecord) {
+        self.actor_optim = adam(&self.config).load_record(actor);
+        self.critic_optim = adam(&self.config).load_record(critic);
+    }
+
+    /// Actor and critic being trained.
+    pub fn model(&self) -> &HtpModel {
+        self.model.as_ref().unwrap_or_else(|| unreachable!("the model is back after every step"))
+    }
+
+    /// The model without autodiff, for rollouts and checkpoints.
+    pub fn inference_model(&self) -> HtpModel {
+        self.model().valid()
+    }
+
+    /// Raw (normalised-unit) critic values of every agent of every observation.
+    fn old_values(&self, observations: &[&HtpObservation]) -> anyhow::Result<Vec<Vec<f32>>> {
+        let critic = self.model().critic.valid();
+        let device = Device::flex();
+        let mut out = Vec::with_capacity(observations.len());
+        for chunk in observations.chunks(VALUE_CHUNK) {
+            let batch = HtpBatch::new(chunk, &device)?;
+            let a = batch.agents.len();
+            let v = critic.forward(&batch).into_data().try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            out.extend(v.chunks(a).map(<[f32]>::to_vec));
+        }
+        Ok(out)
+    }
+
+    /// Turns rollouts into samples with advantages and value targets.
+    fn prepare<'a>(&mut self, rollouts: &'a [Rollout]) -> anyhow::Result<(Vec<&'a HtpObservation>, Vec<Prepared>, f64)> {
+        let mut observations = Vec::new();
+        let mut offsets = Vec::new();
+        for r in rollouts {
+            offsets.push(observations.len());
+            observations.extend(r.decisions.iter().map(|d| &d.observation));
+        }
+        let values = self.old_values(&observations)?;
+        let ppo = &self.config.ppo;
+        let mut prepared = Vec::new();
+        let mut returns_all = Vec::new();
+        for (r, &offset) in rollouts.iter().zip(&offsets) {
+            let n = r.decisions.first().map_or(0, |d| d.acting.len());
+            for agent in 0..n {
+                let seq: Vec<_> = r.samples.iter().filter(|s| s.agent == agent).collect();
+                let rewards: Vec<f64> = seq.iter().map(|s| s.terms.total()).collect();
+                let raw: Vec<f32> = seq.iter().map(|s| values[offset + s.decision][s.agent]).collect();
+                let denorm: Vec<f64> = raw.iter().map(|&v| self.value_norm.denormalise(f64::from(v))).collect();
+                let (adv, ret) = gae(&rewards, &denorm, 0.0, ppo.gamma, ppo.gae_lambda);
+                for (k, s) in seq.iter().enumerate() {
+                    prepared.push(Prepared {
+                        observation: offset + s.decision,
+                        agent,
+                        action: s.action,
+                        old_log_prob: s.log_prob,
+                        old_value: raw[k],
+                        advantage: adv[k] as f32,
+                        target: ret[k] as f32,
+                    });
+                }
+                returns_all.extend(ret);
+            }
+        }
+        self.value_norm.update(&returns_all);
+        for p in &mut prepared {
+            p.target = self.value_norm.normalise(f64::from(p.target)) as f32;
+        }
+        let n = prepared.len().max(1) as f32;
+        let mean = prepared.iter().map(|p| p.advantage).sum::<f32>() / n;
+        let std = (prepared.iter().map(|p| (p.advantage - mean).powi(2)).sum::<f32>() / n).sqrt().max(1e-5);
+        for p in &mut prepared {
+            p.advantage = (p.advantage - mean) / std;
+        }
+        let mean_return = returns_all.iter().sum::<f64>() / returns_all.len().max(1) as f64;
+        Ok((observations, prepared, mean_return))
+    }
+
+    /// Behaviour cloning of the actor on labelled decisions (cross-entropy of each acting
+    /// agent's label), `epochs` passes of `minibatch`-observation steps with the actor's Adam;
+    /// returns the last epoch's mean loss and label accuracy.
+    pub fn imitate(&mut self, decisions: &[Decision], epochs: usize, minibatch: usize) -> anyhow::Result<(f64, f64)> {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0xBC);
+        let mut order: Vec<usize> = (0..decisions.len()).collect();
+        let lr = self.config.ppo.actor_lr;
+        let mut last = (f64::NAN, f64::NAN);
+        for _ in 0..epochs {
+            order.shuffle(&mut rng);
+            let (mut loss_sum, mut hits, mut count, mut steps) = (0.0, 0usize, 0usize, 0usize);
+            for chunk in order.chunks(minibatch.max(1)) {
+                let obs: Vec<&HtpObservation> = chunk.iter().map(|&i| &decisions[i].observation).collect();
+                let batch = HtpBatch::new(&obs, &self.device)?;
+                let (a, g) = (batch.agents.len(), batch.ghosts.len());
+                let mut cells = Vec::new();
+                for (b, &i) in chunk.iter().enumerate() {
+                    for (agent, _) in decisions[i].acting.iter().enumerate().filter(|(_, on)| **on) {
+                        cells.push(((b * a + agent) * g) as i64 + i64::from(decisions[i].actions[agent]));
+                    }
+                }
+                let n = cells.len();
+                let log_probs = self.model().actor.forward(&batch).log_probs;
+                let predicted = log_probs.clone().argmax(2).reshape([chunk.len() * a]).into_data().convert::<i64>().try_to_vec::<i64>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                for (b, &i) in chunk.iter().enumerate() {
+                    for (agent, _) in decisions[i].acting.iter().enumerate().filter(|(_, on)| **on) {
+                        hits += usize::from(predicted[b * a + agent] == i64::from(decisions[i].actions[agent]));
+                    }
+                }
+                let chosen = log_probs.reshape([chunk.len() * a * g]).select(0, Tensor::<1, Int>::from_data(TensorData::new(cells, [n]), &self.device));
+                let loss = chosen.mean().neg();
+                loss_sum += loss.clone().into_data().try_to_vec::<f32>().map(|v| f64::from(v[0])).unwrap_or(f64::NAN);
+                count += n;
+                steps += 1;
+                let grads = GradientsParams::from_grads(loss.backward(), &self.model().actor);
+                let HtpModel { actor, critic } = self.model.take().unwrap_or_else(|| unreachable!("model present"));
+                self.model = Some(HtpModel { actor: self.actor_optim.step(lr, actor, grads), critic });
+            }
+            last = (loss_sum / steps.max(1) as f64, hits as f64 / count.max(1) as f64);
+        }
+        Ok(last)
+    }
+
+    /// One MAPPO update (several epochs of minibatches) from a batch of rollouts.
+    pub fn update(&mut self, rollouts: &[Rollout]) -> anyhow::Result<UpdateStats> {
+        let (observations, prepared, mean_return) = self.prepare(rollouts)?;
+        anyhow::ensure!(!prepared.is_empty(), "no decisions in this batch of rollouts");
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ self.updates.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let mut order: Vec<usize> = (0..prepared.len()).collect();
+        let ppo = self.config.ppo.clone();
+        let minibatch = prepared.len().div_ceil(ppo.minibatches.max(1));
+        let mut stats = UpdateStats { samples: prepared.len(), mean_return, ..UpdateStats::default() };
+        let mut steps = 0usize;
+        for _ in 0..ppo.epochs {
+            order.shuffle(&mut rng);
+            for chunk in order.chunks(minibatch) {
+                let s = self.step(&observations, chunk.iter().map(|&i| prepared[i]).collect(), &ppo)?;
+                stats.policy_loss += s.policy_loss;
+                stats.value_loss += s.value_loss;
+                stats.entropy += s.entropy;
+                stats.approx_kl += s.approx_kl;
+                stats.clip_fraction += s.clip_fraction;
+                steps += 1;
+            }
+        }
+        let k = steps.max(1) as f64;
+        stats.policy_loss /= k;
+        stats.value_loss /= k;
+        stats.entropy /= k;
+        stats.approx_kl /= k;
+        stats.clip_fraction /= k;
+        self.updates += 1;
+        Ok(stats)
+    }
+
+    /// One gradient step on a minibatch.
+    fn step(&mut self, observations: &[&HtpObservation], samples: Vec<Prepared>, ppo: &super::config::PpoConfig) -> anyhow::Result<UpdateStats> {
+        let mut local: Vec<usize> = samples.iter().map(|s| s.observation).collect();
+        local.sort_unstable();
+        local.dedup();
+        let obs: Vec<&HtpObservation> = local.iter().map(|&i| observations[i]).collect();
+        let batch = HtpBatch::new(&obs, &self.device)?;
+        let (a, g) = (batch.agents.len(), batch.ghosts.len());
+        let row = |s: &Prepared| local.binary_search(&s.observation).unwrap_or_else(|_| unreachable!("observation listed")) * a + s.agent;
+        let rows: Vec<i64> = samples.iter().map(|s| row(s) as i64).collect();
+        let cells: Vec<i64> = samples.iter().map(|s| (row(s) * g) as i64 + i64::from(s.action)).collect();
+        let n = samples.len();
+        let int = |v: Vec<i64>| Tensor::<1, Int>::from_data(TensorData::new(v, [n]), &self.device);
+        let float = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [n]), &self.device);
+        let out = self.model().actor.forward(&batch);
+        let b = obs.len();
+        let new_lp = out.log_probs.clone().reshape([b * a * g]).select(0, int(cells));
+        let entropy_rows = (out.log_probs.clone().exp() * out.log_probs).sum_dim(2).neg().reshape([b * a]);
+        let entropy = entropy_rows.select(0, int(rows.clone())).mean();
+        let values = self.model().critic.forward(&batch).reshape([b * a]).select(0, int(rows));
+        let old_lp = float(samples.iter().map(|s| s.old_log_prob).collect());
+        let advantages = float(samples.iter().map(|s| s.advantage).collect());
+        let p_loss = policy_loss(new_lp.clone(), old_lp.clone(), advantages, ppo.clip);
+        let v_loss = value_loss(
+            values,
+            float(samples.iter().map(|s| s.old_value).collect()),
+            float(samples.iter().map(|s| s.target).collect()),
+            ppo.clip,
+            ppo.huber_delta,
+        );
+        let loss = p_loss.clone() - entropy.clone().mul_scalar(ppo.entropy_coef) + v_loss.clone().mul_scalar(ppo.value_coef);
+        let log_ratio = new_lp - old_lp;
+        let kl = log_ratio.clone().neg().mean();
+        let clipped = log_ratio.exp().sub_scalar(1.0).abs().greater_elem(ppo.clip).float().mean();
+        let scalar = |t: Tensor<1>| -> f64 { t.into_data().try_to_vec::<f32>().map(|v| f64::from(v[0])).unwrap_or(f64::NAN) };
+        let stats = UpdateStats {
+            samples: n,
+            policy_loss: scalar(p_loss.clone()),
+            value_loss: scalar(v_loss.clone()),
+            entropy: scalar(entropy),
+            approx_kl: scalar(kl),
+            clip_fraction: scalar(clipped),
+            mean_return: 0.0,
+        };
+        let mut grads = loss.backward();
+        let actor_grads = GradientsParams::from_module(&mut grads, &self.model().actor);
+        let critic_grads = GradientsParams::from_module(&mut grads, &self.model().critic);
+        let HtpModel { actor, critic } = self.model.take().unwrap_or_else(|| unreachable!("model present"));
+        self.model = Some(HtpModel {
+            actor: self.actor_optim.step(ppo.actor_lr, actor, actor_grads),
+            critic: self.critic_optim.step(ppo.critic_lr, critic, critic_grads),
+        });
+        Ok(stats)
+    }
+}

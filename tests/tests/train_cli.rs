@@ -1,0 +1,55 @@
+//! `mantm train --local` through the real binary: a short run writes its report, curves, CSV
+//! and weights (which `eval` loads), and a second call resumes from its checkpoint.
+
+use mantm_tests::{run, stderr};
+
+fn train(runs: &std::path::Path, max_updates: &str, extra: &[&str]) -> std::process::Output {
+    let runs = runs.to_str().expect("utf8");
+    let mut args = vec![
+        "train", "--local", "--name", "t", "--runs-dir", runs, "--maps", "61b1d655", "--agents", "2", "--horizon", "40",
+        "--episodes-per-update", "2", "--max-updates", max_updates, "--eval-every", "1", "--eval-episodes", "1", "--minutes", "20",
+    ];
+    args.extend_from_slice(extra);
+    run("mantm", &args)
+}
+
+#[test]
+fn a_short_run_writes_its_report_and_resumes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let o = train(dir.path(), "2", &["--teacher", "nearest", "--bc-episodes", "2", "--bc-epochs", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let run_dir = dir.path().join("t");
+    for f in ["report.md", "curves.png", "metrics.csv", "htp.safetensors", "htp-cloned.safetensors", "config.json", "checkpoints/latest"] {
+        assert!(run_dir.join(f).exists(), "{f} missing");
+    }
+    let csv = std::fs::read_to_string(run_dir.join("metrics.csv")).expect("csv");
+    assert_eq!(csv.lines().count(), 3, "header + 2 updates:\n{csv}");
+    assert!(csv.lines().next().expect("header").contains("r_proximity"));
+    assert!(image::open(run_dir.join("curves.png")).expect("png").width() >= 1000);
+    let weights = format!("htp:{}", run_dir.join("htp.safetensors").display());
+    let o = run("mantm", &["eval", "--planner", &weights, "--maps", "61b1d655", "--agents", "2", "--episodes", "1", "--horizon", "60"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = train(dir.path(), "3", &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("resuming from checkpoint"), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(run_dir.join("metrics.csv")).expect("csv");
+    let header: Vec<&str> = csv.lines().next().expect("header").split(',').collect();
+    let column = header.iter().position(|h| *h == "update").expect("update column");
+    let updates: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').nth(column).expect("cell")).collect();
+    assert_eq!(updates, ["1", "2", "3"], "one more update after resume, appended:\n{csv}");
+    assert_eq!(std::fs::read_to_string(run_dir.join("checkpoints/latest")).expect("latest"), "ckpt-00000003");
+}
+
+#[test]
+fn bad_training_requests_fail_clearly() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = dir.path().join("bad.yaml");
+    std::fs::write(&cfg, "ppo:\n  epochs: [oops]\n").expect("write");
+    let o = train(dir.path(), "1", &["--config", cfg.to_str().expect("utf8")]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("bad.yaml"), "{}", stderr(&o));
+    let o = run("mantm", &["train", "--maps", "61b1d655"]);
+    assert!(!o.status.success() && stderr(&o).contains("--local"), "{}", stderr(&o));
+    let o = train(dir.path(), "1", &["--teacher", "nobody"]);
+    assert!(!o.status.success() && stderr(&o).contains("nobody"), "{}", stderr(&o));
+}

@@ -97,7 +97,7 @@ pub fn run_to_horizon(
 #[derive(Debug, thiserror::Error)]
 pub enum PolicyError {
     /// The name is not known.
-    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, htp:PATH, htp:fresh, walker, random-actions")]
+    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, htp, htp:PATH, htp:fresh, walker, random-actions")]
     Unknown(String),
     /// A known planner failed to load (HTP weights).
     #[error(transparent)]

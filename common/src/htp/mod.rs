@@ -6,6 +6,7 @@
 //! |---|---|
 //! | [`checkpoint`] | safetensors weight files, written atomically |
 //! | [`config`] | network sizes |
+//! | [`device`] | backend choice (flex default; others behind features) |
 //! | [`observation`] | the per-decision input as plain vectors, and its validation |
 //! | [`batch`] | observations padded into tensors with masks |
 //! | [`layers`] | Individual Encoder, Memory Fusion cross-attention, Relation Encoder |
@@ -17,6 +18,7 @@
 pub mod batch;
 pub mod checkpoint;
 pub mod config;
+pub mod device;
 pub mod features;
 pub mod imitation;
 pub mod layers;

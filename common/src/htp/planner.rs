@@ -140,6 +140,20 @@ impl HtpPlanner {
     }
 }
 
+/// Where the shipped weights behind the planner name `htp` are: `models/htp.safetensors` under
+/// the working directory, else in the source tree this binary was built from, else
+/// `$MANTM_MODELS/htp.safetensors` when that is set.
+pub fn shipped_weights() -> std::path::PathBuf {
+    if let Some(dir) = std::env::var_os("MANTM_MODELS") {
+        return std::path::Path::new(&dir).join("htp.safetensors");
+    }
+    let local = std::path::PathBuf::from("models/htp.safetensors");
+    if local.exists() {
+        return local;
+    }
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/htp.safetensors")
+}
+
 /// Seed of the untrained network behind `htp:fresh`.
 pub const FRESH_SEED: u64 = 0;
 

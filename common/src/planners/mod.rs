@@ -57,7 +57,7 @@ pub const PLANNER_NAMES: &[&str] = &["nearest", "utility", "coscan", "voronoi", 
 #[derive(Debug, thiserror::Error)]
 pub enum PlannerError {
     /// The name is not known.
-    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, htp:PATH, htp:fresh")]
+    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, htp, htp:PATH, htp:fresh")]
     Unknown(String),
     /// An HTP weight file could not be used.
     #[error("planner `{name}`: {source}")]
@@ -69,10 +69,17 @@ pub enum PlannerError {
     },
 }
 
-/// Builds a global planner by name, seeded: a baseline, `htp:PATH` (HTP with weights from a
+/// Builds a global planner by name, seeded: a baseline, `htp` (the shipped weights, see
+/// [`crate::htp::planner::shipped_weights`]), `htp:PATH` (HTP with weights from a
 /// safetensors file, greedy) or `htp:fresh` (HTP with the fixed untrained weights of
 /// [`crate::htp::planner::fresh_model`]).
 pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, PlannerError> {
+    if name == "htp" {
+        let path = crate::htp::planner::shipped_weights();
+        return crate::htp::HtpPlanner::from_file(&path)
+            .map(|p| Box::new(p) as Box<dyn GlobalPlanner>)
+            .map_err(|source| PlannerError::Weights { name: name.to_string(), source });
+    }
     if let Some(rest) = name.strip_prefix("htp:") {
         return Ok(Box::new(match rest {
             "fresh" => crate::htp::HtpPlanner::fresh(),

@@ -5,9 +5,10 @@
 //! mapper update per agent-step, replayed over recorded episodes.
 
 use burn::optim::{AdamConfig, GradientsParams};
-use burn::tensor::{Device, Int, Tensor, TensorData};
+use burn::tensor::{Int, Tensor, TensorData};
 use mantm_common::floorplan::{LoadOptions, bundled};
 use mantm_common::htp::observation::SyntheticSizes;
+use mantm_common::htp::device::Backend;
 use mantm_common::htp::{HtpBatch, HtpConfig, HtpModel, HtpObservation};
 use mantm_common::policy::{BounceWalker, by_name, run_to_horizon};
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
@@ -51,6 +52,9 @@ pub struct BenchArgs {
     /// Timed repetitions; the median is printed (`htp`).
     #[arg(long, default_value_t = 5)]
     reps: usize,
+    /// burn backend for `htp` (others than flex need the cargo feature of the same name).
+    #[arg(long, value_enum, default_value = "flex")]
+    backend: Backend,
     /// Also time the PyTorch reference (`python3 common/benches/htp_torch.py`) in this run.
     #[arg(long)]
     torch: bool,
@@ -110,7 +114,8 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
     let observations: Vec<HtpObservation> = (0..32).map(|seed| HtpObservation::synthetic(sizes, seed)).collect();
     let refs: Vec<&HtpObservation> = observations.iter().collect();
     let config = HtpConfig::default();
-    let device = Device::flex();
+    let device = args.backend.device();
+    let name = args.backend.name();
     device.seed(0);
     let model = HtpModel::new(&config, &device)?;
     for b in [1usize, 32] {
@@ -119,9 +124,9 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
             model.actor.forward(&batch).log_probs.into_data();
             Ok(())
         })?;
-        println!("burn flex forward {tag} b{b}: {ms:.2} ms");
+        println!("burn {name} forward {tag} b{b}: {ms:.2} ms");
     }
-    let device = Device::flex().autodiff();
+    let device = args.backend.device().autodiff();
     device.seed(0);
     let mut model = Some(HtpModel::new(&config, &device)?);
     let mut optim = AdamConfig::new().init();
@@ -137,7 +142,7 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
         model = Some(optim.step(1e-4, m, grads));
         Ok(())
     })?;
-    println!("burn flex train_step {tag} b32: {ms:.1} ms");
+    println!("burn {name} train_step {tag} b32: {ms:.1} ms");
     if args.torch {
         let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../common/benches/htp_torch.py");
         let status = std::process::Command::new("python3")

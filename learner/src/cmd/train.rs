@@ -65,6 +65,9 @@ pub struct TrainArgs {
     /// Episodes in the fixed evaluation set.
     #[arg(long, default_value_t = 4)]
     eval_episodes: u64,
+    /// Start from these HTP weights (a safetensors file from an earlier run) instead of fresh ones.
+    #[arg(long)]
+    init: Option<PathBuf>,
     /// Warm start: clone this planner's goal choices first (e.g. `coscan`), then run MAPPO.
     #[arg(long)]
     teacher: Option<String>,
@@ -180,7 +183,15 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             (env_steps, update) = (steps, t.updates);
             t
         }
-        None => Trainer::new(config.clone(), args.seed)?,
+        None => match &args.init {
+            Some(path) => {
+                let device = Device::flex().autodiff();
+                let (model, network) = checkpoint::load(path, &device)?;
+                anyhow::ensure!(network == config.network, "{}: its network config differs from the training config", path.display());
+                Trainer::with_model(model, config.clone(), args.seed, device)
+            }
+            None => Trainer::new(config.clone(), args.seed)?,
+        },
     };
     let mut csv = std::fs::OpenOptions::new().create(true).append(true).open(dir.join("metrics.csv"))?;
     let start = Instant::now();

@@ -35,6 +35,13 @@ pub struct PpoConfig {
     pub gae_lambda: f64,
     /// Value normaliser decay (official 0.99999).
     pub value_norm_beta: f64,
+    /// Updates at the start that train only the critic (official 0). After a behaviour-cloning
+    /// warm start the critic knows nothing, so its advantages are noise that walks the actor
+    /// away from the cloned policy; a few critic-only updates prevent that.
+    pub critic_warmup_updates: u64,
+    /// Stop an update's epochs early once the mean approximate KL of an epoch exceeds this
+    /// (official: none).
+    pub target_kl: Option<f64>,
 }
 
 impl Default for PpoConfig {
@@ -53,6 +60,8 @@ impl Default for PpoConfig {
             gamma: 0.99,
             gae_lambda: 0.95,
             value_norm_beta: 0.99999,
+            critic_warmup_updates: 0,
+            target_kl: None,
         }
     }
 }

@@ -237,16 +237,24 @@ impl Trainer {
         let minibatch = prepared.len().div_ceil(ppo.minibatches.max(1));
         let mut stats = UpdateStats { samples: prepared.len(), mean_return, ..UpdateStats::default() };
         let mut steps = 0usize;
+        let train_actor = self.updates >= ppo.critic_warmup_updates;
         for _ in 0..ppo.epochs {
             order.shuffle(&mut rng);
+            let mut epoch_kl = 0.0;
+            let mut epoch_steps = 0usize;
             for chunk in order.chunks(minibatch) {
-                let s = self.step(&observations, chunk.iter().map(|&i| prepared[i]).collect(), &ppo)?;
+                let s = self.step(&observations, chunk.iter().map(|&i| prepared[i]).collect(), &ppo, train_actor)?;
                 stats.policy_loss += s.policy_loss;
                 stats.value_loss += s.value_loss;
                 stats.entropy += s.entropy;
                 stats.approx_kl += s.approx_kl;
                 stats.clip_fraction += s.clip_fraction;
+                epoch_kl += s.approx_kl;
+                epoch_steps += 1;
                 steps += 1;
+            }
+            if ppo.target_kl.is_some_and(|t| epoch_kl / epoch_steps.max(1) as f64 > t) {
+                break;
             }
         }
         let k = steps.max(1) as f64;
@@ -260,7 +268,7 @@ impl Trainer {
     }
 
     /// One gradient step on a minibatch.
-    fn step(&mut self, observations: &[&HtpObservation], samples: Vec<Prepared>, ppo: &super::config::PpoConfig) -> anyhow::Result<UpdateStats> {
+    fn step(&mut self, observations: &[&HtpObservation], samples: Vec<Prepared>, ppo: &super::config::PpoConfig, train_actor: bool) -> anyhow::Result<UpdateStats> {
         let mut local: Vec<usize> = samples.iter().map(|s| s.observation).collect();
         local.sort_unstable();
         local.dedup();
@@ -289,7 +297,8 @@ impl Trainer {
             ppo.clip,
             ppo.huber_delta,
         );
-        let loss = p_loss.clone() - entropy.clone().mul_scalar(ppo.entropy_coef) + v_loss.clone().mul_scalar(ppo.value_coef);
+        let value_part = v_loss.clone().mul_scalar(ppo.value_coef);
+        let loss = if train_actor { p_loss.clone() - entropy.clone().mul_scalar(ppo.entropy_coef) + value_part } else { value_part };
         let log_ratio = new_lp - old_lp;
         let kl = log_ratio.clone().neg().mean();
         let clipped = log_ratio.exp().sub_scalar(1.0).abs().greater_elem(ppo.clip).float().mean();
@@ -307,10 +316,8 @@ impl Trainer {
         let actor_grads = GradientsParams::from_module(&mut grads, &self.model().actor);
         let critic_grads = GradientsParams::from_module(&mut grads, &self.model().critic);
         let HtpModel { actor, critic } = self.model.take().unwrap_or_else(|| unreachable!("model present"));
-        self.model = Some(HtpModel {
-            actor: self.actor_optim.step(ppo.actor_lr, actor, actor_grads),
-            critic: self.critic_optim.step(ppo.critic_lr, critic, critic_grads),
-        });
+        let actor = if train_actor { self.actor_optim.step(ppo.actor_lr, actor, actor_grads) } else { actor };
+        self.model = Some(HtpModel { actor, critic: self.critic_optim.step(ppo.critic_lr, critic, critic_grads) });
         Ok(stats)
     }
 }

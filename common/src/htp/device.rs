@@ -1,0 +1,52 @@
+//! Which burn backend runs the HTP. `flex` (pure-Rust eager CPU) is the default and what the
+//! planners and trainer use: measured fastest among the CPU backends that build here (see
+//! README, Benchmarks). `ndarray` (deprecated in burn 0.22) and the GPU backends are cargo
+//! features; burn's CubeCL `cpu` backend is left out because its build downloads LLVM.
+
+/// A burn backend choice.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum Backend {
+    /// burn-flex, the pure-Rust CPU backend.
+    Flex,
+    /// burn-ndarray (feature `ndarray`).
+    #[cfg(feature = "ndarray")]
+    #[cfg_attr(feature = "clap", value(name = "ndarray"))]
+    NdArray,
+    /// WebGPU / Vulkan / Metal (feature `wgpu`).
+    #[cfg(feature = "wgpu")]
+    Wgpu,
+    /// CUDA device 0 (feature `cuda`).
+    #[cfg(feature = "cuda")]
+    Cuda,
+}
+
+impl Backend {
+    /// The backend's default device.
+    pub fn device(self) -> burn::tensor::Device {
+        match self {
+            Self::Flex => burn::tensor::Device::flex(),
+            // Deprecated upstream; kept behind a feature only to measure it against flex.
+            #[cfg(feature = "ndarray")]
+            #[allow(deprecated)]
+            Self::NdArray => burn::tensor::Device::ndarray(),
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu => burn::tensor::Device::wgpu(burn::tensor::DeviceKind::default()),
+            #[cfg(feature = "cuda")]
+            Self::Cuda => burn::tensor::Device::cuda(0),
+        }
+    }
+
+    /// The backend's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Flex => "flex",
+            #[cfg(feature = "ndarray")]
+            Self::NdArray => "ndarray",
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu => "wgpu",
+            #[cfg(feature = "cuda")]
+            Self::Cuda => "cuda",
+        }
+    }
+}

@@ -281,15 +281,7 @@ impl Trainer {
         let n = samples.len();
         let int = |v: Vec<i64>| Tensor::<1, Int>::from_data(TensorData::new(v, [n]), &self.device);
         let float = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [n]), &self.device);
-        let out = self.model().actor.forward(&batch);
-        let b = obs.len();
-        let new_lp = out.log_probs.clone().reshape([b * a * g]).select(0, int(cells));
-        let entropy_rows = (out.log_probs.clone().exp() * out.log_probs).sum_dim(2).neg().reshape([b * a]);
-        let entropy = entropy_rows.select(0, int(rows.clone())).mean();
-        let values = self.model().critic.forward(&batch).reshape([b * a]).select(0, int(rows));
-        let old_lp = float(samples.iter().map(|s| s.old_log_prob).collect());
-        let advantages = float(samples.iter().map(|s| s.advantage).collect());
-        let p_loss = policy_loss(new_lp.clone(), old_lp.clone(), advantages, ppo.clip);
+        let values = self.model().critic.forward(&batch).reshape([obs.len() * a]).select(0, int(rows.clone()));
         let v_loss = value_loss(
             values,
             float(samples.iter().map(|s| s.old_value).collect()),
@@ -297,26 +289,37 @@ impl Trainer {
             ppo.clip,
             ppo.huber_delta,
         );
-        let value_part = v_loss.clone().mul_scalar(ppo.value_coef);
-        let loss = if train_actor { p_loss.clone() - entropy.clone().mul_scalar(ppo.entropy_coef) + value_part } else { value_part };
-        let log_ratio = new_lp - old_lp;
-        let kl = log_ratio.clone().neg().mean();
-        let clipped = log_ratio.exp().sub_scalar(1.0).abs().greater_elem(ppo.clip).float().mean();
         let scalar = |t: Tensor<1>| -> f64 { t.into_data().try_to_vec::<f32>().map(|v| f64::from(v[0])).unwrap_or(f64::NAN) };
-        let stats = UpdateStats {
-            samples: n,
-            policy_loss: scalar(p_loss.clone()),
-            value_loss: scalar(v_loss.clone()),
-            entropy: scalar(entropy),
-            approx_kl: scalar(kl),
-            clip_fraction: scalar(clipped),
-            mean_return: 0.0,
+        let mut stats = UpdateStats { samples: n, value_loss: scalar(v_loss.clone().detach()), ..UpdateStats::default() };
+        let value_part = v_loss.mul_scalar(ppo.value_coef);
+        // The actor runs only when it trains: a forward whose graph never reaches `backward`
+        // would stay in burn's autodiff graph (memory grows every step).
+        let loss = if train_actor {
+            let out = self.model().actor.forward(&batch);
+            let b = obs.len();
+            let new_lp = out.log_probs.clone().reshape([b * a * g]).select(0, int(cells));
+            let entropy_rows = (out.log_probs.clone().exp() * out.log_probs).sum_dim(2).neg().reshape([b * a]);
+            let entropy = entropy_rows.select(0, int(rows)).mean();
+            let old_lp = float(samples.iter().map(|s| s.old_log_prob).collect());
+            let advantages = float(samples.iter().map(|s| s.advantage).collect());
+            let p_loss = policy_loss(new_lp.clone(), old_lp.clone(), advantages, ppo.clip);
+            let log_ratio = new_lp.detach() - old_lp;
+            stats.policy_loss = scalar(p_loss.clone().detach());
+            stats.entropy = scalar(entropy.clone().detach());
+            stats.approx_kl = scalar(log_ratio.clone().neg().mean());
+            stats.clip_fraction = scalar(log_ratio.exp().sub_scalar(1.0).abs().greater_elem(ppo.clip).float().mean());
+            p_loss - entropy.mul_scalar(ppo.entropy_coef) + value_part
+        } else {
+            value_part
         };
         let mut grads = loss.backward();
-        let actor_grads = GradientsParams::from_module(&mut grads, &self.model().actor);
+        let actor_grads = train_actor.then(|| GradientsParams::from_module(&mut grads, &self.model().actor));
         let critic_grads = GradientsParams::from_module(&mut grads, &self.model().critic);
         let HtpModel { actor, critic } = self.model.take().unwrap_or_else(|| unreachable!("model present"));
-        let actor = if train_actor { self.actor_optim.step(ppo.actor_lr, actor, actor_grads) } else { actor };
+        let actor = match actor_grads {
+            Some(g) => self.actor_optim.step(ppo.actor_lr, actor, g),
+            None => actor,
+        };
         self.model = Some(HtpModel { actor, critic: self.critic_optim.step(ppo.critic_lr, critic, critic_grads) });
         Ok(stats)
     }

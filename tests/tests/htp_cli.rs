@@ -30,6 +30,16 @@ fn untrained_htp_explores_and_a_weight_file_reproduces_it() {
 }
 
 #[test]
+fn the_shipped_weights_load_under_the_name_htp() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let v = eval_json("htp", dir.path(), "shipped.json");
+    assert_eq!(v["planner"], "htp");
+    for e in v["episodes"].as_array().expect("episodes") {
+        assert!(e["coverage"].as_f64().expect("coverage") > 0.5, "trained weights explore a 73 m² home: {e}");
+    }
+}
+
+#[test]
 fn render_draws_the_htp_graph() {
     let dir = tempfile::tempdir().expect("tempdir");
     let png = dir.path().join("htp.png");

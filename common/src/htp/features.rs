@@ -65,6 +65,18 @@ pub struct EpisodeProgress {
     pub progress: f64,
 }
 
+/// Follows one env step: updates the team's topological map (created at the first step) with
+/// every agent's pose and returns the step count and the episode's progress.
+pub fn follow(topo: &mut Option<TopoMap>, env: &crate::sim::Env) -> (u32, EpisodeProgress) {
+    let map = topo.get_or_insert_with(|| TopoMap::new(env.agents().len()));
+    for (i, a) in env.agents().iter().enumerate() {
+        map.observe(i, a.estimated_pose, a.true_pose, env.space().plan().free());
+    }
+    let step = env.tracker().step();
+    let progress = EpisodeProgress { coverage: env.tracker().coverage(), progress: f64::from(step) / f64::from(env.config().horizon.max(1)) };
+    (step, progress)
+}
+
 /// Unexplored fraction of the merged map around a point.
 fn unknown_fraction(merged: &OccupancyMap, disc: &[(i32, i32)], at_m: (f64, f64)) -> f32 {
     let c = Cell::from_metres(at_m.0, at_m.1);

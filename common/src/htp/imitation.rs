@@ -2,7 +2,7 @@
 //! with the teacher's choice as a label (the ghost nearest to each teacher goal), for a
 //! behaviour-cloning warm start before MAPPO.
 
-use super::features::{EpisodeProgress, History, observe};
+use super::features::{EpisodeProgress, History, follow, observe};
 use super::planner::{Decision, Recorder};
 use crate::grid::Cell;
 use crate::planners::{GlobalPlanner, PlanContext};
@@ -33,15 +33,7 @@ impl GlobalPlanner for Imitation {
 
     fn observe(&mut self, env: &Env) {
         self.teacher.observe(env);
-        let topo = self.topo.get_or_insert_with(|| TopoMap::new(env.agents().len()));
-        for (i, a) in env.agents().iter().enumerate() {
-            topo.observe(i, a.estimated_pose, a.true_pose, env.space().plan().free());
-        }
-        self.step = env.tracker().step();
-        self.episode = EpisodeProgress {
-            coverage: env.tracker().coverage(),
-            progress: f64::from(self.step) / f64::from(env.config().horizon.max(1)),
-        };
+        (self.step, self.episode) = follow(&mut self.topo, env);
     }
 
     fn plan(&mut self, ctx: &mut PlanContext<'_>) -> Vec<Cell> {

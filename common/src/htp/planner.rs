@@ -6,7 +6,7 @@
 use super::HtpBatch;
 use super::checkpoint::{self, CheckpointError};
 use super::config::HtpConfig;
-use super::features::{Candidates, EpisodeProgress, History, observe};
+use super::features::{Candidates, EpisodeProgress, History, follow, observe};
 use super::network::{Htp, HtpModel};
 use super::observation::HtpObservation;
 use crate::grid::Cell;
@@ -197,15 +197,7 @@ impl GlobalPlanner for HtpPlanner {
     }
 
     fn observe(&mut self, env: &Env) {
-        let topo = self.topo.get_or_insert_with(|| TopoMap::new(env.agents().len()));
-        for (i, a) in env.agents().iter().enumerate() {
-            topo.observe(i, a.estimated_pose, a.true_pose, env.space().plan().free());
-        }
-        self.step = env.tracker().step();
-        self.episode = EpisodeProgress {
-            coverage: env.tracker().coverage(),
-            progress: f64::from(self.step) / f64::from(env.config().horizon.max(1)),
-        };
+        (self.step, self.episode) = follow(&mut self.topo, env);
     }
 
     fn topo_map(&self) -> Option<&TopoMap> {

@@ -27,9 +27,9 @@ pub struct RenderArgs {
     /// Env steps to run.
     #[arg(long, default_value_t = 300)]
     steps: u32,
-    /// Planner (`nearest`, `utility`, `coscan`, `voronoi`, `tf`, `random`, `htp:PATH`,
-    /// `htp:fresh`) or map-free policy (`walker`, `random-actions`).
-    #[arg(long, alias = "planner", default_value = "nearest")]
+    /// Planner (`htp`: the shipped weights, `htp:PATH`, `htp:fresh`, `nearest`, `utility`,
+    /// `coscan`, `voronoi`, `tf`, `random`) or map-free policy (`walker`, `random-actions`).
+    #[arg(long, alias = "planner", default_value = "htp")]
     policy: String,
     /// Output PNG.
     #[arg(long, default_value = "map.png")]

@@ -1,0 +1,5 @@
+ppo:
+  actor_lr: 0.00005
+  critic_lr: 0.0005
+  critic_warmup_updates: 15
+  target_kl: 0.02

@@ -65,16 +65,57 @@ pub struct EpisodeProgress {
     pub progress: f64,
 }
 
-/// Follows one env step: updates the team's topological map (created at the first step) with
-/// every agent's pose and returns the step count and the episode's progress.
-pub fn follow(topo: &mut Option<TopoMap>, env: &crate::sim::Env) -> (u32, EpisodeProgress) {
-    let map = topo.get_or_insert_with(|| TopoMap::new(env.agents().len()));
-    for (i, a) in env.agents().iter().enumerate() {
-        map.observe(i, a.estimated_pose, a.true_pose, env.space().plan().free());
+/// What an HTP-style planner keeps of an episode: the team's topological map (created at the
+/// first step), the decision history, and the step and progress of the last env step seen.
+#[derive(Debug, Default)]
+pub struct EpisodeView {
+    topo: Option<TopoMap>,
+    history: History,
+    episode: Option<EpisodeProgress>,
+    step: u32,
+}
+
+impl EpisodeView {
+    /// Follows one env step: every agent's pose into the map, and the episode's progress.
+    pub fn follow(&mut self, env: &crate::sim::Env) {
+        self.topo.get_or_insert_with(|| TopoMap::new(env.agents().len())).observe_team(env);
+        self.step = env.tracker().step();
+        self.episode = Some(EpisodeProgress {
+            coverage: env.tracker().coverage(),
+            progress: f64::from(self.step) / f64::from(env.config().horizon.max(1)),
+        });
     }
-    let step = env.tracker().step();
-    let progress = EpisodeProgress { coverage: env.tracker().coverage(), progress: f64::from(step) / f64::from(env.config().horizon.max(1)) };
-    (step, progress)
+
+    /// Prunes the ghosts on the merged map and builds the decision's observation; `None` before
+    /// the first step or when no ghost is left.
+    pub fn observe(&mut self, ctx: &mut PlanContext<'_>) -> Option<(HtpObservation, Candidates)> {
+        let topo = self.topo.as_mut()?;
+        topo.prune_ghosts(ctx.maps.merged());
+        observe(topo, &self.history, ctx, self.episode?)
+    }
+
+    /// Records agent `a`'s choice of ghost `j` in the history and returns its goal cell.
+    pub fn commit(&mut self, ctx: &PlanContext<'_>, candidates: &Candidates, a: usize, j: usize) -> Cell {
+        let here = (ctx.poses[a].x_m, ctx.poses[a].y_m);
+        let g = candidates.ghosts_m[j];
+        self.history.push(here, candidates.parents_m[j], g, ctx.n_agents());
+        Cell::from_metres(g.0, g.1)
+    }
+
+    /// Env step of the last followed step.
+    pub fn step(&self) -> u32 {
+        self.step
+    }
+
+    /// Decisions in the history.
+    pub fn history_len(&self) -> usize {
+        self.history.len()
+    }
+
+    /// The topological map, once the first step was followed.
+    pub fn topo(&self) -> Option<&TopoMap> {
+        self.topo.as_ref()
+    }
 }
 
 /// Unexplored fraction of the merged map around a point.

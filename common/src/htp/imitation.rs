@@ -2,8 +2,8 @@
 //! with the teacher's choice as a label (the ghost nearest to each teacher goal), for a
 //! behaviour-cloning warm start before MAPPO.
 
-use super::features::{EpisodeProgress, History, follow, observe};
-use super::planner::{Decision, Recorder};
+use super::features::EpisodeView;
+use super::planner::{Decision, Recorder, record};
 use crate::grid::Cell;
 use crate::planners::{GlobalPlanner, PlanContext};
 use crate::sim::Env;
@@ -12,17 +12,14 @@ use crate::topo::TopoMap;
 /// A teacher planner whose decisions are recorded as HTP observations with labels.
 pub struct Imitation {
     teacher: Box<dyn GlobalPlanner>,
-    topo: Option<TopoMap>,
-    history: History,
-    episode: EpisodeProgress,
-    step: u32,
+    view: EpisodeView,
     record: Recorder,
 }
 
 impl Imitation {
     /// Records `teacher`'s full-team decisions into `record`.
     pub fn new(teacher: Box<dyn GlobalPlanner>, record: Recorder) -> Self {
-        Self { teacher, topo: None, history: History::default(), episode: EpisodeProgress { coverage: 0.0, progress: 0.0 }, step: 0, record }
+        Self { teacher, view: EpisodeView::default(), record }
     }
 }
 
@@ -33,14 +30,12 @@ impl GlobalPlanner for Imitation {
 
     fn observe(&mut self, env: &Env) {
         self.teacher.observe(env);
-        (self.step, self.episode) = follow(&mut self.topo, env);
+        self.view.follow(env);
     }
 
     fn plan(&mut self, ctx: &mut PlanContext<'_>) -> Vec<Cell> {
         let goals = self.teacher.plan(ctx);
-        let Some(topo) = self.topo.as_mut() else { return goals };
-        topo.prune_ghosts(ctx.maps.merged());
-        let Some((observation, candidates)) = observe(topo, &self.history, ctx, self.episode) else { return goals };
+        let Some((observation, candidates)) = self.view.observe(ctx) else { return goals };
         let n = ctx.n_agents();
         let mut actions = vec![0u32; n];
         for (a, goal) in goals.iter().enumerate() {
@@ -52,11 +47,9 @@ impl GlobalPlanner for Imitation {
                 .min_by(|x, y| (x.1.0 - gx).hypot(x.1.1 - gy).total_cmp(&(y.1.0 - gx).hypot(y.1.1 - gy)))
                 .map_or(0, |(j, _)| j);
             actions[a] = nearest as u32;
-            let here = (ctx.poses[a].x_m, ctx.poses[a].y_m);
-            self.history.push(here, candidates.parents_m[nearest], candidates.ghosts_m[nearest], n);
+            self.view.commit(ctx, &candidates, a, nearest);
         }
-        let decision = Decision { step: self.step, observation, acting: vec![true; n], actions, log_probs: vec![0.0; n] };
-        self.record.lock().unwrap_or_else(std::sync::PoisonError::into_inner).push(decision);
+        record(&self.record, Decision { step: self.view.step(), observation, acting: vec![true; n], actions, log_probs: vec![0.0; n] });
         goals
     }
 
@@ -65,6 +58,6 @@ impl GlobalPlanner for Imitation {
     }
 
     fn topo_map(&self) -> Option<&TopoMap> {
-        self.topo.as_ref()
+        self.view.topo()
     }
 }

@@ -6,7 +6,7 @@
 use super::HtpBatch;
 use super::checkpoint::{self, CheckpointError};
 use super::config::HtpConfig;
-use super::features::{Candidates, EpisodeProgress, History, follow, observe};
+use super::features::EpisodeView;
 use super::network::{Htp, HtpModel};
 use super::observation::HtpObservation;
 use crate::grid::Cell;
@@ -55,10 +55,7 @@ pub struct HtpPlanner {
     actor: Htp,
     device: Device,
     mode: ActionMode,
-    topo: Option<TopoMap>,
-    history: History,
-    episode: EpisodeProgress,
-    step: u32,
+    view: EpisodeView,
     record: Option<Recorder>,
 }
 
@@ -66,9 +63,19 @@ pub struct HtpPlanner {
 /// since the planner itself sits inside an [`Explorer`](crate::planners::Explorer)).
 pub type Recorder = std::sync::Arc<std::sync::Mutex<Vec<Decision>>>;
 
+/// Appends a decision to a recorder (a poisoned lock still holds every decision pushed).
+pub fn record(recorder: &Recorder, decision: Decision) {
+    recorder.lock().unwrap_or_else(std::sync::PoisonError::into_inner).push(decision);
+}
+
+/// Takes every decision recorded so far.
+pub fn drain(recorder: &Recorder) -> Vec<Decision> {
+    std::mem::take(&mut *recorder.lock().unwrap_or_else(std::sync::PoisonError::into_inner))
+}
+
 impl std::fmt::Debug for HtpPlanner {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("HtpPlanner").field("mode", &self.mode).field("history", &self.history.len()).finish()
+        f.debug_struct("HtpPlanner").field("mode", &self.mode).field("history", &self.view.history_len()).finish()
     }
 }
 
@@ -79,10 +86,7 @@ impl HtpPlanner {
             actor,
             device,
             mode,
-            topo: None,
-            history: History::default(),
-            episode: EpisodeProgress { coverage: 0.0, progress: 0.0 },
-            step: 0,
+            view: EpisodeView::default(),
             record: None,
         }
     }
@@ -108,9 +112,7 @@ impl HtpPlanner {
 
     /// Chooses for the `acting` agents; `None` when the map has no ghosts.
     fn decide(&mut self, ctx: &mut PlanContext<'_>, acting: &[bool]) -> Option<Vec<Option<Cell>>> {
-        let topo = self.topo.as_mut()?;
-        topo.prune_ghosts(ctx.maps.merged());
-        let (observation, candidates) = observe(topo, &self.history, ctx, self.episode)?;
+        let (observation, candidates) = self.view.observe(ctx)?;
         let batch = HtpBatch::new(&[&observation], &self.device).ok()?;
         let log_probs = self.actor.forward(&batch).log_probs.into_data().try_to_vec::<f32>().ok()?;
         let g = observation.n_ghosts();
@@ -122,21 +124,12 @@ impl HtpPlanner {
             let j = pick(row, &mut self.mode);
             actions[a] = j as u32;
             chosen[a] = row[j];
-            goals[a] = Some(self.commit(ctx, &candidates, a, j));
+            goals[a] = Some(self.view.commit(ctx, &candidates, a, j));
         }
-        if let Some(record) = &self.record {
-            let decision = Decision { step: self.step, observation, acting: acting.to_vec(), actions, log_probs: chosen };
-            record.lock().unwrap_or_else(std::sync::PoisonError::into_inner).push(decision);
+        if let Some(recorder) = &self.record {
+            record(recorder, Decision { step: self.view.step(), observation, acting: acting.to_vec(), actions, log_probs: chosen });
         }
         Some(goals)
-    }
-
-    /// Records agent `a`'s choice of ghost `j` in the history and returns its goal cell.
-    fn commit(&mut self, ctx: &PlanContext<'_>, candidates: &Candidates, a: usize, j: usize) -> Cell {
-        let here = (ctx.poses[a].x_m, ctx.poses[a].y_m);
-        self.history.push(here, candidates.parents_m[j], candidates.ghosts_m[j], ctx.n_agents());
-        let g = candidates.ghosts_m[j];
-        Cell::from_metres(g.0, g.1)
     }
 }
 
@@ -197,11 +190,11 @@ impl GlobalPlanner for HtpPlanner {
     }
 
     fn observe(&mut self, env: &Env) {
-        (self.step, self.episode) = follow(&mut self.topo, env);
+        self.view.follow(env);
     }
 
     fn topo_map(&self) -> Option<&TopoMap> {
-        self.topo.as_ref()
+        self.view.topo()
     }
 
     fn plan(&mut self, ctx: &mut PlanContext<'_>) -> Vec<Cell> {

@@ -36,10 +36,7 @@ impl GlobalPlanner for TopologicalFrontier {
     }
 
     fn observe(&mut self, env: &Env) {
-        let topo = self.topo.get_or_insert_with(|| TopoMap::new(env.agents().len()));
-        for (i, a) in env.agents().iter().enumerate() {
-            topo.observe(i, a.estimated_pose, a.true_pose, env.space().plan().free());
-        }
+        self.topo.get_or_insert_with(|| TopoMap::new(env.agents().len())).observe_team(env);
     }
 
     fn topo_map(&self) -> Option<&TopoMap> {

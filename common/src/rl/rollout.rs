@@ -59,7 +59,7 @@ pub fn rollout(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, actor: Htp, dev
     let mut env_steps = 0u64;
     while !env.is_done() {
         let actions = explorer.act(&env);
-        let fresh: Vec<Decision> = std::mem::take(&mut *recorder.lock().unwrap_or_else(std::sync::PoisonError::into_inner));
+        let fresh = crate::htp::planner::drain(&recorder);
         for d in fresh {
             let index = decisions.len();
             let proximity = if d.acting.iter().all(|&a| a) {
@@ -102,6 +102,6 @@ pub fn teacher_episode(
     let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
     let mut explorer = Explorer::new(Box::new(crate::htp::imitation::Imitation::new(teacher, recorder.clone())));
     let metrics = crate::policy::run_to_horizon(&mut env, &mut explorer, |_| {})?;
-    let decisions = std::mem::take(&mut *recorder.lock().unwrap_or_else(std::sync::PoisonError::into_inner));
+    let decisions = crate::htp::planner::drain(&recorder);
     Ok((decisions, metrics))
 }

@@ -249,6 +249,14 @@ impl TopoMap {
         }
     }
 
+    /// Updates the map with every agent of `env` after an env step (estimated poses for the
+    /// nodes, true poses for the panoramas).
+    pub fn observe_team(&mut self, env: &crate::sim::Env) {
+        for (i, a) in env.agents().iter().enumerate() {
+            self.observe(i, a.estimated_pose, a.true_pose, env.space().plan().free());
+        }
+    }
+
     /// Removes ghosts the merged map rules out (see the module rules) and returns how many.
     pub fn prune_ghosts(&mut self, merged: &OccupancyMap) -> usize {
         self.prune_ghosts_with(merged, &mut FmmSolver::new())

@@ -167,9 +167,7 @@ fn mapper(args: &BenchArgs) -> anyhow::Result<()> {
         let mut solver = mantm_common::fmm::FmmSolver::new();
         run_to_horizon(&mut env, policy.as_mut(), |env| {
             let t = Instant::now();
-            for (i, a) in env.agents().iter().enumerate() {
-                topo.observe(i, a.estimated_pose, a.true_pose, env.space().plan().free());
-            }
+            topo.observe_team(env);
             observe += t.elapsed();
             agent_steps += env.agents().len() as u64;
             if env.tracker().step() % mantm_common::planners::GLOBAL_STEP_ENV_STEPS == 0 {

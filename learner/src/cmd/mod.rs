@@ -47,3 +47,26 @@ impl EpisodeSet {
         Ok((spaces, specs))
     }
 }
+
+/// Draws a `width × height` chart with `draw` on a white canvas (the bundled font registered)
+/// and writes it as a PNG.
+pub fn save_chart(
+    path: &std::path::Path,
+    (width, height): (u32, u32),
+    draw: impl FnOnce(&plotters::drawing::DrawingArea<plotters::prelude::BitMapBackend<'_>, plotters::coord::Shift>) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    use anyhow::Context;
+    use plotters::prelude::*;
+    mantm_common::render::register_fonts();
+    let mut buf = vec![255u8; (width * height * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+        draw(&root)?;
+        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    image::RgbImage::from_raw(width, height, buf)
+        .context("chart buffer size")?
+        .save(path)
+        .with_context(|| format!("writing {}", path.display()))
+}

@@ -141,6 +141,12 @@ fn mean_terms(rollouts: &[Rollout]) -> RewardTerms {
     }
 }
 
+/// `agents` on `space` for `horizon` env steps, or the plan's default horizon when it is 0.
+fn episode_config(space: &PlanSpace, agents: usize, horizon: u32) -> EnvConfig {
+    let horizon = if horizon == 0 { mantm_common::sim::default_horizon(space.plan()) } else { horizon };
+    EnvConfig { n_agents: agents, horizon, ..EnvConfig::default() }
+}
+
 /// Greedy episodes of the current actor on the fixed evaluation set: (mean Steps, mean Coverage).
 fn evaluate(trainer: &Trainer, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32, agents: usize) -> anyhow::Result<(f64, f64)> {
     let actor = trainer.inference_model().actor;
@@ -148,7 +154,7 @@ fn evaluate(trainer: &Trainer, spaces: &[Arc<PlanSpace>], episodes: u64, horizon
         .into_par_iter()
         .map(|i| -> anyhow::Result<(f64, f64)> {
             let space = spaces[i as usize % spaces.len()].clone();
-            let cfg = EnvConfig { n_agents: agents, horizon: if horizon == 0 { mantm_common::sim::default_horizon(space.plan()) } else { horizon }, ..EnvConfig::default() };
+            let cfg = episode_config(&space, agents, horizon);
             let mut env = Env::new(space, cfg, 1_000_000 + i)?;
             let mut explorer = Explorer::new(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::Greedy)));
             let m = run_to_horizon(&mut env, &mut explorer, |_| {})?;
@@ -207,10 +213,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             .into_par_iter()
             .map(|i| {
                 let space = spaces[i as usize % spaces.len()].clone();
-                let horizon = if args.horizon == 0 { mantm_common::sim::default_horizon(space.plan()) } else { args.horizon };
                 let agents = args.agents[i as usize % args.agents.len()];
                 let planner = mantm_common::planners::by_name(teacher, i).map_err(anyhow::Error::from)?;
-                let cfg = EnvConfig { n_agents: agents, horizon, ..EnvConfig::default() };
+                let cfg = episode_config(&space, agents, args.horizon);
                 Ok(mantm_common::rl::rollout::teacher_episode(space, cfg, 2_000_000 + i, planner)?)
             })
             .collect::<anyhow::Result<_>>()?;
@@ -230,8 +235,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             .map(|i| {
                 let k = update * args.episodes_per_update + i;
                 let space = spaces[(k as usize) % spaces.len()].clone();
-                let horizon = if args.horizon == 0 { mantm_common::sim::default_horizon(space.plan()) } else { args.horizon };
-                let cfg = EnvConfig { n_agents: agents, horizon, ..EnvConfig::default() };
+                let cfg = episode_config(&space, agents, args.horizon);
                 rollout(space, cfg, args.seed.wrapping_mul(1_000_003).wrapping_add(k), actor.clone(), Device::flex(), &config.rewards)
             })
             .collect::<Result<_, _>>()?;
@@ -299,12 +303,7 @@ fn write_row(csv: &mut std::fs::File, row: &Row, header: &mut bool) -> anyhow::R
 /// Four panels: reward terms, evaluation Steps and Coverage, losses, entropy.
 fn draw_curves(rows: &[Row], path: &Path) -> anyhow::Result<()> {
     use plotters::prelude::*;
-    mantm_common::render::register_fonts();
-    let (w, h) = (1200u32, 800u32);
-    let mut buf = vec![255u8; (w * h * 3) as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+    super::save_chart(path, (1200, 800), |root| {
         type Series = (&'static str, fn(&Row) -> Option<f64>);
         let panels: [(&str, Vec<Series>); 4] = [
             ("reward per agent-episode", vec![
@@ -356,12 +355,8 @@ fn draw_curves(rows: &[Row], path: &Path) -> anyhow::Result<()> {
                 .draw()
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
         }
-        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
-    }
-    image::RgbImage::from_raw(w, h, buf)
-        .ok_or_else(|| anyhow::anyhow!("curve buffer size"))?
-        .save(path)
-        .with_context(|| format!("writing {}", path.display()))
+        Ok(())
+    })
 }
 
 fn write_report(dir: &Path, rows: &[Row], args: &TrainArgs, wall_s: f64) -> anyhow::Result<()> {

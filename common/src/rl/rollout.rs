@@ -91,17 +91,17 @@ pub fn rollout(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, actor: Htp, dev
 }
 
 /// Runs one episode driven by `teacher` and returns its labelled decisions (behaviour cloning
-/// data) and metrics.
+/// data), its metrics and the env steps it took.
 pub fn teacher_episode(
     space: Arc<PlanSpace>,
     cfg: EnvConfig,
     seed: u64,
     teacher: Box<dyn crate::planners::GlobalPlanner>,
-) -> Result<(Vec<Decision>, EpisodeMetrics), SimError> {
+) -> Result<(Vec<Decision>, EpisodeMetrics, u64), SimError> {
     let mut env = Env::new(space, cfg, seed)?;
     let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
     let mut explorer = Explorer::new(Box::new(crate::htp::imitation::Imitation::new(teacher, recorder.clone())));
     let metrics = crate::policy::run_to_horizon(&mut env, &mut explorer, |_| {})?;
     let decisions = crate::htp::planner::drain(&recorder);
-    Ok((decisions, metrics))
+    Ok((decisions, metrics, u64::from(env.tracker().step())))
 }

@@ -209,7 +209,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let mut header = update == 0;
     if let Some(teacher) = args.teacher.as_ref().filter(|_| update == 0) {
         mantm_common::planners::by_name(teacher, 0)?;
-        let episodes: Vec<(Vec<mantm_common::htp::Decision>, mantm_common::metrics::EpisodeMetrics)> = (0..args.bc_episodes)
+        let episodes: Vec<(Vec<mantm_common::htp::Decision>, mantm_common::metrics::EpisodeMetrics, u64)> = (0..args.bc_episodes)
             .into_par_iter()
             .map(|i| {
                 let space = spaces[i as usize % spaces.len()].clone();
@@ -219,8 +219,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                 Ok(mantm_common::rl::rollout::teacher_episode(space, cfg, 2_000_000 + i, planner)?)
             })
             .collect::<anyhow::Result<_>>()?;
-        env_steps += episodes.iter().map(|(_, m)| u64::from(m.steps.min(args.horizon.max(1)))).sum::<u64>();
-        let decisions: Vec<_> = episodes.into_iter().flat_map(|(d, _)| d).collect();
+        env_steps += episodes.iter().map(|e| e.2).sum::<u64>();
+        let decisions: Vec<_> = episodes.into_iter().flat_map(|(d, _, _)| d).collect();
         let (loss, accuracy) = trainer.imitate(&decisions, args.bc_epochs, 16)?;
         tracing::info!(teacher, decisions = decisions.len(), loss, accuracy, "behaviour cloning done");
         let (steps, coverage) = evaluate(&trainer, &spaces, args.eval_episodes, args.horizon, 3)?;

@@ -1,15 +1,24 @@
-# One image, both binaries (`mantm`, `mantm-actor`). Build from the repository root:
-#   docker build -f deploy/Dockerfile -t mantm .
+# One image, both binaries (`mantm`: CLI and learner server; `mantm-actor`), the shipped
+# weights in /usr/share/mantm/models. Build from the repository root:
+#   docker build -f deploy/Dockerfile -t mantm:latest .
 FROM rust:1.95-bookworm AS build
 WORKDIR /src
 COPY . .
-RUN cargo build --release --locked -p mantm-learner -p mantm-actor
+RUN --mount=type=cache,target=/usr/local/cargo/registry \
+    --mount=type=cache,target=/src/target \
+    cargo build --release --locked -p mantm-learner -p mantm-actor \
+ && cp target/release/mantm target/release/mantm-actor /usr/local/bin/
 
 FROM debian:bookworm-slim
-RUN useradd --system --uid 10001 mantm
-COPY --from=build /src/target/release/mantm /usr/local/bin/mantm
-COPY --from=build /src/target/release/mantm-actor /usr/local/bin/mantm-actor
+RUN useradd --system --uid 10001 --create-home mantm
+COPY --from=build /usr/local/bin/mantm /usr/local/bin/mantm
+COPY --from=build /usr/local/bin/mantm-actor /usr/local/bin/mantm-actor
+COPY models /usr/share/mantm/models
+ENV MANTM_MODELS=/usr/share/mantm/models \
+    MANTM_LOG_JSON=true
 USER mantm
 WORKDIR /home/mantm
+EXPOSE 50051 9090
+HEALTHCHECK --interval=15s --timeout=6s --start-period=60s CMD ["mantm", "health", "--target", "http://127.0.0.1:50051"]
 ENTRYPOINT ["mantm"]
-CMD ["--help"]
+CMD ["serve", "--listen", "0.0.0.0:50051", "--metrics-listen", "0.0.0.0:9090", "--checkpoint-dir", "/home/mantm/checkpoints"]

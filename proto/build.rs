@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let files = ["proto/mantm/v1/evaluation.proto"];
+    let files = ["proto/mantm/v1/evaluation.proto", "proto/mantm/v1/learner.proto"];
     for f in &files {
         println!("cargo:rerun-if-changed={f}");
     }

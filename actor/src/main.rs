@@ -1,82 +1,77 @@
-//! `mantm-actor`: runs exploration episodes on K parallel envs (rayon) and reports each episode's
-//! metrics as it finishes. This is the actor's env loop; streaming trajectories to a learner
-//! over gRPC attaches to the same loop.
+//! `mantm-actor`: steps exploration episodes on K parallel envs (rayon). With `--learner URL`
+//! it trains: registers with the learner, follows its weights, streams every finished HTP
+//! episode as a trajectory chunk, and reconnects with backoff when the learner goes away.
+//! Without `--learner` it runs a fixed number of episodes of a named policy and prints their
+//! metrics as JSON (a dry run of the env loop).
 
-use anyhow::Context;
+mod link;
+mod local;
+mod remote;
+mod weights;
+
 use clap::Parser;
-use mantm_common::batch::{EpisodeSpec, Summary, run_batch};
-use mantm_common::floorplan::LoadOptions;
-use mantm_common::floorplan::catalog::resolve_all;
-use mantm_common::sim::{EnvConfig, PlanSpace};
-use std::sync::Arc;
-use std::time::Instant;
 
-/// Steps seeded exploration episodes in parallel and prints their metrics.
+/// Runs exploration episodes in parallel: for a learner (`--learner`) or locally.
 #[derive(Debug, Parser)]
 #[command(name = "mantm-actor", version, about)]
-struct Args {
+pub struct Args {
+    /// Learner URL (`http://host:port`, or `https://` with `--tls-ca`); without it, run locally.
+    #[arg(long, env = "MANTM_LEARNER")]
+    pub learner: Option<String>,
+    /// Bearer token the learner requires.
+    #[arg(long, env = "MANTM_AUTH_TOKEN", hide_env_values = true)]
+    pub auth_token: Option<String>,
+    /// CA certificate (PEM) that signed the learner's TLS certificate.
+    #[arg(long, env = "MANTM_TLS_CA")]
+    pub tls_ca: Option<std::path::PathBuf>,
+    /// Actor name, unique per process (default: `<hostname>-<pid>`).
+    #[arg(long, env = "MANTM_ACTOR_ID")]
+    pub actor_id: Option<String>,
     /// Plans: files, folders, bundled ids, `bundled` or `proc:<seed>` (default: all bundled).
     #[arg(long = "maps", num_args = 1.., env = "MANTM_MAPS", value_delimiter = ',')]
-    maps: Vec<String>,
+    pub maps: Vec<String>,
     /// Parallel envs (rayon worker threads).
     #[arg(long, default_value_t = 2, env = "MANTM_ENVS")]
-    envs: usize,
-    /// Episodes to run in total; plans are used round-robin.
+    pub envs: usize,
+    /// Local mode: episodes to run in total; plans are used round-robin.
     #[arg(long, default_value_t = 4)]
-    episodes: u64,
-    /// Agents per episode (1..=8).
-    #[arg(long, default_value_t = 3)]
-    agents: usize,
-    /// Policy: `walker` or `random`.
+    pub episodes: u64,
+    /// Agents per episode (1..=8); with a learner, a list cycled per batch (e.g. `2,3,4`).
+    #[arg(long, value_delimiter = ',', default_values_t = [3usize], env = "MANTM_AGENTS")]
+    pub agents: Vec<usize>,
+    /// Local mode: the policy (`walker`, `random-actions` or a planner name).
     #[arg(long, default_value = "walker")]
-    policy: String,
-    /// Base seed; episode k uses seed + k.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    pub policy: String,
+    /// Base seed of episodes (and of reconnect jitter).
+    #[arg(long, default_value_t = 0, env = "MANTM_SEED")]
+    pub seed: u64,
     /// Env steps per episode (default: 300, or 600 on plans ≥ 200 m²).
-    #[arg(long)]
-    horizon: Option<u32>,
+    #[arg(long, env = "MANTM_HORIZON")]
+    pub horizon: Option<u32>,
+    /// Longest wait between reconnect attempts, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub max_backoff_s: f64,
     /// Log filter.
     #[arg(long, env = "MANTM_LOG", default_value = "info")]
-    log: String,
+    pub log: String,
+    /// Logs as JSON lines.
+    #[arg(long, env = "MANTM_LOG_JSON")]
+    pub log_json: bool,
 }
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_new(&args.log).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")))
-        .with_writer(std::io::stderr)
-        .init();
+    let filter = tracing_subscriber::EnvFilter::try_new(&args.log).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
+    if args.log_json {
+        builder.json().init();
+    } else {
+        builder.init();
+    }
     anyhow::ensure!(args.envs >= 1, "--envs must be at least 1");
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.envs)
-        .build()
-        .context("building the env thread pool")?;
-    let plans = resolve_all(&args.maps, &LoadOptions::default())?;
-    let spaces: Vec<Arc<PlanSpace>> = plans
-        .into_iter()
-        .map(|p| PlanSpace::new(p).map(Arc::new))
-        .collect::<Result<_, _>>()?;
-    let specs: Vec<EpisodeSpec> = (0..args.episodes)
-        .map(|k| EpisodeSpec { plan: k as usize % spaces.len(), seed: args.seed + k })
-        .collect();
-    let base = EnvConfig { n_agents: args.agents, ..EnvConfig::default() };
-    let start = Instant::now();
-    let outcomes = pool.install(|| {
-        run_batch(&spaces, &specs, &args.policy, base, args.horizon, &|o| {
-            tracing::info!(map = %o.map, seed = o.seed, steps = o.metrics.steps, coverage = o.metrics.coverage, mutual_overlap = o.metrics.mutual_overlap, "episode done");
-        })
-    })?;
-    let elapsed = start.elapsed().as_secs_f64();
-    let agent_steps: f64 = outcomes.iter().map(|o| f64::from(o.horizon) * args.agents as f64).sum();
-    let report = serde_json::json!({
-        "policy": args.policy,
-        "agents": args.agents,
-        "envs": args.envs,
-        "episodes": outcomes,
-        "summary": Summary::of(&outcomes),
-        "agent_steps_per_s": agent_steps / elapsed,
-    });
-    println!("{}", serde_json::to_string(&report)?);
-    Ok(())
+    anyhow::ensure!(!args.agents.is_empty() && args.agents.iter().all(|&n| (1..=8).contains(&n)), "--agents takes counts in 1..=8");
+    match &args.learner {
+        Some(url) => remote::run(&args, url),
+        None => local::run(&args),
+    }
 }

@@ -2,7 +2,7 @@
 //! with its own env and policy, so results do not depend on the thread count.
 
 use crate::metrics::{EpisodeMetrics, MeanCi};
-use crate::policy::{PolicyError, by_name, run_to_horizon};
+use crate::policy::{ActionPolicy, PolicyError, by_name, run_to_horizon};
 use crate::sim::{Env, EnvConfig, PlanSpace, SimError, default_horizon};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -76,6 +76,21 @@ pub fn run_batch(
     on_done: &(dyn Fn(&EpisodeOutcome) + Sync),
 ) -> Result<Vec<EpisodeOutcome>, BatchError> {
     by_name(policy, 0)?;
+    run_batch_with(spaces, specs, &|seed| by_name(policy, seed), base, horizon, on_done)
+}
+
+/// Builds the policy of one episode from its seed.
+pub type PolicyFactory<'a> = dyn Fn(u64) -> Result<Box<dyn ActionPolicy + Send>, PolicyError> + Sync + 'a;
+
+/// [`run_batch`] with policies from `make` (e.g. an HTP whose weights live in memory).
+pub fn run_batch_with(
+    spaces: &[Arc<PlanSpace>],
+    specs: &[EpisodeSpec],
+    make: &PolicyFactory<'_>,
+    base: EnvConfig,
+    horizon: Option<u32>,
+    on_done: &(dyn Fn(&EpisodeOutcome) + Sync),
+) -> Result<Vec<EpisodeOutcome>, BatchError> {
     specs
         .par_iter()
         .map(|spec| {
@@ -83,7 +98,7 @@ pub fn run_batch(
             let horizon = horizon.unwrap_or_else(|| default_horizon(space.plan()));
             let cfg = EnvConfig { horizon, ..base };
             let mut env = Env::new(space, cfg, spec.seed)?;
-            let mut p = by_name(policy, spec.seed)?;
+            let mut p = make(spec.seed)?;
             let metrics = run_to_horizon(&mut env, p.as_mut(), |_| {})?;
             let outcome = EpisodeOutcome {
                 map: env.space().plan().name().to_string(),

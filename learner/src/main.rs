@@ -1,10 +1,11 @@
-//! `mantm`: the user CLI. Subcommands: `report` (every policy on the bundled plans, with
-//! pictures), `render` (a seeded episode as a PNG), `plans` (inspect
-//! floor plans), `bench` (simulator throughput on this machine). Training, serving and evaluation
-//! grow here over the next milestones.
+//! `mantm`: the user CLI and the learner server. Subcommands: `train` (a learner and actor
+//! processes, or `--local`), `serve` (the learner server), `health`, `eval`, `report`, `render`,
+//! `plans`, `fmm`, `export`, `bench`.
 
 mod cmd;
 mod mappo;
+mod runlog;
+mod serve;
 
 use clap::{Parser, Subcommand};
 
@@ -38,13 +39,17 @@ enum Command {
     Export(cmd::export::ExportArgs),
     /// Train the HTP with MAPPO (`--local`: in this process) and write a run report.
     Train(cmd::train::TrainArgs),
+    /// Run the learner server: trajectory ingest, MAPPO updates, weights, evaluations, metrics.
+    Serve(serve::ServeArgs),
+    /// Ask a learner's gRPC health service whether it serves (exit status 0 if so).
+    Health(cmd::health::HealthArgs),
     /// Measure speed on this machine: simulator, HTP network (optionally against PyTorch), mapper.
     Bench(cmd::bench::BenchArgs),
 }
 
 fn init_tracing(filter: &str, json: bool) {
     let filter = tracing_subscriber::EnvFilter::try_new(filter).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()));
     if json {
         builder.json().init();
     } else {
@@ -62,6 +67,8 @@ fn main() -> anyhow::Result<()> {
         Command::Plans(args) => cmd::plans::run(args),
         Command::Bench(args) => cmd::bench::run(args),
         Command::Train(args) => cmd::train::run(args),
+        Command::Serve(args) => serve::run(args),
+        Command::Health(args) => cmd::health::run(args),
         Command::Fmm(args) => cmd::fmm::run(args),
         Command::Export(args) => cmd::export::run(args),
     }

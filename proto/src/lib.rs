@@ -13,6 +13,9 @@ pub mod v1 {
     tonic::include_proto!("mantm.v1");
 }
 
+pub mod auth;
+pub mod trajectory;
+
 /// Encoded `FileDescriptorSet` of every `mantm.v1` file, for gRPC server reflection.
 pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("mantm_v1_descriptor");
 

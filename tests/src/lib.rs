@@ -36,3 +36,123 @@ pub fn shared_floorplans() -> Option<PathBuf> {
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
+
+/// A port on loopback that was free a moment ago (the OS picked it).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap_or_else(|e| panic!("no free port: {e}"))
+}
+
+/// A real `mantm serve` process on loopback, killed when dropped.
+pub struct Learner {
+    child: std::process::Child,
+    /// gRPC port.
+    pub port: u16,
+    /// Prometheus port.
+    pub metrics_port: u16,
+    /// Its log (stdout and stderr).
+    pub log: PathBuf,
+}
+
+impl Learner {
+    /// Starts `mantm serve` with checkpoints in `dir/checkpoints`, free ports and `extra` flags.
+    pub fn start(dir: &std::path::Path, extra: &[&str]) -> Self {
+        Self::start_on(dir, free_port(), free_port(), extra)
+    }
+
+    /// [`Learner::start`] on given ports (to restart a learner where actors look for it).
+    pub fn start_on(dir: &std::path::Path, port: u16, metrics_port: u16, extra: &[&str]) -> Self {
+        let log = dir.join(format!("learner-{port}.log"));
+        let file = std::fs::OpenOptions::new().create(true).append(true).open(&log).unwrap_or_else(|e| panic!("{}: {e}", log.display()));
+        let err = file.try_clone().unwrap_or_else(|e| panic!("log: {e}"));
+        let child = Command::new(binary("mantm"))
+            .arg("serve")
+            .args(["--listen", &format!("127.0.0.1:{port}"), "--metrics-listen", &format!("127.0.0.1:{metrics_port}")])
+            .arg("--checkpoint-dir")
+            .arg(dir.join("checkpoints"))
+            .args(extra)
+            .stdout(file)
+            .stderr(err)
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting mantm serve: {e}"));
+        Self { child, port, metrics_port, log }
+    }
+
+    /// `http://127.0.0.1:<port>`.
+    pub fn url(&self) -> String {
+        format!("http://127.0.0.1:{}", self.port)
+    }
+
+    /// Its log so far.
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// The process id.
+    pub fn pid(&self) -> i32 {
+        self.child.id() as i32
+    }
+
+    /// Waits until gRPC health says SERVING (panics with the log after `timeout`).
+    pub async fn wait_healthy(&mut self, timeout: std::time::Duration) -> tonic::transport::Channel {
+        let start = std::time::Instant::now();
+        loop {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                panic!("mantm serve exited with {status}:\n{}", self.log_text());
+            }
+            if let Ok(channel) = tonic::transport::Endpoint::from_shared(self.url()).expect("url").connect().await {
+                let mut health = tonic_health::pb::health_client::HealthClient::new(channel.clone());
+                let ok = health
+                    .check(tonic_health::pb::HealthCheckRequest { service: String::new() })
+                    .await
+                    .is_ok_and(|r| r.into_inner().status == tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
+                if ok {
+                    return channel;
+                }
+            }
+            assert!(start.elapsed() < timeout, "learner not healthy after {timeout:?}:\n{}", self.log_text());
+            tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+        }
+    }
+
+    /// Sends a signal (SIGTERM, SIGKILL, SIGSTOP, SIGCONT).
+    pub fn signal(&self, signal: nix::sys::signal::Signal) {
+        nix::sys::signal::kill(nix::unistd::Pid::from_raw(self.pid()), signal).unwrap_or_else(|e| panic!("kill: {e}"));
+    }
+
+    /// Waits for the process to exit, up to `timeout`.
+    pub fn wait_exit(&mut self, timeout: std::time::Duration) -> Option<std::process::ExitStatus> {
+        let start = std::time::Instant::now();
+        while start.elapsed() < timeout {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                return Some(s);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        None
+    }
+
+    /// The text of its Prometheus endpoint.
+    pub fn metrics(&self) -> String {
+        use std::io::{Read, Write};
+        let mut s = std::net::TcpStream::connect(("127.0.0.1", self.metrics_port)).unwrap_or_else(|e| panic!("metrics port: {e}"));
+        s.write_all(b"GET /metrics HTTP/1.0\r\nHost: localhost\r\n\r\n").expect("request");
+        let mut text = String::new();
+        s.read_to_string(&mut text).expect("response");
+        text
+    }
+}
+
+impl Drop for Learner {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A client interceptor for `token`.
+pub fn bearer(token: Option<&str>) -> mantm_proto::auth::BearerToken {
+    mantm_proto::auth::BearerToken::new(token).unwrap_or_else(|e| panic!("token: {e}"))
+}

@@ -109,6 +109,9 @@ pub struct EnvConfig {
     pub spawn_max_pair_m: f64,
 }
 
+/// Longest episode an env accepts, env steps.
+pub const MAX_HORIZON_STEPS: u32 = 100_000;
+
 impl Default for EnvConfig {
     fn default() -> Self {
         Self {
@@ -127,8 +130,8 @@ impl EnvConfig {
         if self.n_agents == 0 || self.n_agents > MAX_AGENTS {
             return Err(SimError::Config(format!("n_agents must be 1..={MAX_AGENTS}, got {}", self.n_agents)));
         }
-        if self.horizon == 0 || self.horizon > 100_000 {
-            return Err(SimError::Config(format!("horizon must be 1..=100000, got {}", self.horizon)));
+        if self.horizon == 0 || self.horizon > MAX_HORIZON_STEPS {
+            return Err(SimError::Config(format!("horizon must be 1..={MAX_HORIZON_STEPS}, got {}", self.horizon)));
         }
         if !(self.spawn_max_pair_m.is_finite() && self.spawn_max_pair_m > 0.0) {
             return Err(SimError::Config("spawn_max_pair_m must be positive".into()));

@@ -12,7 +12,7 @@ pub mod sensor;
 pub mod spawn;
 
 pub use env::{
-    AgentState, Env, EnvConfig, LARGE_HORIZON_STEPS, LARGE_PLAN_AREA_M2, MIDDLE_HORIZON_STEPS, PlanSpace,
+    AgentState, Env, EnvConfig, LARGE_HORIZON_STEPS, LARGE_PLAN_AREA_M2, MAX_HORIZON_STEPS, MIDDLE_HORIZON_STEPS, PlanSpace,
     SPAWN_MAX_PAIR_M, StepReport, default_horizon,
 };
 pub use motion::Action;

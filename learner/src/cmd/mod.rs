@@ -10,6 +10,8 @@ pub mod bench;
 pub mod eval;
 pub mod export;
 pub mod fmm;
+pub mod health;
+pub mod launch;
 pub mod plans;
 pub mod render;
 pub mod train;

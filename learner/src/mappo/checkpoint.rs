@@ -92,23 +92,9 @@ impl Trainer {
         }
         let name = std::fs::read_to_string(&latest).with_context(|| format!("reading {}", latest.display()))?;
         let dir = root.join(name.trim());
-        let state: TrainerState = serde_json::from_slice(&std::fs::read(dir.join("state.json")).with_context(|| format!("{}: no state.json", dir.display()))?)
-            .with_context(|| format!("{}: bad state.json", dir.display()))?;
+        let state = read_state(&dir)?;
         let device = Device::flex().autodiff();
-        let path = dir.join("model.bpk");
-        let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
-        let mut model = HtpModel::new(&state.config.network, &device)?;
-        let applied = model
-            .load_from(&mut BurnpackStore::from_bytes(Some(Bytes::from_bytes_vec(bytes))))
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        anyhow::ensure!(
-            applied.missing.is_empty() && applied.unused.is_empty() && applied.errors.is_empty(),
-            "{}: weights do not match the config ({} missing, {} unused, {} errors)",
-            path.display(),
-            applied.missing.len(),
-            applied.unused.len(),
-            applied.errors.len()
-        );
+        let model = read_model(&dir, &state.config, &device)?;
         let read = |file: &str| -> anyhow::Result<OptimizerRecord> {
             let path = dir.join(file);
             let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
@@ -120,4 +106,49 @@ impl Trainer {
         trainer.updates = state.updates;
         Ok(Some((trainer, state.env_steps)))
     }
+}
+
+fn read_state(dir: &Path) -> anyhow::Result<TrainerState> {
+    serde_json::from_slice(&std::fs::read(dir.join("state.json")).with_context(|| format!("{}: no state.json", dir.display()))?)
+        .with_context(|| format!("{}: bad state.json", dir.display()))
+}
+
+fn read_model(dir: &Path, config: &TrainConfig, device: &Device) -> anyhow::Result<HtpModel> {
+    let path = dir.join("model.bpk");
+    let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+    let mut model = HtpModel::new(&config.network, device)?;
+    let applied = model
+        .load_from(&mut BurnpackStore::from_bytes(Some(Bytes::from_bytes_vec(bytes))))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    anyhow::ensure!(
+        applied.missing.is_empty() && applied.unused.is_empty() && applied.errors.is_empty(),
+        "{}: weights do not match the config ({} missing, {} unused, {} errors)",
+        path.display(),
+        applied.missing.len(),
+        applied.unused.len(),
+        applied.errors.len()
+    );
+    Ok(model)
+}
+
+/// Versions (update counts) of the checkpoints kept under `root`, oldest first.
+pub fn kept_versions(root: &Path) -> Vec<u64> {
+    let mut versions: Vec<u64> = std::fs::read_dir(root)
+        .into_iter()
+        .flatten()
+        .filter_map(|e| e.ok()?.file_name().to_str()?.strip_prefix("ckpt-")?.parse().ok())
+        .collect();
+    versions.sort_unstable();
+    versions
+}
+
+/// The inference weights and network config of the checkpoint of `version` under `root`, on
+/// `device`; `None` when it is not kept.
+pub fn load_version(root: &Path, version: u64, device: &Device) -> anyhow::Result<Option<(HtpModel, mantm_common::htp::HtpConfig)>> {
+    let dir = root.join(format!("ckpt-{version:08}"));
+    if !dir.is_dir() {
+        return Ok(None);
+    }
+    let state = read_state(&dir)?;
+    Ok(Some((read_model(&dir, &state.config, device)?, state.config.network)))
 }

@@ -77,3 +77,15 @@ pub struct TrainConfig {
     /// Reward weights.
     pub rewards: RewardConfig,
 }
+
+impl TrainConfig {
+    /// Reads a YAML or JSON config file; `None` gives the defaults.
+    pub fn load(path: Option<&std::path::Path>) -> anyhow::Result<Self> {
+        use anyhow::Context;
+        let Some(path) = path else { return Ok(Self::default()) };
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let config: Self = serde_yaml::from_str(&text).with_context(|| format!("{}: not a training config", path.display()))?;
+        config.network.validate().with_context(|| path.display().to_string())?;
+        Ok(config)
+    }
+}

@@ -1,0 +1,213 @@
+//! `mantm train` without `--local`: one learner (`mantm serve`) and `--actors` actor processes
+//! (`mantm-actor`) on loopback, a progress bar fed by the learner's `Status`, and a clean stop
+//! when the time or update budget is spent or on Ctrl-C: SIGTERM to the learner (it finishes
+//! its update, checkpoints and writes `runs/<name>/`), then to the actors.
+
+use super::train::TrainArgs;
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use mantm_proto::auth::BearerToken;
+use mantm_proto::v1;
+use mantm_proto::v1::learner_client::LearnerClient;
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// How long the learner may take to start answering.
+const START_TIMEOUT: Duration = Duration::from_secs(120);
+/// How long the learner may take to finish its update and checkpoint after SIGTERM.
+const STOP_TIMEOUT: Duration = Duration::from_secs(180);
+
+/// A free loopback port (the OS picks it; the learner binds it right after).
+fn free_port() -> anyhow::Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+}
+
+/// The sibling binary `name` of this executable.
+fn sibling(name: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe()?;
+    let path = exe.with_file_name(name);
+    anyhow::ensure!(path.exists(), "{} not found next to {} (build it: cargo build --release -p mantm-actor)", path.display(), exe.display());
+    Ok(path)
+}
+
+fn log_file(path: &Path) -> anyhow::Result<Stdio> {
+    let f = std::fs::OpenOptions::new().create(true).append(true).open(path).with_context(|| format!("opening {}", path.display()))?;
+    Ok(Stdio::from(f))
+}
+
+/// A token for this run only: the processes talk over loopback, but other local users must not
+/// push into the learner.
+fn run_token() -> String {
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    format!("{:032x}", nanos ^ (u128::from(std::process::id()) << 64))
+}
+
+fn terminate(child: &Child) {
+    if let Ok(pid) = i32::try_from(child.id()) {
+        let _ = kill(Pid::from_raw(pid), Signal::SIGTERM);
+    }
+}
+
+/// Waits up to `timeout` for `child` to exit; kills it after that.
+fn reap(child: &mut Child, timeout: Duration, what: &str) -> Option<std::process::ExitStatus> {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        if let Ok(Some(status)) = child.try_wait() {
+            return Some(status);
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    tracing::warn!(what, "did not stop in time; killing it");
+    let _ = child.kill();
+    child.wait().ok()
+}
+
+/// Runs the learner and actors until the budget is spent.
+pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(args.teacher.is_none(), "--teacher (behaviour cloning) runs only with --local");
+    anyhow::ensure!(args.actors >= 1 && args.envs_per_actor >= 1, "--actors and --envs-per-actor must be at least 1");
+    let dir = args.runs_dir.join(&args.name);
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut maps = args.maps.clone();
+    maps.extend((0..args.procedural).map(|i| format!("proc:{}", 1000 + i)));
+    let token = run_token();
+    let (grpc, metrics) = (format!("127.0.0.1:{}", free_port()?), format!("127.0.0.1:{}", free_port()?));
+    let mut serve = Command::new(std::env::current_exe()?);
+    serve
+        .arg("serve")
+        .args(["--listen", &grpc, "--metrics-listen", &metrics, "--name", &args.name])
+        .arg("--checkpoint-dir")
+        .arg(dir.join("checkpoints"))
+        .arg("--run-dir")
+        .arg(&dir)
+        .args(["--episodes-per-update", &args.episodes_per_update.to_string()])
+        .args(["--eval-every", &args.eval_every.to_string(), "--eval-episodes", &args.eval_episodes.to_string()])
+        .args(["--eval-horizon", &(if args.horizon == 0 { 300 } else { args.horizon }).to_string()])
+        .args(["--keep-checkpoints", &args.keep_checkpoints.to_string(), "--seed", &args.seed.to_string()])
+        .arg("--eval-maps")
+        .args(&maps)
+        .env("MANTM_AUTH_TOKEN", &token);
+    if let Some(c) = &args.config {
+        serve.arg("--config").arg(c);
+    }
+    match &args.init {
+        Some(p) => serve.arg("--init").arg(p),
+        None => serve.arg("--fresh"),
+    };
+    if args.fresh {
+        serve.arg("--restart");
+    }
+    let learner_log = dir.join("learner.log");
+    let mut learner = serve.stdout(log_file(&learner_log)?).stderr(log_file(&learner_log)?).spawn().context("starting the learner")?;
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let url = format!("http://{grpc}");
+    let client = match runtime.block_on(wait_ready(&url, &token, &mut learner)) {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = learner.kill();
+            return Err(e.context(format!("the learner did not start; see {}", learner_log.display())));
+        }
+    };
+    let actor_exe = sibling("mantm-actor")?;
+    let agents: Vec<String> = args.agents.iter().map(usize::to_string).collect();
+    let mut actors = Vec::new();
+    for i in 0..args.actors {
+        let log = dir.join(format!("actor-{i}.log"));
+        let mut cmd = Command::new(&actor_exe);
+        cmd.args(["--learner", &url, "--actor-id", &format!("{}-actor-{i}", args.name)])
+            .args(["--envs", &args.envs_per_actor.to_string(), "--agents", &agents.join(",")])
+            .args(["--seed", &(args.seed.wrapping_mul(7919).wrapping_add(i as u64 + 1)).to_string()])
+            .arg("--maps")
+            .arg(maps.join(","))
+            .env("MANTM_AUTH_TOKEN", &token);
+        if args.horizon > 0 {
+            cmd.args(["--horizon", &args.horizon.to_string()]);
+        }
+        actors.push(cmd.stdout(log_file(&log)?).stderr(log_file(&log)?).spawn().context("starting an actor")?);
+    }
+    tracing::info!(learner = url, actors = args.actors, run = %dir.display(), "training started");
+    let outcome = runtime.block_on(watch(args, client, &mut learner));
+    terminate(&learner);
+    let learner_status = reap(&mut learner, STOP_TIMEOUT, "learner");
+    for a in &actors {
+        terminate(a);
+    }
+    for a in &mut actors {
+        reap(a, Duration::from_secs(10), "actor");
+    }
+    let last = outcome?;
+    anyhow::ensure!(learner_status.is_some_and(|s| s.success()), "the learner exited with {learner_status:?}; see {}", learner_log.display());
+    println!(
+        "trained to policy version {} ({} transitions, {} env steps from {} actors) → {}",
+        last.policy_version,
+        last.accepted_transitions,
+        last.env_steps,
+        args.actors,
+        dir.display()
+    );
+    Ok(())
+}
+
+type Client = LearnerClient<tonic::service::interceptor::InterceptedService<tonic::transport::Channel, BearerToken>>;
+
+async fn wait_ready(url: &str, token: &str, learner: &mut Child) -> anyhow::Result<Client> {
+    let start = Instant::now();
+    let interceptor = BearerToken::new(Some(token)).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
+    loop {
+        if let Some(status) = learner.try_wait()? {
+            anyhow::bail!("the learner exited with {status}");
+        }
+        if let Ok(channel) = tonic::transport::Endpoint::from_shared(url.to_string())?.connect().await {
+            let mut client = LearnerClient::with_interceptor(channel, interceptor.clone());
+            if client.status(v1::StatusRequest {}).await.is_ok() {
+                return Ok(client);
+            }
+        }
+        anyhow::ensure!(start.elapsed() < START_TIMEOUT, "no answer from {url} in {} s", START_TIMEOUT.as_secs());
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+}
+
+/// Shows progress until the budget is spent, Ctrl-C, or the learner exits; returns the last status.
+async fn watch(args: &TrainArgs, mut client: Client, learner: &mut Child) -> anyhow::Result<v1::StatusResponse> {
+    let budget = Duration::from_secs_f64(args.minutes * 60.0);
+    let start = Instant::now();
+    let bar = ProgressBar::new(budget.as_secs()).with_style(
+        ProgressStyle::with_template("{bar:30} {elapsed}/{len}s {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut last = v1::StatusResponse::default();
+    let mut ctrl_c = std::pin::pin!(tokio::signal::ctrl_c());
+    loop {
+        tokio::select! {
+            _ = &mut ctrl_c => {
+                tracing::info!("Ctrl-C: stopping the learner and actors");
+                break;
+            }
+            _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+        }
+        if let Some(status) = learner.try_wait()? {
+            bar.finish_and_clear();
+            anyhow::bail!("the learner exited early with {status}");
+        }
+        if let Ok(s) = client.status(v1::StatusRequest {}).await {
+            last = s.into_inner();
+        }
+        let secs = start.elapsed().as_secs_f64();
+        bar.set_position(start.elapsed().as_secs().min(budget.as_secs()));
+        bar.set_message(format!(
+            "version {} · {:.0} env steps/s · {} actors · queue {}",
+            last.policy_version,
+            last.env_steps as f64 / secs.max(1e-3),
+            last.connected_actors,
+            last.queue_depth
+        ));
+        if start.elapsed() >= budget || args.max_updates.is_some_and(|m| last.updates >= m) {
+            break;
+        }
+    }
+    bar.finish_and_clear();
+    Ok(last)
+}

@@ -1,0 +1,258 @@
+//! A training run's folder, shared by `mantm train --local` and the learner server: one CSV row
+//! per update, the greedy evaluation on a fixed set, the curves PNG and the Markdown report.
+
+use crate::mappo::trainer::{Trainer, UpdateStats};
+use anyhow::Context;
+use burn::tensor::Device;
+use mantm_common::htp::{ActionMode, HtpPlanner};
+use mantm_common::planners::Explorer;
+use mantm_common::policy::run_to_horizon;
+use mantm_common::rl::reward::RewardTerms;
+use mantm_common::rl::rollout::Rollout;
+use mantm_common::sim::{Env, EnvConfig, PlanSpace};
+use rayon::prelude::*;
+use std::io::Write;
+use std::path::Path;
+use std::sync::Arc;
+
+/// One CSV row.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Row {
+    pub update: u64,
+    pub env_steps: u64,
+    pub wall_s: f64,
+    pub agents: usize,
+    pub reward: f64,
+    pub r_individual: f64,
+    pub r_team: f64,
+    pub r_bonus: f64,
+    pub r_time: f64,
+    pub r_proximity: f64,
+    pub train_coverage: f64,
+    pub train_steps: f64,
+    pub eval_coverage: Option<f64>,
+    pub eval_steps: Option<f64>,
+    pub horizon: Option<u32>,
+    pub policy_loss: f64,
+    pub value_loss: f64,
+    pub entropy: f64,
+    pub approx_kl: f64,
+    pub clip_fraction: f64,
+}
+
+
+impl Row {
+    /// The row of update `update` from its rollouts and statistics.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(update: u64, env_steps: u64, wall_s: f64, agents: usize, rollouts: &[Rollout], stats: &UpdateStats, eval: Option<(f64, f64)>, horizon: u32) -> Self {
+        let terms = mean_terms(rollouts);
+        let n = rollouts.len().max(1) as f64;
+        Self {
+            update,
+            env_steps,
+            wall_s,
+            agents,
+            reward: terms.total(),
+            r_individual: terms.individual,
+            r_team: terms.team,
+            r_bonus: terms.bonus,
+            r_time: terms.time,
+            r_proximity: terms.proximity,
+            train_coverage: rollouts.iter().map(|r| r.metrics.coverage).sum::<f64>() / n,
+            train_steps: rollouts.iter().map(|r| f64::from(r.metrics.steps)).sum::<f64>() / n,
+            eval_coverage: eval.map(|e| e.1),
+            eval_steps: eval.map(|e| e.0),
+            horizon: (horizon > 0).then_some(horizon),
+            policy_loss: stats.policy_loss,
+            value_loss: stats.value_loss,
+            entropy: stats.entropy,
+            approx_kl: stats.approx_kl,
+            clip_fraction: stats.clip_fraction,
+        }
+    }
+}
+
+/// `metrics.csv` of a run, appended to row by row.
+pub struct CsvLog {
+    file: std::fs::File,
+    header: bool,
+}
+
+/// Mean reward terms per agent over rollouts.
+pub fn mean_terms(rollouts: &[Rollout]) -> RewardTerms {
+    let mut total = RewardTerms::default();
+    let mut agents = 0usize;
+    for r in rollouts {
+        for s in &r.samples {
+            total.add(&s.terms);
+        }
+        agents += r.decisions.first().map_or(0, |d| d.acting.len());
+    }
+    let k = agents.max(1) as f64;
+    RewardTerms {
+        individual: total.individual / k,
+        team: total.team / k,
+        bonus: total.bonus / k,
+        time: total.time / k,
+        proximity: total.proximity / k,
+    }
+}
+
+/// `agents` on `space` for `horizon` env steps, or the plan's default horizon when it is 0.
+pub fn episode_config(space: &PlanSpace, agents: usize, horizon: u32) -> EnvConfig {
+    let horizon = if horizon == 0 { mantm_common::sim::default_horizon(space.plan()) } else { horizon };
+    EnvConfig { n_agents: agents, horizon, ..EnvConfig::default() }
+}
+
+/// Greedy episodes of the current actor on the fixed evaluation set: (mean Steps, mean Coverage).
+pub fn evaluate(trainer: &Trainer, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32, agents: usize) -> anyhow::Result<(f64, f64)> {
+    let actor = trainer.inference_model().actor;
+    let results: Vec<(f64, f64)> = (0..episodes)
+        .into_par_iter()
+        .map(|i| -> anyhow::Result<(f64, f64)> {
+            let space = spaces[i as usize % spaces.len()].clone();
+            let cfg = episode_config(&space, agents, horizon);
+            let mut env = Env::new(space, cfg, 1_000_000 + i)?;
+            let mut explorer = Explorer::new(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::Greedy)));
+            let m = run_to_horizon(&mut env, &mut explorer, |_| {})?;
+            Ok((f64::from(m.steps), m.coverage))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let n = results.len().max(1) as f64;
+    Ok((results.iter().map(|r| r.0).sum::<f64>() / n, results.iter().map(|r| r.1).sum::<f64>() / n))
+}
+
+impl CsvLog {
+    /// Opens (appending) `path`; a header is written before the first row when `fresh`.
+    pub fn open(path: &Path, fresh: bool) -> anyhow::Result<Self> {
+        let file = std::fs::OpenOptions::new().create(true).append(true).open(path).with_context(|| format!("opening {}", path.display()))?;
+        Ok(Self { file, header: fresh })
+    }
+
+    /// Appends one row.
+    pub fn write(&mut self, row: &Row) -> anyhow::Result<()> {
+        let (csv, header) = (&mut self.file, &mut self.header);
+    let value = serde_json::to_value(row)?;
+    let map = value.as_object().ok_or_else(|| anyhow::anyhow!("row is an object"))?;
+    if *header {
+        writeln!(csv, "{}", map.keys().cloned().collect::<Vec<_>>().join(","))?;
+        *header = false;
+    }
+    let cells: Vec<String> = map.values().map(|v| if v.is_null() { String::new() } else { v.to_string() }).collect();
+    writeln!(csv, "{}", cells.join(","))?;
+    Ok(csv.flush()?)
+    }
+}
+
+/// Four panels: reward terms, evaluation Steps and Coverage, losses, entropy.
+pub fn draw_curves(rows: &[Row], path: &Path) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    crate::cmd::save_chart(path, (1200, 800), |root| {
+        type Series = (&'static str, fn(&Row) -> Option<f64>);
+        let panels: [(&str, Vec<Series>); 4] = [
+            ("reward per agent-episode", vec![
+                ("total", |r| Some(r.reward)),
+                ("individual", |r| Some(r.r_individual)),
+                ("team", |r| Some(r.r_team)),
+                ("bonus", |r| Some(r.r_bonus)),
+                ("time", |r| Some(r.r_time)),
+                ("proximity", |r| Some(r.r_proximity)),
+            ]),
+            ("evaluation (greedy, N = 3): Steps ÷ horizon and Coverage", vec![
+                ("Steps/horizon", |r| r.eval_steps.zip(r.horizon).map(|(s, h)| s / f64::from(h.max(1)))),
+                ("Coverage", |r| r.eval_coverage),
+                ("train Coverage", |r| Some(r.train_coverage)),
+            ]),
+            ("losses", vec![("policy", |r| Some(r.policy_loss)), ("value", |r| Some(r.value_loss))]),
+            ("entropy and KL", vec![("entropy", |r| Some(r.entropy)), ("approx KL × 100", |r| Some(r.approx_kl * 100.0))]),
+        ];
+        for (area, (title, series)) in root.split_evenly((2, 2)).iter().zip(panels) {
+            let points: Vec<Vec<(f64, f64)>> = series
+                .iter()
+                .map(|(_, f)| rows.iter().filter_map(|r| f(r).filter(|v| v.is_finite()).map(|v| (r.update as f64, v))).collect())
+                .collect();
+            let all = points.iter().flatten();
+            let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
+            let (lo, hi) = if lo.is_finite() { (lo.min(0.0), if hi > lo { hi } else { lo + 1.0 }) } else { (0.0, 1.0) };
+            let x_max = rows.last().map_or(1.0, |r| r.update as f64).max(1.0);
+            let mut chart = ChartBuilder::on(area)
+                .caption(title, ("sans-serif", 16))
+                .margin(10)
+                .x_label_area_size(30)
+                .y_label_area_size(50)
+                .build_cartesian_2d(0f64..x_max, lo..hi + (hi - lo) * 0.05)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            chart.configure_mesh().x_desc("update").label_style(("sans-serif", 12)).draw().map_err(|e| anyhow::anyhow!("{e}"))?;
+            for (i, ((name, _), pts)) in series.iter().zip(points).enumerate() {
+                let colour = mantm_common::render::AGENT_COLOURS[i % 8];
+                chart
+                    .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
+                    .map_err(|e| anyhow::anyhow!("{e}"))?
+                    .label(*name)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 12))
+                .draw()
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
+        Ok(())
+    })
+}
+
+/// What a run report says about how the run was set up.
+#[derive(Debug, Clone)]
+pub struct RunInfo {
+    /// Run name.
+    pub name: String,
+    /// How it ran (`local`, or the learner and its actors).
+    pub mode: String,
+    /// Seed.
+    pub seed: u64,
+    /// Training plans as given.
+    pub plans: String,
+    /// Agent counts.
+    pub agents: Vec<usize>,
+    /// Episode length (0: per plan).
+    pub horizon: u32,
+    /// Episodes per update.
+    pub episodes_per_update: u64,
+}
+
+/// Writes `report.md` in `dir` from the rows of the run.
+pub fn write_report(dir: &Path, rows: &[Row], info: &RunInfo, wall_s: f64) -> anyhow::Result<()> {
+    let last_eval = rows.iter().rev().find(|r| r.eval_steps.is_some());
+    let first = rows.first();
+    let last = rows.last();
+    let mut md = String::from("# mantm training run\n\n");
+    md.push_str(&format!(
+        "- run `{}` ({}): {} updates, {} env steps, {:.0} s wall time, seed {}\n- plans: {}, agents {:?}, horizon {}, {} episodes per update\n\n",
+        info.name,
+        info.mode,
+        rows.len(),
+        last.map_or(0, |r| r.env_steps),
+        wall_s,
+        info.seed,
+        info.plans,
+        info.agents,
+        info.horizon,
+        info.episodes_per_update
+    ));
+    if let (Some(f), Some(l)) = (first, last) {
+        md.push_str(&format!("| | first update | last update |\n|---|---|---|\n| reward per agent | {:.3} | {:.3} |\n| train coverage | {:.3} | {:.3} |\n| entropy | {:.3} | {:.3} |\n\n", f.reward, l.reward, f.train_coverage, l.train_coverage, f.entropy, l.entropy));
+    }
+    if let Some(e) = last_eval {
+        md.push_str(&format!(
+            "Last greedy evaluation (update {}): Steps {:.1}, Coverage {:.3}.\n\n",
+            e.update,
+            e.eval_steps.unwrap_or(f64::NAN),
+            e.eval_coverage.unwrap_or(f64::NAN)
+        ));
+    }
+    md.push_str("![training curves](curves.png)\n\nFiles: `metrics.csv` (one row per update), `htp.safetensors` (weights), `config.json`.\n");
+    std::fs::write(dir.join("report.md"), md)?;
+    Ok(())
+}

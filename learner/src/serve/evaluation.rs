@@ -1,0 +1,185 @@
+//! The `mantm.v1.Evaluation` service: seeded episodes of a baseline planner, the learner's
+//! current HTP (`htp`), a kept checkpoint (`htp@<version>`) or the untrained HTP (`htp:fresh`)
+//! on named maps, answered with every episode's metrics and their summary. Requests are checked
+//! before anything runs (agents, map names, an episode cap), and at most `concurrency`
+//! evaluations run at once; the rest wait their turn.
+
+use super::state::Shared;
+use burn::tensor::Device;
+use mantm_common::batch::{EpisodeSpec, Summary, run_batch_with};
+use mantm_common::htp::{ActionMode, Htp, HtpPlanner, checkpoint};
+use mantm_common::planners::{Explorer, PLANNER_NAMES};
+use mantm_common::policy::{ActionPolicy, PolicyError};
+use mantm_common::sim::{EnvConfig, PlanSpace};
+use mantm_proto::v1;
+use mantm_proto::v1::evaluation_server::Evaluation;
+use mantm_proto::EpisodeRecord;
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use tonic::{Request, Response, Status};
+
+/// Longest episode a request may ask for, env steps.
+pub const MAX_EVAL_HORIZON_STEPS: u32 = 2000;
+
+/// The maps evaluations run on, by name.
+pub struct MapCatalog {
+    spaces: BTreeMap<String, Arc<PlanSpace>>,
+}
+
+impl MapCatalog {
+    /// A catalog of prepared plans (names must be unique).
+    pub fn new(spaces: Vec<Arc<PlanSpace>>) -> anyhow::Result<Self> {
+        let mut by_name = BTreeMap::new();
+        for s in spaces {
+            let name = s.plan().name().to_string();
+            anyhow::ensure!(by_name.insert(name.clone(), s).is_none(), "two evaluation maps are named `{name}`");
+        }
+        Ok(Self { spaces: by_name })
+    }
+
+    /// Every plan, sorted by name.
+    pub fn spaces(&self) -> Vec<Arc<PlanSpace>> {
+        self.spaces.values().cloned().collect()
+    }
+}
+
+/// Which policy an evaluation runs.
+enum Choice {
+    Baseline(String),
+    Htp(Htp),
+}
+
+/// The Evaluation service.
+#[derive(Clone)]
+pub struct EvaluationApi {
+    shared: Arc<Shared>,
+    maps: Arc<MapCatalog>,
+    permits: Arc<tokio::sync::Semaphore>,
+    max_episodes: u32,
+}
+
+impl EvaluationApi {
+    /// The service over `maps`, capping each request at `max_episodes` episodes.
+    pub fn new(shared: Arc<Shared>, maps: Arc<MapCatalog>, concurrency: usize, max_episodes: u32) -> Self {
+        Self { shared, maps, permits: Arc::new(tokio::sync::Semaphore::new(concurrency.max(1))), max_episodes }
+    }
+
+    async fn choose(&self, name: &str) -> Result<Choice, Status> {
+        if PLANNER_NAMES.contains(&name) {
+            return Ok(Choice::Baseline(name.to_string()));
+        }
+        let bytes = match name {
+            "htp" => self.shared.weights().bytes.to_vec(),
+            "htp:fresh" => return Ok(Choice::Htp(mantm_common::htp::planner::fresh_model().actor.clone())),
+            other => {
+                let version: u64 = other
+                    .strip_prefix("htp@")
+                    .and_then(|v| v.parse().ok())
+                    .ok_or_else(|| Status::not_found(format!("unknown planner `{other}`: ListPlanners lists the names")))?;
+                let dir = self.shared.checkpoint_dir.clone();
+                tokio::task::spawn_blocking(move || super::learner_api::kept_weights(&dir, version))
+                    .await
+                    .map_err(|e| Status::internal(e.to_string()))??
+            }
+        };
+        let (model, _) = checkpoint::from_bytes(std::path::Path::new(name), bytes, &Device::flex()).map_err(|e| Status::internal(e.to_string()))?;
+        Ok(Choice::Htp(model.actor))
+    }
+}
+
+fn policy_of(choice: &Choice, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, PolicyError> {
+    match choice {
+        Choice::Baseline(name) => mantm_common::policy::by_name(name, seed),
+        Choice::Htp(actor) => Ok(Box::new(Explorer::new(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::Greedy))))),
+    }
+}
+
+#[tonic::async_trait]
+impl Evaluation for EvaluationApi {
+    async fn evaluate(&self, request: Request<v1::EvaluateRequest>) -> Result<Response<v1::EvaluateResponse>, Status> {
+        let r = request.into_inner();
+        let max_agents = mantm_common::htp::observation::MAX_AGENTS as u32;
+        if r.agents == 0 || r.agents > max_agents {
+            return Err(Status::invalid_argument(format!("agents must be 1..={max_agents}, got {}", r.agents)));
+        }
+        if r.episodes == 0 {
+            return Err(Status::invalid_argument("episodes must be at least 1"));
+        }
+        if r.maps.is_empty() {
+            return Err(Status::invalid_argument("maps is empty: ListMaps lists the names"));
+        }
+        if r.horizon > MAX_EVAL_HORIZON_STEPS {
+            return Err(Status::invalid_argument(format!("horizon must be at most {MAX_EVAL_HORIZON_STEPS} env steps (0: per map), got {}", r.horizon)));
+        }
+        let total = u64::from(r.episodes) * r.maps.len() as u64;
+        if total > u64::from(self.max_episodes) {
+            return Err(Status::invalid_argument(format!(
+                "the request asks for {total} episodes ({} maps × {}); at most {} per request",
+                r.maps.len(),
+                r.episodes,
+                self.max_episodes
+            )));
+        }
+        let mut spaces = Vec::with_capacity(r.maps.len());
+        for name in &r.maps {
+            let space = self.maps.spaces.get(name).ok_or_else(|| Status::not_found(format!("unknown map `{name}`: ListMaps lists the names")))?;
+            spaces.push(space.clone());
+        }
+        let choice = self.choose(&r.planner).await?;
+        let _permit = self.permits.acquire().await.map_err(|_| Status::unavailable("the learner is shutting down"))?;
+        let specs: Vec<EpisodeSpec> = (0..spaces.len())
+            .flat_map(|plan| (0..u64::from(r.episodes)).map(move |k| EpisodeSpec { plan, seed: r.seed.wrapping_add(k) }))
+            .collect();
+        let base = EnvConfig { n_agents: r.agents as usize, ..EnvConfig::default() };
+        let horizon = (r.horizon > 0).then_some(r.horizon);
+        let started = std::time::Instant::now();
+        let outcomes = tokio::task::spawn_blocking(move || run_batch_with(&spaces, &specs, &|seed| policy_of(&choice, seed), base, horizon, &|_| {}))
+            .await
+            .map_err(|e| Status::internal(format!("evaluation task: {e}")))?
+            .map_err(|e| Status::internal(format!("evaluation failed: {e}")))?;
+        metrics::counter!("mantm_evaluations_total", "planner" => planner_label(&r.planner)).increment(1);
+        metrics::histogram!("mantm_evaluation_seconds").record(started.elapsed().as_secs_f64());
+        tracing::info!(planner = r.planner, maps = r.maps.len(), episodes = outcomes.len(), secs = started.elapsed().as_secs_f64(), "evaluation done");
+        let summary = Summary::of(&outcomes);
+        Ok(Response::new(v1::EvaluateResponse {
+            planner: r.planner,
+            agents: r.agents,
+            horizon: outcomes.iter().map(|o| o.horizon).max().unwrap_or(0),
+            episodes: outcomes
+                .iter()
+                .map(|o| v1::EpisodeResult::from(&EpisodeRecord { map: o.map.clone(), seed: o.seed, metrics: o.metrics }))
+                .collect(),
+            summary: Some(v1::Summary {
+                steps: Some(summary.steps.into()),
+                coverage: Some(summary.coverage.into()),
+                mutual_overlap: Some(summary.mutual_overlap.into()),
+            }),
+        }))
+    }
+
+    async fn list_maps(&self, _request: Request<v1::ListMapsRequest>) -> Result<Response<v1::ListMapsResponse>, Status> {
+        let maps = self
+            .maps
+            .spaces
+            .values()
+            .map(|s| {
+                let (width_m, height_m) = s.plan().size_m();
+                v1::MapInfo { name: s.plan().name().to_string(), free_area_m2: s.plan().free_area_m2(), width_m, height_m }
+            })
+            .collect();
+        Ok(Response::new(v1::ListMapsResponse { maps }))
+    }
+
+    async fn list_planners(&self, _request: Request<v1::ListPlannersRequest>) -> Result<Response<v1::ListPlannersResponse>, Status> {
+        let mut planners: Vec<String> = PLANNER_NAMES.iter().map(|s| s.to_string()).collect();
+        planners.push("htp".into());
+        planners.push("htp:fresh".into());
+        planners.extend(crate::mappo::checkpoint::kept_versions(&self.shared.checkpoint_dir).into_iter().map(|v| format!("htp@{v}")));
+        Ok(Response::new(v1::ListPlannersResponse { planners }))
+    }
+}
+
+/// A bounded label for the planner metric (versions folded into one).
+fn planner_label(name: &str) -> String {
+    if name.starts_with("htp@") { "htp@version".to_string() } else { name.to_string() }
+}

@@ -1,0 +1,243 @@
+//! The `mantm.v1.Learner` service: registration, validated trajectory ingest into the bounded
+//! queue, and weights as chunked streams.
+//!
+//! Ingest order of checks: learner stopping (`UNAVAILABLE`), chunk contents (`INVALID_ARGUMENT`,
+//! naming the field), session (`FAILED_PRECONDITION`), policy version too old or from the future
+//! (`FAILED_PRECONDITION`: stale data is refused, not down-weighted, so every update is at most
+//! `max_policy_lag` versions off-policy), duplicate sequence (acknowledged, not re-added), then
+//! the queue: a full queue makes the call wait up to `push_timeout`, then `RESOURCE_EXHAUSTED`.
+//! Every refusal is counted by reason in `mantm_chunks_rejected_total`.
+
+use super::state::{Accepted, Claim, Shared, Weights, Work};
+use mantm_proto::trajectory::rollout_from_chunk;
+use mantm_proto::v1;
+use mantm_proto::v1::learner_server::Learner;
+use std::pin::Pin;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use tokio_stream::Stream;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status, Streaming};
+
+/// Bytes per weights message.
+pub const WEIGHTS_PIECE_BYTES: usize = 1 << 20;
+
+/// The Learner service.
+#[derive(Clone)]
+pub struct LearnerApi {
+    shared: Arc<Shared>,
+}
+
+impl LearnerApi {
+    /// The service over shared state.
+    pub fn new(shared: Arc<Shared>) -> Self {
+        Self { shared }
+    }
+
+    fn reject(&self, reason: String, status: Status) -> Status {
+        self.shared.counters.rejected_chunks.fetch_add(1, Ordering::Relaxed);
+        metrics::counter!("mantm_chunks_rejected_total", "reason" => reason.clone()).increment(1);
+        tracing::warn!(reason, message = status.message(), "chunk refused");
+        status
+    }
+
+    /// Checks one chunk and queues it.
+    async fn ingest(&self, chunk: v1::TrajectoryChunk) -> Result<v1::PushChunkResponse, Status> {
+        let shared = &self.shared;
+        if shared.is_stopping() {
+            return Err(self.reject("stopping".into(), Status::unavailable("the learner is shutting down")));
+        }
+        let (header, record, rollout) = rollout_from_chunk(&chunk).map_err(|e| self.reject(format!("invalid_{}", e.field), Status::invalid_argument(e.to_string())))?;
+        let current = shared.weights().version;
+        if header.policy_version > current {
+            return Err(self.reject(
+                "future_version".into(),
+                Status::failed_precondition(format!("policy version {} is newer than the learner's {current}", header.policy_version)),
+            ));
+        }
+        if current - header.policy_version > shared.ingest.max_policy_lag {
+            return Err(self.reject(
+                "stale_version".into(),
+                Status::failed_precondition(format!(
+                    "policy version {} is {} versions behind {current} (max_policy_lag {})",
+                    header.policy_version,
+                    current - header.policy_version,
+                    shared.ingest.max_policy_lag
+                )),
+            ));
+        }
+        match shared.claim(&header.actor_id, header.session, header.sequence) {
+            Claim::UnknownSession => {
+                return Err(self.reject(
+                    "unknown_session".into(),
+                    Status::failed_precondition(format!("actor `{}` session {} is not registered: call Register", header.actor_id, header.session)),
+                ));
+            }
+            Claim::Duplicate => {
+                shared.counters.duplicate_chunks.fetch_add(1, Ordering::Relaxed);
+                metrics::counter!("mantm_chunks_duplicate_total").increment(1);
+                return Ok(v1::PushChunkResponse { accepted_transitions: 0, duplicate: true, policy_version: current });
+            }
+            Claim::New => {}
+        }
+        let transitions = rollout.samples.len() as u64;
+        let env_steps = rollout.env_steps;
+        let work = Work::Chunk(Box::new(Accepted { rollout, map: record.map.clone(), version: header.policy_version }));
+        let sent = shared.queue().send_timeout(work, shared.ingest.push_timeout).await;
+        shared.finish(&header.actor_id, header.sequence, sent.is_ok());
+        match sent {
+            Ok(()) => {
+                let c = &shared.counters;
+                c.accepted_chunks.fetch_add(1, Ordering::Relaxed);
+                c.accepted_transitions.fetch_add(transitions, Ordering::Relaxed);
+                c.env_steps.fetch_add(env_steps, Ordering::Relaxed);
+                metrics::counter!("mantm_chunks_accepted_total").increment(1);
+                metrics::counter!("mantm_transitions_total").increment(transitions);
+                metrics::counter!("mantm_env_steps_total").increment(env_steps);
+                tracing::debug!(actor = header.actor_id, sequence = header.sequence, map = record.map, transitions, "chunk accepted");
+                Ok(v1::PushChunkResponse { accepted_transitions: transitions, duplicate: false, policy_version: current })
+            }
+            Err(tokio::sync::mpsc::error::SendTimeoutError::Timeout(_)) => Err(self.reject(
+                "queue_full".into(),
+                Status::resource_exhausted(format!("the ingest queue is full ({} chunks): retry in a moment", shared.ingest.queue_capacity)),
+            )),
+            Err(tokio::sync::mpsc::error::SendTimeoutError::Closed(_)) => Err(self.reject("stopping".into(), Status::unavailable("the trainer has stopped"))),
+        }
+    }
+}
+
+/// The messages of one weights version.
+fn pieces(w: &Weights) -> Vec<v1::WeightsChunk> {
+    let total = w.bytes.len();
+    let mut out: Vec<v1::WeightsChunk> = w
+        .bytes
+        .chunks(WEIGHTS_PIECE_BYTES)
+        .enumerate()
+        .map(|(i, data)| v1::WeightsChunk {
+            version: w.version,
+            total_bytes: total as u64,
+            offset: (i * WEIGHTS_PIECE_BYTES) as u64,
+            data: data.to_vec(),
+            last: false,
+            learner_stopping: w.stopping,
+        })
+        .collect();
+    if let Some(last) = out.last_mut() {
+        last.last = true;
+    }
+    out
+}
+
+type WeightsStream = Pin<Box<dyn Stream<Item = Result<v1::WeightsChunk, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl Learner for LearnerApi {
+    async fn register(&self, request: Request<v1::RegisterRequest>) -> Result<Response<v1::RegisterResponse>, Status> {
+        let r = request.into_inner();
+        if r.actor_id.is_empty() || r.actor_id.len() > 128 {
+            return Err(Status::invalid_argument("actor_id must be 1 to 128 bytes"));
+        }
+        if r.envs == 0 || r.envs > 1024 {
+            return Err(Status::invalid_argument(format!("envs must be 1..=1024, got {}", r.envs)));
+        }
+        let (session, next_sequence) = self.shared.register(&r.actor_id);
+        tracing::info!(actor = r.actor_id, envs = r.envs, session, next_sequence, "actor registered");
+        Ok(Response::new(v1::RegisterResponse {
+            session,
+            policy_version: self.shared.weights().version,
+            max_policy_lag: self.shared.ingest.max_policy_lag.min(u64::from(u32::MAX)) as u32,
+            reward_config_json: self.shared.reward_json.clone(),
+            max_message_bytes: self.shared.ingest.max_message_bytes as u64,
+            next_sequence,
+        }))
+    }
+
+    async fn push_chunk(&self, request: Request<v1::TrajectoryChunk>) -> Result<Response<v1::PushChunkResponse>, Status> {
+        self.ingest(request.into_inner()).await.map(Response::new)
+    }
+
+    async fn stream_chunks(&self, request: Request<Streaming<v1::TrajectoryChunk>>) -> Result<Response<v1::StreamChunksResponse>, Status> {
+        let mut stream = request.into_inner();
+        let mut summary = v1::StreamChunksResponse::default();
+        while let Some(chunk) = stream.message().await? {
+            let r = self.ingest(chunk).await?;
+            summary.chunks += 1;
+            summary.accepted_transitions += r.accepted_transitions;
+            summary.duplicates += u32::from(r.duplicate);
+        }
+        Ok(Response::new(summary))
+    }
+
+    type WatchWeightsStream = WeightsStream;
+
+    async fn watch_weights(&self, request: Request<v1::WatchWeightsRequest>) -> Result<Response<Self::WatchWeightsStream>, Status> {
+        let mut have = request.into_inner().have_version;
+        let mut updates = self.shared.subscribe();
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        tokio::spawn(async move {
+            loop {
+                let w = updates.borrow_and_update().clone();
+                if have.is_none_or(|h| w.version > h) || w.stopping {
+                    for piece in pieces(&w) {
+                        if tx.send(Ok(piece)).await.is_err() {
+                            return;
+                        }
+                    }
+                    have = Some(w.version);
+                }
+                if w.stopping || updates.changed().await.is_err() {
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+
+    type GetWeightsStream = WeightsStream;
+
+    async fn get_weights(&self, request: Request<v1::GetWeightsRequest>) -> Result<Response<Self::GetWeightsStream>, Status> {
+        let current = self.shared.weights();
+        let w = match request.into_inner().version {
+            None => current,
+            Some(v) if v == current.version => current,
+            Some(v) => {
+                let dir = self.shared.checkpoint_dir.clone();
+                let bytes = tokio::task::spawn_blocking(move || kept_weights(&dir, v))
+                    .await
+                    .map_err(|e| Status::internal(format!("loading checkpoint: {e}")))??;
+                Weights { version: v, bytes: Arc::new(bytes), stopping: false }
+            }
+        };
+        let stream = tokio_stream::iter(pieces(&w).into_iter().map(Ok));
+        Ok(Response::new(Box::pin(stream)))
+    }
+
+    async fn status(&self, _request: Request<v1::StatusRequest>) -> Result<Response<v1::StatusResponse>, Status> {
+        let s = &self.shared;
+        let c = &s.counters;
+        Ok(Response::new(v1::StatusResponse {
+            policy_version: s.weights().version,
+            updates: s.updates.load(Ordering::Relaxed),
+            accepted_chunks: c.accepted_chunks.load(Ordering::Relaxed),
+            accepted_transitions: c.accepted_transitions.load(Ordering::Relaxed),
+            rejected_chunks: c.rejected_chunks.load(Ordering::Relaxed),
+            duplicate_chunks: c.duplicate_chunks.load(Ordering::Relaxed),
+            queue_depth: s.queue_depth() as u32,
+            connected_actors: s.connected_actors() as u32,
+            env_steps: c.env_steps.load(Ordering::Relaxed),
+        }))
+    }
+}
+
+/// The safetensors bytes of kept checkpoint `version`, or `NOT_FOUND`.
+pub fn kept_weights(root: &std::path::Path, version: u64) -> Result<Vec<u8>, Status> {
+    let device = burn::tensor::Device::flex();
+    match crate::mappo::checkpoint::load_version(root, version, &device) {
+        Ok(Some((model, network))) => mantm_common::htp::checkpoint::to_bytes(&model, &network).map_err(Status::internal),
+        Ok(None) => Err(Status::not_found(format!(
+            "policy version {version} is not kept; kept: {:?}",
+            crate::mappo::checkpoint::kept_versions(root)
+        ))),
+        Err(e) => Err(Status::internal(format!("checkpoint {version}: {e:#}"))),
+    }
+}

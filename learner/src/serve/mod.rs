@@ -1,0 +1,288 @@
+//! `mantm serve`: the learner server. One gRPC port carries the `Learner` service (actors
+//! register, push trajectory chunks, watch weights), the `Evaluation` service, gRPC health and
+//! server reflection (v1 and v1alpha); Prometheus metrics are on a second port. A training
+//! thread turns accepted episodes into MAPPO updates and publishes each new version.
+//!
+//! Start-up: the latest checkpoint in `--checkpoint-dir` is resumed; without one the weights
+//! come from `--init`, else the shipped `models/htp.safetensors`, else (`--fresh`) fresh ones.
+//! SIGTERM or Ctrl-C: pushes are refused, the running update finishes, a checkpoint and the
+//! run report are written, the final version is sent to watching actors marked
+//! `learner_stopping`, and the server exits.
+
+pub mod evaluation;
+pub mod learner_api;
+pub mod state;
+pub mod telemetry;
+pub mod training;
+
+use crate::mappo::config::TrainConfig;
+use crate::mappo::trainer::Trainer;
+use crate::runlog::RunInfo;
+use anyhow::Context;
+use burn::tensor::Device;
+use evaluation::{EvaluationApi, MapCatalog};
+use learner_api::LearnerApi;
+use mantm_common::floorplan::{LoadOptions, catalog};
+use mantm_common::htp::checkpoint;
+use mantm_common::sim::PlanSpace;
+use mantm_proto::auth::RequireBearer;
+use mantm_proto::v1::evaluation_server::EvaluationServer;
+use mantm_proto::v1::learner_server::LearnerServer;
+use state::{IngestSettings, Shared, Work};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+use tonic::service::interceptor::InterceptedService;
+use training::TrainingSettings;
+
+/// How long open calls may run on after shutdown began.
+const HARD_STOP_AFTER: Duration = Duration::from_secs(10);
+
+/// Arguments of `mantm serve` (each also read from its `MANTM_*` environment variable).
+#[derive(Debug, Clone, clap::Args)]
+pub struct ServeArgs {
+    /// gRPC address.
+    #[arg(long, env = "MANTM_LISTEN", default_value = "127.0.0.1:50051")]
+    pub listen: SocketAddr,
+    /// Prometheus `/metrics` address.
+    #[arg(long, env = "MANTM_METRICS_LISTEN", default_value = "127.0.0.1:9090")]
+    pub metrics_listen: SocketAddr,
+    /// Trainer checkpoints: resumed from on start, `htp@<version>` evaluations read them.
+    #[arg(long, env = "MANTM_CHECKPOINT_DIR", default_value = "checkpoints")]
+    pub checkpoint_dir: PathBuf,
+    /// Keep a run report here (`metrics.csv`, `curves.png`, `report.md`, `htp.safetensors`).
+    #[arg(long, env = "MANTM_RUN_DIR")]
+    pub run_dir: Option<PathBuf>,
+    /// Require `authorization: Bearer <token>` on every RPC but health.
+    #[arg(long, env = "MANTM_AUTH_TOKEN", hide_env_values = true)]
+    pub auth_token: Option<String>,
+    /// Training config (YAML or JSON `TrainConfig`); defaults are the official settings.
+    #[arg(long, env = "MANTM_CONFIG")]
+    pub config: Option<PathBuf>,
+    /// Initial weights when there is no checkpoint (default: the shipped `models/htp.safetensors`).
+    #[arg(long, env = "MANTM_INIT")]
+    pub init: Option<PathBuf>,
+    /// Start from fresh random weights when there is no checkpoint.
+    #[arg(long, env = "MANTM_FRESH")]
+    pub fresh: bool,
+    /// Ignore checkpoints already in `--checkpoint-dir` (they are replaced as training goes).
+    #[arg(long)]
+    pub restart: bool,
+    /// TLS certificate (PEM); with `--tls-key`, the server speaks TLS.
+    #[arg(long, env = "MANTM_TLS_CERT", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM).
+    #[arg(long, env = "MANTM_TLS_KEY", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Episodes of one team size per MAPPO update.
+    #[arg(long, env = "MANTM_EPISODES_PER_UPDATE", default_value_t = 4)]
+    pub episodes_per_update: usize,
+    /// Ingest queue capacity, chunks (one chunk is one episode).
+    #[arg(long, env = "MANTM_QUEUE_CAPACITY", default_value_t = 64)]
+    pub queue_capacity: usize,
+    /// Chunks from a policy more than this many versions old are refused.
+    #[arg(long, env = "MANTM_MAX_POLICY_LAG", default_value_t = 2)]
+    pub max_policy_lag: u64,
+    /// Largest accepted message, MiB (larger ones fail with OUT_OF_RANGE).
+    #[arg(long, env = "MANTM_MAX_MESSAGE_MIB", default_value_t = 16)]
+    pub max_message_mib: usize,
+    /// How long a push waits for room in a full queue before RESOURCE_EXHAUSTED, milliseconds.
+    #[arg(long, env = "MANTM_PUSH_TIMEOUT_MS", default_value_t = 5000)]
+    pub push_timeout_ms: u64,
+    /// Trainer checkpoints every this many updates.
+    #[arg(long, env = "MANTM_CHECKPOINT_EVERY", default_value_t = 5)]
+    pub checkpoint_every: u64,
+    /// Trainer checkpoints kept (`htp@<version>` works for these).
+    #[arg(long, env = "MANTM_KEEP_CHECKPOINTS", default_value_t = 3)]
+    pub keep_checkpoints: usize,
+    /// Maps of the Evaluation service and of the in-training evaluation: files, folders,
+    /// bundled ids, `bundled`, `proc:<seed>`.
+    #[arg(long, env = "MANTM_EVAL_MAPS", num_args = 1.., value_delimiter = ',', default_values_t = ["bundled".to_string()])]
+    pub eval_maps: Vec<String>,
+    /// Greedy evaluation of the training policy every this many updates (0: never).
+    #[arg(long, env = "MANTM_EVAL_EVERY", default_value_t = 5)]
+    pub eval_every: u64,
+    /// Episodes of that evaluation.
+    #[arg(long, default_value_t = 4)]
+    pub eval_episodes: u64,
+    /// Their length, env steps.
+    #[arg(long, default_value_t = 300)]
+    pub eval_horizon: u32,
+    /// Most episodes one Evaluate request may ask for (maps × episodes).
+    #[arg(long, env = "MANTM_MAX_EVAL_EPISODES", default_value_t = 64)]
+    pub max_eval_episodes: u32,
+    /// Evaluate calls running at once (the others wait).
+    #[arg(long, env = "MANTM_EVAL_CONCURRENCY", default_value_t = 2)]
+    pub eval_concurrency: usize,
+    /// Run name in the report.
+    #[arg(long, default_value = "serve")]
+    pub name: String,
+    /// Seed of fresh weights and of minibatch order.
+    #[arg(long, env = "MANTM_SEED", default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// Runs the server until SIGTERM or Ctrl-C.
+pub fn run(args: ServeArgs) -> anyhow::Result<()> {
+    tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the runtime")?.block_on(serve(args))
+}
+
+/// The trainer to start from, with its env-step count.
+fn initial_trainer(args: &ServeArgs, config: TrainConfig) -> anyhow::Result<(Trainer, u64)> {
+    if !args.restart {
+        if let Some((trainer, env_steps)) = Trainer::load_latest(&args.checkpoint_dir)? {
+            anyhow::ensure!(
+                trainer.config == config,
+                "{}: the checkpoint was trained with another config (give the same --config, or --restart)",
+                args.checkpoint_dir.display()
+            );
+            tracing::info!(version = trainer.updates, env_steps, "resuming from checkpoint");
+            return Ok((trainer, env_steps));
+        }
+    }
+    if args.fresh {
+        return Ok((Trainer::new(config, args.seed)?, 0));
+    }
+    let path = args.init.clone().unwrap_or_else(mantm_common::htp::planner::shipped_weights);
+    let device = Device::flex().autodiff();
+    let (model, network) = checkpoint::load(&path, &device).with_context(|| "initial weights (use --fresh for fresh ones)".to_string())?;
+    anyhow::ensure!(network == config.network, "{}: its network config differs from the training config", path.display());
+    tracing::info!(weights = %path.display(), "starting from weights");
+    Ok((Trainer::with_model(model, config, args.seed, device), 0))
+}
+
+/// Waits for SIGTERM or Ctrl-C.
+async fn stop_signal() {
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending().await,
+        }
+    };
+    tokio::select! {
+        _ = term => tracing::info!("SIGTERM: stopping"),
+        _ = tokio::signal::ctrl_c() => tracing::info!("Ctrl-C: stopping"),
+    }
+}
+
+async fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(args.episodes_per_update >= 1, "--episodes-per-update must be at least 1");
+    anyhow::ensure!(args.queue_capacity >= 1, "--queue-capacity must be at least 1");
+    let config = TrainConfig::load(args.config.as_deref())?;
+    let reward_json = serde_json::to_string(&config.rewards)?;
+    let plans = catalog::resolve_all(&args.eval_maps, &LoadOptions::default())?;
+    let spaces: Vec<Arc<PlanSpace>> = plans.into_iter().map(|p| PlanSpace::new(p).map(Arc::new)).collect::<Result<_, _>>()?;
+    let maps = Arc::new(MapCatalog::new(spaces)?);
+    let (trainer, env_steps) = initial_trainer(&args, config)?;
+    let (weights_tx, weights_rx) = tokio::sync::watch::channel(training::publish(&trainer, false)?);
+    let (queue_tx, queue_rx) = tokio::sync::mpsc::channel(args.queue_capacity);
+    let max_message_bytes = args.max_message_mib.max(1) << 20;
+    let ingest = IngestSettings {
+        max_policy_lag: args.max_policy_lag,
+        push_timeout: Duration::from_millis(args.push_timeout_ms),
+        queue_capacity: args.queue_capacity,
+        max_message_bytes,
+    };
+    let shared = Arc::new(Shared::new(ingest, args.checkpoint_dir.clone(), reward_json, weights_rx, queue_tx));
+    telemetry::install(args.metrics_listen)?;
+    metrics::gauge!("mantm_policy_version").set(trainer.updates as f64);
+    tokio::spawn(telemetry::sample(shared.clone()));
+
+    let settings = TrainingSettings {
+        episodes_per_update: args.episodes_per_update,
+        checkpoint_every: args.checkpoint_every,
+        keep_checkpoints: args.keep_checkpoints,
+        eval_every: args.eval_every,
+        eval_episodes: args.eval_episodes,
+        eval_horizon: args.eval_horizon,
+        run_dir: args.run_dir.clone(),
+        info: RunInfo {
+            name: args.name.clone(),
+            mode: "learner server with remote actors".into(),
+            seed: args.seed,
+            plans: String::new(),
+            agents: Vec::new(),
+            horizon: args.eval_horizon,
+            episodes_per_update: args.episodes_per_update as u64,
+        },
+    };
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+    let eval_spaces = maps.spaces();
+    let thread_shared = shared.clone();
+    let trainer_thread = std::thread::Builder::new().name("trainer".into()).spawn(move || {
+        let result = training::run(trainer, env_steps, queue_rx, thread_shared.clone(), weights_tx, settings, eval_spaces);
+        if let Err(e) = &result {
+            tracing::error!(error = format!("{e:#}"), "training stopped with an error");
+        }
+        thread_shared.begin_stop();
+        let _ = done_tx.send(());
+        result
+    })?;
+
+    let auth = RequireBearer::new(args.auth_token.as_deref());
+    let (health, health_service) = tonic_health::server::health_reporter();
+    health.set_serving::<LearnerServer<LearnerApi>>().await;
+    health.set_serving::<EvaluationServer<EvaluationApi>>().await;
+    let reflection_v1 = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(mantm_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()?;
+    let reflection_v1alpha = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(mantm_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1alpha()?;
+    let learner = LearnerServer::new(LearnerApi::new(shared.clone()))
+        .max_decoding_message_size(max_message_bytes)
+        .max_encoding_message_size(max_message_bytes);
+    let evaluation = EvaluationServer::new(EvaluationApi::new(shared.clone(), maps, args.eval_concurrency, args.max_eval_episodes))
+        .max_decoding_message_size(max_message_bytes);
+
+    let mut builder = tonic::transport::Server::builder();
+    if let (Some(cert), Some(key)) = (&args.tls_cert, &args.tls_key) {
+        let read = |p: &PathBuf| std::fs::read(p).with_context(|| format!("reading {}", p.display()));
+        let identity = tonic::transport::Identity::from_pem(read(cert)?, read(key)?);
+        builder = builder.tls_config(tonic::transport::ServerTlsConfig::new().identity(identity)).context("TLS config")?;
+    }
+    let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
+    tracing::info!(grpc = %listener.local_addr()?, metrics = %args.metrics_listen, tls = args.tls_cert.is_some(), auth = args.auth_token.is_some(), "learner serving");
+
+    let stop_shared = shared.clone();
+    let (hard_tx, hard_rx) = tokio::sync::oneshot::channel::<()>();
+    let shutdown = async move {
+        tokio::select! {
+            _ = stop_signal() => {}
+            _ = async { while !stop_shared.is_stopping() { tokio::time::sleep(Duration::from_millis(200)).await } } => {}
+        }
+        stop_shared.begin_stop();
+        // The trainer may be mid-update with a full queue; it checks the stop flag after each item.
+        let _ = stop_shared.queue().try_send(Work::Stop);
+        let _ = done_rx.await;
+        health.set_not_serving::<LearnerServer<LearnerApi>>().await;
+        health.set_not_serving::<EvaluationServer<EvaluationApi>>().await;
+        // Give watchers a moment to take the final version.
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let _ = hard_tx.send(());
+    };
+    let server = builder
+        .add_service(health_service)
+        .add_service(InterceptedService::new(reflection_v1, auth.clone()))
+        .add_service(InterceptedService::new(reflection_v1alpha, auth.clone()))
+        .add_service(InterceptedService::new(learner, auth.clone()))
+        .add_service(InterceptedService::new(evaluation, auth))
+        .serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(listener), shutdown);
+    // Graceful shutdown waits for open calls; a client that never reads its stream must not
+    // hold the learner up for long.
+    tokio::select! {
+        r = server => r.context("gRPC server")?,
+        _ = async { if hard_rx.await.is_ok() { tokio::time::sleep(HARD_STOP_AFTER).await } else { std::future::pending::<()>().await } } => {
+            tracing::warn!("open calls did not end in time; closing them");
+        }
+    }
+    match trainer_thread.join() {
+        Ok(result) => result,
+        Err(_) => anyhow::bail!("the training thread panicked"),
+    }
+}

@@ -1,0 +1,291 @@
+//! Trajectory chunks: a finished [`Rollout`] as a `v1::TrajectoryChunk` and back. Decoding checks
+//! everything the trainer relies on (shapes, finite numbers, action ranges, each agent's samples
+//! in time order on decisions where it acted), so an accepted chunk can never fail an update.
+
+use crate::{ConversionError, EpisodeRecord, v1};
+use mantm_common::htp::observation::{GLOBAL_FEATURES, NODE_FEATURES, NodeFeatures};
+use mantm_common::htp::{Decision, HtpObservation};
+use mantm_common::rl::reward::RewardTerms;
+use mantm_common::rl::rollout::{Rollout, Sample};
+
+/// Most decisions in one chunk (an episode of 600 steps with every agent replanning each step
+/// stays below it).
+pub const MAX_DECISIONS: usize = 4096;
+
+/// Where a chunk comes from: identity, ordering and the acting policy.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChunkHeader {
+    /// Actor name.
+    pub actor_id: String,
+    /// Session the learner gave at registration.
+    pub session: u64,
+    /// Per-actor sequence number.
+    pub sequence: u64,
+    /// Policy version that acted.
+    pub policy_version: u64,
+}
+
+/// Node sets of an observation in wire order.
+fn node_sets(o: &HtpObservation) -> [&Vec<NodeFeatures>; 6] {
+    [&o.agents, &o.main, &o.ghosts, &o.agent_history, &o.main_history, &o.ghost_history]
+}
+
+impl From<&HtpObservation> for v1::Observation {
+    fn from(o: &HtpObservation) -> Self {
+        let sets = node_sets(o);
+        Self {
+            agents: o.agents.len() as u32,
+            main: o.main.len() as u32,
+            ghosts: o.ghosts.len() as u32,
+            agent_history: o.agent_history.len() as u32,
+            main_history: o.main_history.len() as u32,
+            ghost_history: o.ghost_history.len() as u32,
+            nodes: sets.iter().flat_map(|s| s.iter().flatten().copied()).collect(),
+            ghost_parent: o.ghost_parent.clone(),
+            agent_main_distance: o.agent_main_distance.clone(),
+            agent_ghost_distance: o.agent_ghost_distance.clone(),
+            globals: o.globals.to_vec(),
+        }
+    }
+}
+
+fn err(message: &'static str, field: &'static str, reason: impl Into<String>) -> ConversionError {
+    ConversionError { message, field, reason: reason.into() }
+}
+
+impl TryFrom<&v1::Observation> for HtpObservation {
+    type Error = ConversionError;
+
+    fn try_from(o: &v1::Observation) -> Result<Self, Self::Error> {
+        let counts = [o.agents, o.main, o.ghosts, o.agent_history, o.main_history, o.ghost_history].map(|c| c as usize);
+        let nodes: usize = counts.iter().try_fold(0usize, |acc, &c| acc.checked_add(c)).ok_or_else(|| err("Observation", "nodes", "node counts overflow"))?;
+        if Some(o.nodes.len()) != nodes.checked_mul(NODE_FEATURES) {
+            return Err(err("Observation", "nodes", format!("{} numbers for {nodes} nodes of {NODE_FEATURES} features", o.nodes.len())));
+        }
+        let globals: [f32; GLOBAL_FEATURES] = o
+            .globals
+            .as_slice()
+            .try_into()
+            .map_err(|_| err("Observation", "globals", format!("{} numbers, expected {GLOBAL_FEATURES}", o.globals.len())))?;
+        let mut rows = o.nodes.chunks_exact(NODE_FEATURES).map(|c| {
+            let mut f = [0.0f32; NODE_FEATURES];
+            f.copy_from_slice(c);
+            f
+        });
+        let mut take = |n: usize| -> Vec<NodeFeatures> { rows.by_ref().take(n).collect() };
+        let obs = HtpObservation {
+            agents: take(counts[0]),
+            main: take(counts[1]),
+            ghosts: take(counts[2]),
+            agent_history: take(counts[3]),
+            main_history: take(counts[4]),
+            ghost_history: take(counts[5]),
+            ghost_parent: o.ghost_parent.clone(),
+            agent_main_distance: o.agent_main_distance.clone(),
+            agent_ghost_distance: o.agent_ghost_distance.clone(),
+            globals,
+        };
+        obs.validate().map_err(|e| err("Observation", "shape", e.to_string()))?;
+        Ok(obs)
+    }
+}
+
+impl From<&Decision> for v1::Decision {
+    fn from(d: &Decision) -> Self {
+        Self {
+            step: d.step,
+            observation: Some((&d.observation).into()),
+            acting: d.acting.clone(),
+            actions: d.actions.clone(),
+            log_probs: d.log_probs.clone(),
+        }
+    }
+}
+
+impl TryFrom<&v1::Decision> for Decision {
+    type Error = ConversionError;
+
+    fn try_from(d: &v1::Decision) -> Result<Self, Self::Error> {
+        let observation = HtpObservation::try_from(d.observation.as_ref().ok_or_else(|| err("Decision", "observation", "missing"))?)?;
+        let (a, g) = (observation.n_agents(), observation.n_ghosts());
+        for (field, len) in [("acting", d.acting.len()), ("actions", d.actions.len()), ("log_probs", d.log_probs.len())] {
+            if len != a {
+                return Err(err("Decision", field, format!("{len} entries for {a} agents")));
+            }
+        }
+        if let Some((agent, action)) = d.actions.iter().enumerate().find(|(i, x)| d.acting[*i] && **x as usize >= g) {
+            return Err(err("Decision", "actions", format!("agent {agent} chose ghost {action} of {g}")));
+        }
+        if let Some(agent) = d.log_probs.iter().enumerate().position(|(i, p)| d.acting[i] && !(p.is_finite() && *p <= 0.0)) {
+            return Err(err("Decision", "log_probs", format!("agent {agent}: a log-probability must be finite and ≤ 0")));
+        }
+        Ok(Decision { step: d.step, observation, acting: d.acting.clone(), actions: d.actions.clone(), log_probs: d.log_probs.clone() })
+    }
+}
+
+impl From<&RewardTerms> for v1::RewardTerms {
+    fn from(t: &RewardTerms) -> Self {
+        Self { individual: t.individual, team: t.team, bonus: t.bonus, time: t.time, proximity: t.proximity }
+    }
+}
+
+impl TryFrom<&v1::RewardTerms> for RewardTerms {
+    type Error = ConversionError;
+
+    fn try_from(t: &v1::RewardTerms) -> Result<Self, Self::Error> {
+        let terms = RewardTerms { individual: t.individual, team: t.team, bonus: t.bonus, time: t.time, proximity: t.proximity };
+        for (field, v) in [("individual", t.individual), ("team", t.team), ("bonus", t.bonus), ("time", t.time), ("proximity", t.proximity)] {
+            if !v.is_finite() || v.abs() > MAX_REWARD {
+                return Err(err("RewardTerms", field, format!("{v} is not a finite reward of at most {MAX_REWARD} in size")));
+            }
+        }
+        Ok(terms)
+    }
+}
+
+/// Largest size of one reward term between two decisions (the official terms stay far below).
+pub const MAX_REWARD: f64 = 1.0e4;
+
+/// The chunk of one finished episode.
+pub fn chunk_from_rollout(rollout: &Rollout, header: &ChunkHeader, map: &str, seed: u64) -> v1::TrajectoryChunk {
+    v1::TrajectoryChunk {
+        actor_id: header.actor_id.clone(),
+        session: header.session,
+        sequence: header.sequence,
+        policy_version: header.policy_version,
+        decisions: rollout.decisions.iter().map(Into::into).collect(),
+        samples: rollout
+            .samples
+            .iter()
+            .map(|s| v1::Sample {
+                decision: s.decision as u32,
+                agent: s.agent as u32,
+                action: s.action,
+                log_prob: s.log_prob,
+                terms: Some((&s.terms).into()),
+                done: s.done,
+            })
+            .collect(),
+        metrics: Some((&EpisodeRecord { map: map.to_string(), seed, metrics: rollout.metrics }).into()),
+        env_steps: rollout.env_steps,
+    }
+}
+
+/// A chunk's header and the episode it carries, after every check.
+pub fn rollout_from_chunk(chunk: &v1::TrajectoryChunk) -> Result<(ChunkHeader, EpisodeRecord, Rollout), ConversionError> {
+    const M: &str = "TrajectoryChunk";
+    if chunk.actor_id.is_empty() || chunk.actor_id.len() > 128 {
+        return Err(err(M, "actor_id", "must be 1 to 128 bytes"));
+    }
+    if chunk.decisions.is_empty() || chunk.decisions.len() > MAX_DECISIONS {
+        return Err(err(M, "decisions", format!("{} decisions (1..={MAX_DECISIONS} allowed)", chunk.decisions.len())));
+    }
+    let decisions: Vec<Decision> = chunk.decisions.iter().map(Decision::try_from).collect::<Result<_, _>>()?;
+    let agents = decisions[0].acting.len();
+    if decisions.iter().any(|d| d.acting.len() != agents) {
+        return Err(err(M, "decisions", "every decision must have the same agent count"));
+    }
+    if decisions.windows(2).any(|w| w[1].step < w[0].step) {
+        return Err(err(M, "decisions", "steps must not decrease"));
+    }
+    let mut samples = Vec::with_capacity(chunk.samples.len());
+    let mut last_decision: Vec<Option<usize>> = vec![None; agents];
+    let mut last_agent = 0usize;
+    for (i, s) in chunk.samples.iter().enumerate() {
+        let (decision, agent) = (s.decision as usize, s.agent as usize);
+        let d = decisions.get(decision).ok_or_else(|| err("Sample", "decision", format!("sample {i}: decision {decision} of {}", decisions.len())))?;
+        if agent >= agents || !d.acting[agent] {
+            return Err(err("Sample", "agent", format!("sample {i}: agent {agent} did not act at decision {decision}")));
+        }
+        if agent < last_agent || last_decision[agent].is_some_and(|prev| prev >= decision) {
+            return Err(err("Sample", "decision", format!("sample {i}: samples must be grouped by agent and in time order")));
+        }
+        if s.action != d.actions[agent] || s.log_prob.to_bits() != d.log_probs[agent].to_bits() {
+            return Err(err("Sample", "action", format!("sample {i}: action or log-probability differs from its decision")));
+        }
+        let terms = RewardTerms::try_from(s.terms.as_ref().ok_or_else(|| err("Sample", "terms", format!("sample {i}: missing")))?)?;
+        last_decision[agent] = Some(decision);
+        last_agent = agent;
+        samples.push(Sample { decision, agent, action: s.action, log_prob: s.log_prob, terms, done: s.done });
+    }
+    if samples.is_empty() {
+        return Err(err(M, "samples", "a chunk needs at least one sample"));
+    }
+    let record = EpisodeRecord::try_from(chunk.metrics.as_ref().ok_or_else(|| err(M, "metrics", "missing"))?)?;
+    if chunk.env_steps == 0 || chunk.env_steps > u64::from(mantm_common::sim::MAX_HORIZON_STEPS) {
+        return Err(err(M, "env_steps", format!("{} env steps (1..={} allowed)", chunk.env_steps, mantm_common::sim::MAX_HORIZON_STEPS)));
+    }
+    let header = ChunkHeader { actor_id: chunk.actor_id.clone(), session: chunk.session, sequence: chunk.sequence, policy_version: chunk.policy_version };
+    let rollout = Rollout { decisions, samples, metrics: record.metrics, env_steps: chunk.env_steps };
+    Ok((header, record, rollout))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mantm_common::htp::observation::SyntheticSizes;
+    use mantm_common::metrics::EpisodeMetrics;
+    use prost::Message;
+
+    fn rollout() -> Rollout {
+        let sizes = SyntheticSizes { agents: 2, main: 4, ghosts_per_main: 3, history_steps: 2 };
+        let decisions: Vec<Decision> = (0..3)
+            .map(|k| Decision {
+                step: k * 15,
+                observation: HtpObservation::synthetic(sizes, u64::from(k)),
+                acting: vec![true, k != 1],
+                actions: vec![k, 2 * k],
+                log_probs: vec![-1.5, -0.25],
+            })
+            .collect();
+        let mut samples = Vec::new();
+        for agent in 0..2 {
+            for (i, d) in decisions.iter().enumerate().filter(|(_, d)| d.acting[agent]) {
+                let terms = RewardTerms { individual: 0.1 * i as f64, team: 0.2, bonus: 0.0, time: -0.01, proximity: 0.0 };
+                samples.push(Sample { decision: i, agent, action: d.actions[agent], log_prob: d.log_probs[agent], terms, done: false });
+            }
+        }
+        let metrics = EpisodeMetrics { steps: 40, coverage: 0.5, mutual_overlap: 0.1, reached_target: false };
+        Rollout { decisions, samples, metrics, env_steps: 40 }
+    }
+
+    fn header() -> ChunkHeader {
+        ChunkHeader { actor_id: "a-1".into(), session: 7, sequence: 3, policy_version: 2 }
+    }
+
+    #[test]
+    fn a_rollout_round_trips_through_bytes() {
+        let r = rollout();
+        let wire = chunk_from_rollout(&r, &header(), "06bc4317", 5);
+        let decoded = v1::TrajectoryChunk::decode(wire.encode_to_vec().as_slice()).expect("decode");
+        let (h, record, back) = rollout_from_chunk(&decoded).expect("valid");
+        assert_eq!(h, header());
+        assert_eq!((record.map.as_str(), record.seed), ("06bc4317", 5));
+        assert_eq!(back.decisions, r.decisions);
+        assert_eq!(back.samples, r.samples);
+        assert_eq!(back.env_steps, 40);
+    }
+
+    #[test]
+    fn every_kind_of_damage_is_refused_with_its_field() {
+        let good = chunk_from_rollout(&rollout(), &header(), "m", 0);
+        type Damage = (&'static str, fn(&mut v1::TrajectoryChunk));
+        let cases: [Damage; 9] = [
+            ("shape", |c| c.decisions[0].observation.as_mut().expect("obs").nodes[3] = f32::NAN),
+            ("nodes", |c| c.decisions[1].observation.as_mut().expect("obs").nodes.truncate(3)),
+            ("actions", |c| c.decisions[0].actions[0] = 999),
+            ("log_probs", |c| c.decisions[0].log_probs[1] = 0.5),
+            ("agent", |c| c.samples[0].agent = 5),
+            ("decision", |c| c.samples.swap(0, 1)),
+            ("team", |c| c.samples[0].terms.as_mut().expect("terms").team = f64::INFINITY),
+            ("decisions", |c| c.decisions.clear()),
+            ("coverage", |c| c.metrics.as_mut().expect("metrics").coverage = 2.0),
+        ];
+        for (field, damage) in cases {
+            let mut chunk = good.clone();
+            damage(&mut chunk);
+            let e = rollout_from_chunk(&chunk).expect_err(field);
+            assert_eq!(e.field, field, "{e}");
+        }
+    }
+}

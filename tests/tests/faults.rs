@@ -1,0 +1,89 @@
+//! Faults with real processes on loopback: an actor killed with SIGKILL and started again picks
+//! up its sequence; a learner killed with SIGKILL leaves a whole checkpoint behind, and the
+//! actor that kept running reconnects by itself to the restarted learner, which resumed.
+
+use mantm_proto::v1;
+use mantm_proto::v1::learner_client::LearnerClient;
+use mantm_tests::{Learner, binary};
+use nix::sys::signal::Signal;
+use std::path::Path;
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+const WAIT: Duration = Duration::from_secs(180);
+
+fn actor(url: &str, log: &Path) -> Child {
+    let file = std::fs::OpenOptions::new().create(true).append(true).open(log).expect("log");
+    let err = file.try_clone().expect("log");
+    Command::new(binary("mantm-actor"))
+        .args(["--learner", url, "--actor-id", "faulty", "--envs", "1", "--agents", "2", "--horizon", "40", "--maps", "61b1d655", "--max-backoff-s", "1"])
+        .stdout(file)
+        .stderr(err)
+        .spawn()
+        .expect("start actor")
+}
+
+async fn status(channel: &tonic::transport::Channel) -> v1::StatusResponse {
+    LearnerClient::new(channel.clone()).status(v1::StatusRequest {}).await.expect("status").into_inner()
+}
+
+/// Polls the learner until `done` holds for its status.
+async fn until(channel: &tonic::transport::Channel, what: &str, log: &Path, done: impl Fn(&v1::StatusResponse) -> bool) -> v1::StatusResponse {
+    let start = Instant::now();
+    loop {
+        let s = status(channel).await;
+        if done(&s) {
+            return s;
+        }
+        assert!(start.elapsed() < WAIT, "{what}: still {s:?}\nactor log:\n{}", std::fs::read_to_string(log).unwrap_or_default());
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+fn kill(child: &mut Child) {
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), Signal::SIGKILL).expect("kill");
+    child.wait().expect("reap");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn killed_actors_and_learners_recover_without_losing_their_place() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let flags = ["--fresh", "--eval-every", "0", "--episodes-per-update", "2", "--checkpoint-every", "1"];
+    let mut learner = Learner::start(dir.path(), &flags);
+    let channel = learner.wait_healthy(WAIT).await;
+    let log = dir.path().join("actor.log");
+    let mut a = actor(&learner.url(), &log);
+    until(&channel, "first chunks", &log, |s| s.accepted_chunks >= 2).await;
+    kill(&mut a);
+    let after_kill = status(&channel).await;
+    let mut a = actor(&learner.url(), &log);
+    until(&channel, "chunks from the restarted actor", &log, |s| s.accepted_chunks >= after_kill.accepted_chunks + 2 && s.updates >= 2).await;
+    let text = std::fs::read_to_string(&log).expect("log");
+    let resumed_at: Vec<u64> = text
+        .lines()
+        .filter(|l| l.contains("registered with the learner"))
+        .filter_map(|l| l.split("next_sequence=").nth(1)?.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok())
+        .collect();
+    assert_eq!(resumed_at.len(), 2, "{text}");
+    assert!(resumed_at[1] >= after_kill.accepted_chunks, "the second actor continues the sequence: {resumed_at:?}");
+    assert_eq!(status(&channel).await.duplicate_chunks, 0);
+
+    learner.signal(Signal::SIGKILL);
+    learner.wait_exit(Duration::from_secs(10)).expect("killed");
+    let root = dir.path().join("checkpoints");
+    let latest = std::fs::read_to_string(root.join("latest")).expect("a latest checkpoint");
+    for f in ["model.bpk", "optim-actor.bpk", "optim-critic.bpk", "state.json"] {
+        assert!(root.join(latest.trim()).join(f).is_file(), "{latest}: {f} missing after SIGKILL");
+    }
+    let kept: u64 = latest.trim().trim_start_matches("ckpt-").parse().expect("version");
+
+    let mut second = Learner::start_on(dir.path(), learner.port, learner.metrics_port, &flags);
+    let channel = second.wait_healthy(WAIT).await;
+    let s = status(&channel).await;
+    assert!(s.policy_version >= kept, "resumed from checkpoint {kept}, at {}", s.policy_version);
+    assert!(second.log_text().contains("resuming from checkpoint"), "{}", second.log_text());
+    until(&channel, "the running actor reconnects", &log, |s| s.accepted_chunks >= 2).await;
+    let text = std::fs::read_to_string(&log).expect("log");
+    assert!(text.contains("learner connection lost") || text.contains("learner not reachable"), "{text}");
+    kill(&mut a);
+}

@@ -1,0 +1,105 @@
+//! The Evaluation service of a real `mantm serve` over loopback gRPC: auth, health, reflection
+//! (v1 and v1alpha), listings, seeded evaluations that repeat exactly, and refused requests.
+
+use mantm_proto::v1;
+use mantm_proto::v1::evaluation_client::EvaluationClient;
+use mantm_tests::{Learner, bearer};
+use std::time::Duration;
+use tonic::Code;
+
+const TOKEN: &str = "test-token";
+const MAP: &str = "61b1d6555f6ba6281deed0bd6fc33571";
+
+fn request(planner: &str, maps: &[&str], episodes: u32) -> v1::EvaluateRequest {
+    v1::EvaluateRequest { planner: planner.into(), maps: maps.iter().map(|m| m.to_string()).collect(), agents: 2, episodes, seed: 3, horizon: 60 }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn evaluation_api_answers_checks_and_refuses() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut learner = Learner::start(dir.path(), &["--auth-token", TOKEN, "--eval-every", "0", "--max-eval-episodes", "8"]);
+    let channel = learner.wait_healthy(Duration::from_secs(120)).await;
+
+    let mut health = tonic_health::pb::health_client::HealthClient::new(channel.clone());
+    for service in ["", "mantm.v1.Evaluation", "mantm.v1.Learner"] {
+        let r = health.check(tonic_health::pb::HealthCheckRequest { service: service.into() }).await.expect("health needs no token");
+        assert_eq!(r.into_inner().status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32, "{service}");
+    }
+
+    let mut anonymous = EvaluationClient::new(channel.clone());
+    assert_eq!(anonymous.list_maps(v1::ListMapsRequest {}).await.expect_err("no token").code(), Code::Unauthenticated);
+    let mut wrong = EvaluationClient::with_interceptor(channel.clone(), bearer(Some("guess")));
+    assert_eq!(wrong.list_maps(v1::ListMapsRequest {}).await.expect_err("wrong token").code(), Code::Unauthenticated);
+
+    let mut client = EvaluationClient::with_interceptor(channel.clone(), bearer(Some(TOKEN)));
+    let maps = client.list_maps(v1::ListMapsRequest {}).await.expect("maps").into_inner().maps;
+    assert_eq!(maps.len(), 8, "the bundled plans");
+    let m = maps.iter().find(|m| m.name == MAP).expect("bundled plan listed");
+    assert!(m.free_area_m2 > 10.0 && m.width_m > 1.0 && m.height_m > 1.0, "{m:?}");
+    let planners = client.list_planners(v1::ListPlannersRequest {}).await.expect("planners").into_inner().planners;
+    for p in ["nearest", "coscan", "tf", "htp", "htp:fresh"] {
+        assert!(planners.iter().any(|x| x == p), "{p} missing from {planners:?}");
+    }
+
+    let first = client.evaluate(request("nearest", &[MAP], 2)).await.expect("evaluate").into_inner();
+    assert_eq!(first.episodes.len(), 2);
+    assert_eq!(first.episodes.iter().map(|e| e.seed).collect::<Vec<_>>(), [3, 4]);
+    for e in &first.episodes {
+        assert_eq!(e.map, MAP);
+        assert!(e.steps >= 1 && e.steps <= 60, "{e:?}");
+        assert!(e.coverage > 0.05 && e.coverage <= 1.0, "{e:?}");
+        assert!((0.0..=1.0).contains(&e.mutual_overlap), "{e:?}");
+    }
+    let summary = first.summary.as_ref().and_then(|s| s.coverage).expect("summary");
+    let mean = first.episodes.iter().map(|e| e.coverage).sum::<f64>() / 2.0;
+    assert!((summary.mean - mean).abs() < 1e-12, "summary mean {} vs {mean}", summary.mean);
+    let again = client.evaluate(request("nearest", &[MAP], 2)).await.expect("evaluate").into_inner();
+    assert_eq!(again.episodes, first.episodes, "the same seed gives the same episodes");
+
+    let htp = client.evaluate(request("htp", &[MAP], 1)).await.expect("htp evaluates").into_inner();
+    assert_eq!(htp.episodes.len(), 1);
+    assert!(htp.episodes[0].coverage > 0.05, "{:?}", htp.episodes[0]);
+
+    type Bad = (&'static str, v1::EvaluateRequest, Code, &'static str);
+    let cases: Vec<Bad> = vec![
+        ("unknown map", request("nearest", &["no-such-map"], 1), Code::NotFound, "no-such-map"),
+        ("10^9 episodes", request("nearest", &[MAP], 1_000_000_000), Code::InvalidArgument, "at most 8"),
+        ("0 agents", v1::EvaluateRequest { agents: 0, ..request("nearest", &[MAP], 1) }, Code::InvalidArgument, "agents"),
+        ("99 agents", v1::EvaluateRequest { agents: 99, ..request("nearest", &[MAP], 1) }, Code::InvalidArgument, "agents"),
+        ("no maps", request("nearest", &[], 1), Code::InvalidArgument, "maps"),
+        ("huge horizon", v1::EvaluateRequest { horizon: 1_000_000, ..request("nearest", &[MAP], 1) }, Code::InvalidArgument, "horizon"),
+        ("unknown planner", request("teleport", &[MAP], 1), Code::NotFound, "teleport"),
+        ("a file path", request("htp:/etc/passwd", &[MAP], 1), Code::NotFound, "unknown planner"),
+        ("a version not kept", request("htp@999", &[MAP], 1), Code::NotFound, "not kept"),
+    ];
+    for (what, req, code, words) in cases {
+        let e = client.evaluate(req).await.expect_err(what);
+        assert_eq!(e.code(), code, "{what}: {e:?}");
+        assert!(e.message().contains(words), "{what}: `{}` should mention `{words}`", e.message());
+    }
+
+    use tonic_reflection::pb::{v1 as r1, v1alpha as r1a};
+    let mut reflection = r1::server_reflection_client::ServerReflectionClient::with_interceptor(channel.clone(), bearer(Some(TOKEN)));
+    let ask = r1::ServerReflectionRequest { host: String::new(), message_request: Some(r1::server_reflection_request::MessageRequest::ListServices(String::new())) };
+    let mut answers = reflection.server_reflection_info(tokio_stream::iter([ask])).await.expect("reflection v1").into_inner();
+    let Some(r1::server_reflection_response::MessageResponse::ListServicesResponse(list)) = answers.message().await.expect("answer").and_then(|a| a.message_response) else {
+        panic!("no service list")
+    };
+    let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+    for s in ["mantm.v1.Evaluation", "mantm.v1.Learner", "grpc.health.v1.Health"] {
+        assert!(names.iter().any(|n| n == s), "v1 reflection lists {names:?}");
+    }
+    let mut alpha = r1a::server_reflection_client::ServerReflectionClient::with_interceptor(channel.clone(), bearer(Some(TOKEN)));
+    let ask = r1a::ServerReflectionRequest { host: String::new(), message_request: Some(r1a::server_reflection_request::MessageRequest::ListServices(String::new())) };
+    let mut answers = alpha.server_reflection_info(tokio_stream::iter([ask])).await.expect("reflection v1alpha").into_inner();
+    let Some(r1a::server_reflection_response::MessageResponse::ListServicesResponse(list)) = answers.message().await.expect("answer").and_then(|a| a.message_response) else {
+        panic!("no service list")
+    };
+    assert!(list.service.iter().any(|s| s.name == "mantm.v1.Evaluation"), "v1alpha reflection");
+
+    let metrics = learner.metrics();
+    assert!(metrics.contains("mantm_evaluations_total{planner=\"nearest\"} 2"), "{metrics}");
+    assert!(metrics.contains("mantm_process_rss_bytes") || metrics.contains("mantm_policy_version"), "{metrics}");
+    let r = health.check(tonic_health::pb::HealthCheckRequest { service: String::new() }).await.expect("still healthy");
+    assert_eq!(r.into_inner().status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
+}

@@ -1,5 +1,5 @@
 //! `mantm`: the user CLI and the learner server. Subcommands: `train` (a learner and actor
-//! processes, or `--local`), `serve` (the learner server), `health`, `eval`, `report`, `render`,
+//! processes, or `--local`), `serve` (the learner server), `health`, `loadtest`, `eval`, `report`, `render`,
 //! `plans`, `fmm`, `export`, `bench`.
 
 mod cmd;
@@ -43,6 +43,8 @@ enum Command {
     Serve(serve::ServeArgs),
     /// Ask a learner's gRPC health service whether it serves (exit status 0 if so).
     Health(cmd::health::HealthArgs),
+    /// Load-test a running learner: simulated actors, evaluation clients, weight watchers.
+    Loadtest(cmd::loadtest::LoadtestArgs),
     /// Measure speed on this machine: simulator, HTP network (optionally against PyTorch), mapper.
     Bench(cmd::bench::BenchArgs),
 }
@@ -69,6 +71,7 @@ fn main() -> anyhow::Result<()> {
         Command::Train(args) => cmd::train::run(args),
         Command::Serve(args) => serve::run(args),
         Command::Health(args) => cmd::health::run(args),
+        Command::Loadtest(args) => cmd::loadtest::run(args),
         Command::Fmm(args) => cmd::fmm::run(args),
         Command::Export(args) => cmd::export::run(args),
     }

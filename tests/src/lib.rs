@@ -57,7 +57,8 @@ pub struct Learner {
 }
 
 impl Learner {
-    /// Starts `mantm serve` with checkpoints in `dir/checkpoints`, free ports and `extra` flags.
+    /// Starts `mantm serve` with checkpoints in `dir/checkpoints` (unless `extra` names a
+    /// `--checkpoint-dir`), free ports and `extra` flags.
     pub fn start(dir: &std::path::Path, extra: &[&str]) -> Self {
         Self::start_on(dir, free_port(), free_port(), extra)
     }
@@ -67,11 +68,12 @@ impl Learner {
         let log = dir.join(format!("learner-{port}.log"));
         let file = std::fs::OpenOptions::new().create(true).append(true).open(&log).unwrap_or_else(|e| panic!("{}: {e}", log.display()));
         let err = file.try_clone().unwrap_or_else(|e| panic!("log: {e}"));
-        let child = Command::new(binary("mantm"))
-            .arg("serve")
-            .args(["--listen", &format!("127.0.0.1:{port}"), "--metrics-listen", &format!("127.0.0.1:{metrics_port}")])
-            .arg("--checkpoint-dir")
-            .arg(dir.join("checkpoints"))
+        let mut cmd = Command::new(binary("mantm"));
+        cmd.arg("serve").args(["--listen", &format!("127.0.0.1:{port}"), "--metrics-listen", &format!("127.0.0.1:{metrics_port}")]);
+        if !extra.contains(&"--checkpoint-dir") {
+            cmd.arg("--checkpoint-dir").arg(dir.join("checkpoints"));
+        }
+        let child = cmd
             .args(extra)
             .stdout(file)
             .stderr(err)

@@ -82,7 +82,8 @@ async fn killed_actors_and_learners_recover_without_losing_their_place() {
     let s = status(&channel).await;
     assert!(s.policy_version >= kept, "resumed from checkpoint {kept}, at {}", s.policy_version);
     assert!(second.log_text().contains("resuming from checkpoint"), "{}", second.log_text());
-    until(&channel, "the running actor reconnects", &log, |s| s.accepted_chunks >= 2).await;
+    let resumed = s.policy_version;
+    until(&channel, "the running actor reconnects and training goes on", &log, |s| s.accepted_chunks >= 2 && s.policy_version > resumed).await;
     let text = std::fs::read_to_string(&log).expect("log");
     assert!(text.contains("learner connection lost") || text.contains("learner not reachable"), "{text}");
     kill(&mut a);

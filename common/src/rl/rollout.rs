@@ -105,3 +105,37 @@ pub fn teacher_episode(
     let decisions = crate::htp::planner::drain(&recorder);
     Ok((decisions, metrics, u64::from(env.tracker().step())))
 }
+
+impl Rollout {
+    /// A valid episode of `decisions` full-team decisions on synthetic observations of `sizes`
+    /// (every agent acts at every decision, uniform log-probabilities, small rewards), for
+    /// benchmarks and load tests; the same seed gives the same episode.
+    pub fn synthetic(sizes: crate::htp::observation::SyntheticSizes, decisions: usize, seed: u64) -> Self {
+        use crate::htp::HtpObservation;
+        let a = sizes.agents;
+        let decisions: Vec<Decision> = (0..decisions)
+            .map(|k| {
+                let observation = HtpObservation::synthetic(sizes, seed.wrapping_add(k as u64));
+                let g = observation.n_ghosts().max(1);
+                let actions = (0..a).map(|i| ((k * 7 + i * 3) % g) as u32).collect();
+                Decision { step: (k * 15) as u32, observation, acting: vec![true; a], actions, log_probs: vec![-(g as f32).ln(); a] }
+            })
+            .collect();
+        let samples = (0..a)
+            .flat_map(|agent| {
+                let last = decisions.len().saturating_sub(1);
+                decisions.iter().enumerate().map(move |(i, d)| Sample {
+                    decision: i,
+                    agent,
+                    action: d.actions[agent],
+                    log_prob: d.log_probs[agent],
+                    terms: RewardTerms { individual: 0.01 * (i % 5) as f64, team: 0.02, bonus: 0.0, time: -0.01, proximity: 0.0 },
+                    done: i == last,
+                })
+            })
+            .collect();
+        let env_steps = (decisions.len() * 15) as u64;
+        let metrics = EpisodeMetrics { steps: env_steps as u32, coverage: 0.5, mutual_overlap: 0.2, reached_target: false };
+        Self { decisions, samples, metrics, env_steps }
+    }
+}

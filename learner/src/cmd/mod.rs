@@ -12,6 +12,7 @@ pub mod export;
 pub mod fmm;
 pub mod health;
 pub mod launch;
+pub mod loadtest;
 pub mod plans;
 pub mod render;
 pub mod train;

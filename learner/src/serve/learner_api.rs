@@ -120,6 +120,7 @@ fn pieces(w: &Weights) -> Vec<v1::WeightsChunk> {
             data: data.to_vec(),
             last: false,
             learner_stopping: w.stopping,
+            published_unix_micros: w.published_unix_micros,
         })
         .collect();
     if let Some(last) = out.last_mut() {
@@ -205,7 +206,7 @@ impl Learner for LearnerApi {
                 let bytes = tokio::task::spawn_blocking(move || kept_weights(&dir, v))
                     .await
                     .map_err(|e| Status::internal(format!("loading checkpoint: {e}")))??;
-                Weights { version: v, bytes: Arc::new(bytes), stopping: false }
+                Weights { version: v, bytes: Arc::new(bytes), stopping: false, published_unix_micros: super::state::unix_micros() }
             }
         };
         let stream = tokio_stream::iter(pieces(&w).into_iter().map(Ok));

@@ -18,6 +18,13 @@ pub struct Weights {
     pub bytes: Arc<Vec<u8>>,
     /// The learner is stopping: this is its last version.
     pub stopping: bool,
+    /// Publication time, microseconds since the Unix epoch.
+    pub published_unix_micros: u64,
+}
+
+/// Now, microseconds since the Unix epoch.
+pub fn unix_micros() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_micros() as u64)
 }
 
 /// A chunk that passed every check, waiting for the trainer.

@@ -404,7 +404,8 @@ fn draw(timeline: &[Sample], path: &std::path::Path) -> anyhow::Result<()> {
     let t_max = timeline.last().map_or(1.0, |s| s.t_s).max(1.0);
     super::save_chart(path, (1000, 700), |root| {
         let panels = root.split_evenly((2, 1));
-        let series: [(&str, Vec<(&str, &Vec<(f64, f64)>)>); 2] =
+        type Lines<'a> = Vec<(&'a str, &'a Vec<(f64, f64)>)>;
+        let series: [(&str, Lines<'_>); 2] =
             [("transitions/s accepted by the learner", vec![("transitions/s", &rate)]), ("learner queue depth (chunks) and RSS (MB)", vec![("queue depth", &queue), ("RSS MB", &rss)])];
         for (area, (title, lines)) in panels.iter().zip(series) {
             let y_max = lines.iter().flat_map(|(_, p)| p.iter().map(|q| q.1)).fold(1.0f64, f64::max) * 1.1;

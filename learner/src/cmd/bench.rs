@@ -2,7 +2,10 @@
 //! across all cores. `htp`: the HTP network's forward (batch 1 and 32) and training step
 //! (forward + backward + Adam, batch 32) on burn's CPU backend, then, with `--torch`, the same
 //! network in PyTorch (`common/benches/htp_torch.py`) in the same run. `mapper`: topological
-//! mapper update per agent-step, replayed over recorded episodes.
+//! mapper update per agent-step, replayed over recorded episodes. `update`: transitions per
+//! second through one MAPPO update (all epochs) on `--episodes` synthetic episodes of
+//! `--decisions` full-team decisions, the chunk shape `mantm loadtest` sends (the in-process
+//! side of the ingest ratio).
 
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Int, Tensor, TensorData};
@@ -26,6 +29,8 @@ pub enum BenchTarget {
     Htp,
     /// Topological mapper update per agent-step.
     Mapper,
+    /// MAPPO update throughput (transitions/s) on a fixed batch of synthetic episodes.
+    Update,
 }
 
 /// Arguments of `mantm bench`.
@@ -58,6 +63,9 @@ pub struct BenchArgs {
     /// Also time the PyTorch reference (`python3 common/benches/htp_torch.py`) in this run.
     #[arg(long)]
     torch: bool,
+    /// Decisions per synthetic episode (`update`).
+    #[arg(long, default_value_t = 20)]
+    decisions: usize,
 }
 
 fn run_episodes(spaces: &[Arc<PlanSpace>], args: &BenchArgs, parallel: bool) -> anyhow::Result<f64> {
@@ -106,6 +114,25 @@ fn median_ms(reps: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::
     }
     times.sort();
     Ok(times[times.len() / 2].as_secs_f64() * 1e3)
+}
+
+fn update(args: &BenchArgs) -> anyhow::Result<()> {
+    let sizes = SyntheticSizes { agents: args.agents, main: args.main, ghosts_per_main: args.ghosts_per_main, history_steps: 20 };
+    let rollouts: Vec<mantm_common::rl::rollout::Rollout> =
+        (0..args.episodes).map(|i| mantm_common::rl::rollout::Rollout::synthetic(sizes, args.decisions, i)).collect();
+    let transitions: usize = rollouts.iter().map(|r| r.samples.len()).sum();
+    let mut trainer = crate::mappo::trainer::Trainer::new(crate::mappo::config::TrainConfig::default(), 0)?;
+    let ms = median_ms(args.reps, || trainer.update(&rollouts).map(|_| ()))?;
+    println!(
+        "MAPPO update, {} episodes × {} decisions × {} agents ({transitions} transitions, {} main × {} ghosts): {ms:.0} ms → {:.0} transitions/s",
+        args.episodes,
+        args.decisions,
+        args.agents,
+        args.main,
+        args.main * args.ghosts_per_main,
+        transitions as f64 / (ms / 1e3)
+    );
+    Ok(())
 }
 
 fn htp(args: &BenchArgs) -> anyhow::Result<()> {
@@ -191,5 +218,6 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         BenchTarget::Sim => sim(&args),
         BenchTarget::Htp => htp(&args),
         BenchTarget::Mapper => mapper(&args),
+        BenchTarget::Update => update(&args),
     }
 }

@@ -134,6 +134,9 @@ type WeightsStream = Pin<Box<dyn Stream<Item = Result<v1::WeightsChunk, Status>>
 #[tonic::async_trait]
 impl Learner for LearnerApi {
     async fn register(&self, request: Request<v1::RegisterRequest>) -> Result<Response<v1::RegisterResponse>, Status> {
+        if self.shared.is_stopping() {
+            return Err(Status::unavailable("the learner is shutting down"));
+        }
         let r = request.into_inner();
         if r.actor_id.is_empty() || r.actor_id.len() > 128 {
             return Err(Status::invalid_argument("actor_id must be 1 to 128 bytes"));

@@ -48,6 +48,9 @@ pub struct Args {
     /// Env steps per episode (default: 300, or 600 on plans ≥ 200 m²).
     #[arg(long, env = "MANTM_HORIZON")]
     pub horizon: Option<u32>,
+    /// How long a decision waits for other envs' decisions to share one forward, milliseconds.
+    #[arg(long, default_value_t = 5.0)]
+    pub batch_wait_ms: f64,
     /// Longest wait between reconnect attempts, seconds.
     #[arg(long, default_value_t = 10.0)]
     pub max_backoff_s: f64,

@@ -1,5 +1,6 @@
 //! Training mode: batches of K seeded HTP episodes (one per env, in parallel) on the latest
-//! weights, each finished episode sent as one trajectory chunk.
+//! weights, their decisions batched into shared forwards, each finished episode sent as one
+//! trajectory chunk.
 //!
 //! The actor never loses its place: episode seeds and chunk sequence numbers only move
 //! forward, and chunks stay queued until the learner acknowledges them. When the connection
@@ -16,7 +17,8 @@ use burn::tensor::Device;
 use mantm_common::floorplan::LoadOptions;
 use mantm_common::floorplan::catalog::resolve_all;
 use mantm_common::rl::reward::RewardConfig;
-use mantm_common::rl::rollout::{Rollout, rollout};
+use mantm_common::htp::batcher::Batcher;
+use mantm_common::rl::rollout::{Rollout, rollout, rollout_batched};
 use mantm_common::sim::{EnvConfig, PlanSpace, default_horizon};
 use mantm_proto::trajectory::{ChunkHeader, chunk_from_rollout};
 use mantm_proto::v1;
@@ -249,12 +251,18 @@ async fn run_batch(
         })
         .collect();
     let (pool, rewards, policy) = (pool.clone(), rewards.clone(), policy.clone());
+    let wait = Duration::from_secs_f64(args.batch_wait_ms.max(0.0) / 1e3);
     tokio::task::spawn_blocking(move || {
+        // With several envs, their decisions share one forward (the batcher stops with the batch).
+        let batcher = (k > 1).then(|| Batcher::spawn(policy.actor.clone(), Device::flex(), k as usize, wait).map(Arc::new)).transpose()?;
         pool.install(|| {
             jobs.into_par_iter()
                 .map(|(space, cfg, seed)| {
                     let map = space.plan().name().to_string();
-                    let r = rollout(space, cfg, seed, policy.actor.clone(), Device::flex(), &rewards)?;
+                    let r = match &batcher {
+                        Some(b) => rollout_batched(space, cfg, seed, b.clone(), &rewards)?,
+                        None => rollout(space, cfg, seed, policy.actor.clone(), Device::flex(), &rewards)?,
+                    };
                     Ok((r, map, seed))
                 })
                 .collect::<anyhow::Result<Vec<_>>>()

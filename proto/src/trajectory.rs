@@ -289,3 +289,68 @@ mod tests {
         }
     }
 }
+
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use mantm_common::htp::observation::SyntheticSizes;
+    use prost::Message;
+    use proptest::prelude::*;
+
+    fn good() -> v1::TrajectoryChunk {
+        let sizes = SyntheticSizes { agents: 2, main: 3, ghosts_per_main: 2, history_steps: 1 };
+        let header = ChunkHeader { actor_id: "p".into(), session: 1, sequence: 0, policy_version: 0 };
+        chunk_from_rollout(&Rollout::synthetic(sizes, 3, 1), &header, "m", 0)
+    }
+
+    /// One edit of a chunk: which field, and the number written there.
+    fn edit(chunk: &mut v1::TrajectoryChunk, field: u8, index: usize, value: f64) {
+        let n = chunk.decisions.len();
+        let d = &mut chunk.decisions[index % n];
+        let o = d.observation.get_or_insert_with(Default::default);
+        let samples = chunk.samples.len();
+        match field % 12 {
+            0 => o.agents = value as u32,
+            1 => o.ghosts = value as u32,
+            2 => {
+                let k = o.nodes.len();
+                o.nodes[index % k] = value as f32;
+            }
+            3 => o.ghost_parent.push(value as u32),
+            4 => o.agent_ghost_distance.truncate(index % 4),
+            5 => o.globals.push(value as f32),
+            6 => d.actions[index % 2] = value as u32,
+            7 => d.log_probs[index % 2] = value as f32,
+            8 => d.acting.truncate(index % 2),
+            9 => chunk.samples[index % samples].decision = value as u32,
+            10 => chunk.samples[index % samples].terms.get_or_insert_with(Default::default).bonus = value,
+            _ => chunk.env_steps = value as u64,
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 256, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn mutated_chunks_never_panic_and_name_their_reason(
+            edits in proptest::collection::vec((any::<u8>(), any::<usize>(), prop_oneof![any::<f64>(), -3.0f64..1e6]), 1..5)
+        ) {
+            let mut chunk = good();
+            for (field, index, value) in edits {
+                edit(&mut chunk, field, index, value);
+            }
+            if let Err(e) = rollout_from_chunk(&chunk) {
+                prop_assert!(!e.field.is_empty() && !e.reason.is_empty(), "{e:?}");
+            }
+        }
+
+        #[test]
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..2048)) {
+            if let Ok(chunk) = v1::TrajectoryChunk::decode(bytes.as_slice()) {
+                if let Err(e) = rollout_from_chunk(&chunk) {
+                    prop_assert!(!e.reason.is_empty());
+                }
+            }
+        }
+    }
+}

@@ -104,12 +104,24 @@ async fn an_unwritable_checkpoint_folder_is_reported_and_training_goes_on() {
     let channel = learner.wait_healthy(Duration::from_secs(120)).await;
     loadtest(&learner, &dir.path().join("r.json"), &["--actors", "1", "--eval-clients", "0", "--duration", "4s"]);
     let start = std::time::Instant::now();
-    while accepted(&channel).await.policy_version < 2 {
+    while accepted(&channel).await.policy_version < 3 {
         assert!(start.elapsed() < Duration::from_secs(120), "training stalled:\n{}", learner.log_text());
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
     let metrics = learner.metrics();
     assert!(metrics.lines().any(|l| l.starts_with("mantm_checkpoint_failures_total") && !l.ends_with(" 0")), "{metrics}");
     assert!(learner.log_text().contains("checkpoint not written"), "{}", learner.log_text());
+
+    // A chunk acted by version 0 is now more than --max-policy-lag 2 versions old.
+    let mut client = LearnerClient::with_interceptor(channel.clone(), bearer(Some(TOKEN)));
+    let reg = client.register(v1::RegisterRequest { actor_id: "late".into(), envs: 1, capabilities: vec![] }).await.expect("register").into_inner();
+    let sizes = mantm_common::htp::observation::SyntheticSizes { agents: 2, main: 3, ghosts_per_main: 2, history_steps: 1 };
+    let header = mantm_proto::trajectory::ChunkHeader { actor_id: "late".into(), session: reg.session, sequence: 0, policy_version: 0 };
+    let stale = mantm_proto::trajectory::chunk_from_rollout(&mantm_common::rl::rollout::Rollout::synthetic(sizes, 2, 0), &header, "m", 0);
+    let before = accepted(&channel).await.accepted_transitions;
+    let e = client.push_chunk(stale).await.expect_err("stale");
+    assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{e:?}");
+    assert!(e.message().contains("behind"), "{}", e.message());
+    assert_eq!(accepted(&channel).await.accepted_transitions, before);
     learner.wait_healthy(Duration::from_secs(10)).await;
 }

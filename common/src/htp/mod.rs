@@ -16,6 +16,7 @@
 //! | [`imitation`] | a teacher planner's decisions recorded as labelled observations |
 
 pub mod batch;
+pub mod batcher;
 pub mod checkpoint;
 pub mod config;
 pub mod device;

@@ -4,6 +4,7 @@
 //! evaluation, a sample for training). Decisions can be recorded for training.
 
 use super::HtpBatch;
+use super::batcher::Batcher;
 use super::checkpoint::{self, CheckpointError};
 use super::config::HtpConfig;
 use super::features::EpisodeView;
@@ -50,10 +51,22 @@ pub struct Decision {
     pub log_probs: Vec<f32>,
 }
 
+/// Where the planner's forwards run.
+enum Net {
+    /// One forward per decision, in the calling thread.
+    Direct {
+        /// The actor (boxed: the network is large beside a batcher handle).
+        actor: Box<Htp>,
+        /// Its device.
+        device: Device,
+    },
+    /// Shared with other envs' planners through a [`Batcher`].
+    Batched(std::sync::Arc<Batcher>),
+}
+
 /// The HTP global planner.
 pub struct HtpPlanner {
-    actor: Htp,
-    device: Device,
+    net: Net,
     mode: ActionMode,
     view: EpisodeView,
     record: Option<Recorder>,
@@ -83,12 +96,16 @@ impl HtpPlanner {
     /// A planner around an actor on `device`.
     pub fn new(actor: Htp, device: Device, mode: ActionMode) -> Self {
         Self {
-            actor,
-            device,
+            net: Net::Direct { actor: Box::new(actor), device },
             mode,
             view: EpisodeView::default(),
             record: None,
         }
+    }
+
+    /// A planner whose forwards go through `batcher`, batched with other envs' decisions.
+    pub fn batched(batcher: std::sync::Arc<Batcher>, mode: ActionMode) -> Self {
+        Self { net: Net::Batched(batcher), mode, view: EpisodeView::default(), record: None }
     }
 
     /// A greedy planner with weights from a file, on the CPU.
@@ -113,8 +130,13 @@ impl HtpPlanner {
     /// Chooses for the `acting` agents; `None` when the map has no ghosts.
     fn decide(&mut self, ctx: &mut PlanContext<'_>, acting: &[bool]) -> Option<Vec<Option<Cell>>> {
         let (observation, candidates) = self.view.observe(ctx)?;
-        let batch = HtpBatch::new(&[&observation], &self.device).ok()?;
-        let log_probs = self.actor.forward(&batch).log_probs.into_data().try_to_vec::<f32>().ok()?;
+        let log_probs = match &self.net {
+            Net::Direct { actor, device } => {
+                let batch = HtpBatch::new(&[&observation], device).ok()?;
+                actor.forward(&batch).log_probs.into_data().try_to_vec::<f32>().ok()?
+            }
+            Net::Batched(batcher) => batcher.log_probs(observation.clone())?,
+        };
         let g = observation.n_ghosts();
         let mut actions = vec![0u32; acting.len()];
         let mut chosen = vec![0.0f32; acting.len()];

@@ -4,6 +4,7 @@
 //! penalty of full-team decisions, and a done flag on the agent's last decision.
 
 use super::reward::{RewardConfig, RewardShaper, RewardTerms};
+use crate::htp::batcher::Batcher;
 use crate::htp::{ActionMode, Decision, Htp, HtpPlanner, Recorder};
 use crate::metrics::EpisodeMetrics;
 use crate::planners::Explorer;
@@ -48,10 +49,19 @@ pub struct Rollout {
 
 /// Runs one episode of `actor` (sampling actions from `seed`) and returns its samples.
 pub fn rollout(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, actor: Htp, device: Device, rewards: &RewardConfig) -> Result<Rollout, SimError> {
+    run(space, cfg, seed, HtpPlanner::new(actor, device, ActionMode::sampled(seed ^ ACTION_STREAM)), rewards)
+}
+
+/// [`rollout`] with the actor's forwards batched across envs through `batcher`.
+pub fn rollout_batched(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, batcher: Arc<Batcher>, rewards: &RewardConfig) -> Result<Rollout, SimError> {
+    run(space, cfg, seed, HtpPlanner::batched(batcher, ActionMode::sampled(seed ^ ACTION_STREAM)), rewards)
+}
+
+fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, rewards: &RewardConfig) -> Result<Rollout, SimError> {
     let mut env = Env::new(space, cfg, seed)?;
     let n = env.agents().len();
     let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
-    let planner = HtpPlanner::new(actor, device, ActionMode::sampled(seed ^ ACTION_STREAM)).with_recorder(recorder.clone());
+    let planner = planner.with_recorder(recorder.clone());
     let mut explorer = Explorer::new(Box::new(planner));
     let mut shaper = RewardShaper::new(rewards.clone());
     let mut decisions = Vec::new();

@@ -86,5 +86,28 @@ async fn killed_actors_and_learners_recover_without_losing_their_place() {
     until(&channel, "the running actor reconnects and training goes on", &log, |s| s.accepted_chunks >= 2 && s.policy_version > resumed).await;
     let text = std::fs::read_to_string(&log).expect("log");
     assert!(text.contains("learner connection lost") || text.contains("learner not reachable"), "{text}");
+
+    // Kill the learner again at moments spread over its update/checkpoint cycle: the latest
+    // checkpoint is whole every time and the resumed version never goes back.
+    let mut current = second;
+    let mut kept_before = kept;
+    for cycle in 0..3u64 {
+        let channel = current.wait_healthy(WAIT).await;
+        let seen = status(&channel).await.policy_version;
+        until(&channel, "progress before the next kill", &log, |s| s.policy_version > seen).await;
+        tokio::time::sleep(Duration::from_millis(5 + 61 * cycle)).await;
+        current.signal(Signal::SIGKILL);
+        current.wait_exit(Duration::from_secs(10)).expect("killed");
+        let latest = std::fs::read_to_string(root.join("latest")).expect("latest");
+        for f in ["model.bpk", "optim-actor.bpk", "optim-critic.bpk", "state.json"] {
+            assert!(root.join(latest.trim()).join(f).is_file(), "cycle {cycle}: {latest}: {f} missing");
+        }
+        let kept: u64 = latest.trim().trim_start_matches("ckpt-").parse().expect("version");
+        assert!(kept >= kept_before, "cycle {cycle}: checkpoint went back from {kept_before} to {kept}");
+        kept_before = kept;
+        current = Learner::start_on(dir.path(), learner.port, learner.metrics_port, &flags);
+        let channel = current.wait_healthy(WAIT).await;
+        assert!(status(&channel).await.policy_version >= kept, "cycle {cycle}: resumed below {kept}");
+    }
     kill(&mut a);
 }

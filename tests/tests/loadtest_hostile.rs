@@ -89,6 +89,12 @@ async fn loadtest_reports_and_the_learner_loses_and_duplicates_nothing() {
     assert_eq!(after.accepted_transitions - before_pause.accepted_transitions, paused["acknowledged_transitions"].as_u64().expect("acked"));
     assert_eq!(after.duplicate_chunks, 0);
     learner.wait_healthy(Duration::from_secs(30)).await;
+
+    // Real episodes instead of synthetic chunks.
+    let real = loadtest(&learner, &dir.path().join("real.json"), &["--real-envs", "--horizon", "30", "--agents", "2", "--actors", "1", "--eval-clients", "0", "--duration", "3s"]);
+    assert!(real["rpcs"]["PushChunk"]["count"].as_u64().expect("count") > 0, "{real}");
+    let end = accepted(&channel).await;
+    assert_eq!(end.accepted_transitions - after.accepted_transitions, real["acknowledged_transitions"].as_u64().expect("acked"));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -78,6 +78,13 @@ pub struct LoadtestArgs {
     /// Seed of the synthetic chunks.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Send real episodes instead: each actor steps an env on the bundled plans with the
+    /// untrained HTP (sampling), `--agents` agents, `--horizon` steps, one chunk per episode.
+    #[arg(long)]
+    real_envs: bool,
+    /// Episode length with `--real-envs`, env steps.
+    #[arg(long, default_value_t = 300)]
+    horizon: u32,
 }
 
 /// `30s`, `2m`, `500ms`, `1h` or plain seconds.
@@ -180,9 +187,13 @@ async fn actor(i: usize, args: Arc<LoadtestArgs>, token: BearerToken, run: Arc<R
     let rollout = Rollout::synthetic(sizes, args.decisions, args.seed.wrapping_add(i as u64));
     let header = ChunkHeader { actor_id, session: reg.session, sequence: 0, policy_version: 0 };
     let template = chunk_from_rollout(&rollout, &header, "synthetic", args.seed);
+    let spaces = if args.real_envs { Some(Arc::new(bundled_spaces()?)) } else { None };
     let (mut sequence, mut version) = (reg.next_sequence, reg.policy_version);
     while run.take() {
-        let mut chunk = template.clone();
+        let mut chunk = match &spaces {
+            Some(spaces) => real_chunk(spaces.clone(), &args, &header, i as u64 * 1_000_003 + sequence).await?,
+            None => template.clone(),
+        };
         chunk.sequence = sequence;
         chunk.policy_version = version;
         let t = Instant::now();
@@ -205,6 +216,25 @@ async fn actor(i: usize, args: Arc<LoadtestArgs>, token: BearerToken, run: Arc<R
         }
     }
     Ok(stats)
+}
+
+fn bundled_spaces() -> anyhow::Result<Vec<Arc<mantm_common::sim::PlanSpace>>> {
+    let plans = mantm_common::floorplan::bundled::all(&mantm_common::floorplan::LoadOptions::default())?;
+    Ok(plans.into_iter().map(|p| mantm_common::sim::PlanSpace::new(p).map(Arc::new)).collect::<Result<_, _>>()?)
+}
+
+/// One real episode of the untrained HTP as a chunk (stepped off the async threads).
+async fn real_chunk(spaces: Arc<Vec<Arc<mantm_common::sim::PlanSpace>>>, args: &LoadtestArgs, header: &ChunkHeader, seed: u64) -> anyhow::Result<v1::TrajectoryChunk> {
+    let cfg = mantm_common::sim::EnvConfig { n_agents: args.agents, horizon: args.horizon, ..Default::default() };
+    let header = header.clone();
+    tokio::task::spawn_blocking(move || {
+        let space = spaces[(seed % spaces.len() as u64) as usize].clone();
+        let map = space.plan().name().to_string();
+        let actor = mantm_common::htp::planner::fresh_model().actor.clone();
+        let r = mantm_common::rl::rollout::rollout(space, cfg, seed, actor, burn::tensor::Device::flex(), &Default::default())?;
+        Ok(chunk_from_rollout(&r, &header, &map, seed))
+    })
+    .await?
 }
 
 async fn evaluator(args: Arc<LoadtestArgs>, token: BearerToken, run: Arc<Run>) -> anyhow::Result<Stats> {

@@ -15,6 +15,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         prost::Message::encode_to_vec(&fds),
     )?;
     tonic_prost_build::configure()
+        // Weight pieces are slices of one shared buffer, not copies per watcher.
+        .bytes(".mantm.v1.WeightsChunk.data")
         .build_server(true)
         .build_client(true)
         .compile_fds(fds)?;

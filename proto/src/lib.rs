@@ -13,6 +13,9 @@ pub mod v1 {
     tonic::include_proto!("mantm.v1");
 }
 
+/// The shared byte buffer of `bytes` fields that are not copied (weight pieces).
+pub use prost::bytes::Bytes;
+
 pub mod auth;
 pub mod trajectory;
 

@@ -56,6 +56,18 @@ async fn evaluation_api_answers_checks_and_refuses() {
     let again = client.evaluate(request("nearest", &[MAP], 2)).await.expect("evaluate").into_inner();
     assert_eq!(again.episodes, first.episodes, "the same seed gives the same episodes");
 
+    let mut stream = client.evaluate_stream(request("nearest", &[MAP], 2)).await.expect("stream").into_inner();
+    let mut progress = Vec::new();
+    while let Some(p) = stream.message().await.expect("progress") {
+        progress.push(p);
+    }
+    assert_eq!(progress.len(), 3, "one message per episode, then the result");
+    assert_eq!(progress.iter().map(|p| (p.done, p.total)).collect::<Vec<_>>(), [(1, 2), (2, 2), (2, 2)]);
+    let streamed = progress[2].result.as_ref().expect("the last message holds the result");
+    assert_eq!(streamed.episodes, first.episodes, "streamed and unary evaluations agree");
+    let e = client.evaluate_stream(request("nearest", &["no-such-map"], 1)).await.expect_err("checked before streaming");
+    assert_eq!(e.code(), Code::NotFound);
+
     let htp = client.evaluate(request("htp", &[MAP], 1)).await.expect("htp evaluates").into_inner();
     assert_eq!(htp.episodes.len(), 1);
     assert!(htp.episodes[0].coverage > 0.05, "{:?}", htp.episodes[0]);
@@ -98,7 +110,7 @@ async fn evaluation_api_answers_checks_and_refuses() {
     assert!(list.service.iter().any(|s| s.name == "mantm.v1.Evaluation"), "v1alpha reflection");
 
     let metrics = learner.metrics();
-    assert!(metrics.contains("mantm_evaluations_total{planner=\"nearest\"} 2"), "{metrics}");
+    assert!(metrics.contains("mantm_evaluations_total{planner=\"nearest\"} 3"), "{metrics}");
     assert!(metrics.contains("mantm_process_rss_bytes") || metrics.contains("mantm_policy_version"), "{metrics}");
     let r = health.check(tonic_health::pb::HealthCheckRequest { service: String::new() }).await.expect("still healthy");
     assert_eq!(r.into_inner().status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);

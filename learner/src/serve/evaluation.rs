@@ -1,12 +1,13 @@
 //! The `mantm.v1.Evaluation` service: seeded episodes of a baseline planner, the learner's
 //! current HTP (`htp`), a kept checkpoint (`htp@<version>`) or the untrained HTP (`htp:fresh`)
-//! on named maps, answered with every episode's metrics and their summary. Requests are checked
+//! on named maps, answered with every episode's metrics and their summary (`EvaluateStream`:
+//! one message per finished episode, then the whole answer). Requests are checked
 //! before anything runs (agents, map names, an episode cap), and at most `concurrency`
 //! evaluations run at once; the rest wait their turn.
 
 use super::state::Shared;
 use burn::tensor::Device;
-use mantm_common::batch::{EpisodeSpec, Summary, run_batch_with};
+use mantm_common::batch::{EpisodeOutcome, EpisodeSpec, Summary, run_batch_with};
 use mantm_common::htp::{ActionMode, Htp, HtpPlanner, checkpoint};
 use mantm_common::planners::{Explorer, PLANNER_NAMES};
 use mantm_common::policy::{ActionPolicy, PolicyError};
@@ -94,10 +95,16 @@ fn policy_of(choice: &Choice, seed: u64) -> Result<Box<dyn ActionPolicy + Send>,
     }
 }
 
-#[tonic::async_trait]
-impl Evaluation for EvaluationApi {
-    async fn evaluate(&self, request: Request<v1::EvaluateRequest>) -> Result<Response<v1::EvaluateResponse>, Status> {
-        let r = request.into_inner();
+/// A checked request, ready to run.
+struct Job {
+    request: v1::EvaluateRequest,
+    spaces: Vec<Arc<PlanSpace>>,
+    choice: Choice,
+}
+
+impl EvaluationApi {
+    /// Checks a request and loads what it runs, before anything is spent on it.
+    async fn prepare(&self, r: v1::EvaluateRequest) -> Result<Job, Status> {
         let max_agents = mantm_common::htp::observation::MAX_AGENTS as u32;
         if r.agents == 0 || r.agents > max_agents {
             return Err(Status::invalid_argument(format!("agents must be 1..={max_agents}, got {}", r.agents)));
@@ -126,14 +133,20 @@ impl Evaluation for EvaluationApi {
             spaces.push(space.clone());
         }
         let choice = self.choose(&r.planner).await?;
+        Ok(Job { request: r, spaces, choice })
+    }
+
+    /// Runs a checked request when a slot is free; `on_done` sees each episode as it ends.
+    async fn execute(&self, job: Job, on_done: impl Fn(&EpisodeOutcome) + Send + Sync + 'static) -> Result<v1::EvaluateResponse, Status> {
         let _permit = self.permits.acquire().await.map_err(|_| Status::unavailable("the learner is shutting down"))?;
+        let Job { request: r, spaces, choice } = job;
         let specs: Vec<EpisodeSpec> = (0..spaces.len())
             .flat_map(|plan| (0..u64::from(r.episodes)).map(move |k| EpisodeSpec { plan, seed: r.seed.wrapping_add(k) }))
             .collect();
         let base = EnvConfig { n_agents: r.agents as usize, ..EnvConfig::default() };
         let horizon = (r.horizon > 0).then_some(r.horizon);
         let started = std::time::Instant::now();
-        let outcomes = tokio::task::spawn_blocking(move || run_batch_with(&spaces, &specs, &|seed| policy_of(&choice, seed), base, horizon, &|_| {}))
+        let outcomes = tokio::task::spawn_blocking(move || run_batch_with(&spaces, &specs, &|seed| policy_of(&choice, seed), base, horizon, &on_done))
             .await
             .map_err(|e| Status::internal(format!("evaluation task: {e}")))?
             .map_err(|e| Status::internal(format!("evaluation failed: {e}")))?;
@@ -141,20 +154,52 @@ impl Evaluation for EvaluationApi {
         metrics::histogram!("mantm_evaluation_seconds").record(started.elapsed().as_secs_f64());
         tracing::info!(planner = r.planner, maps = r.maps.len(), episodes = outcomes.len(), secs = started.elapsed().as_secs_f64(), "evaluation done");
         let summary = Summary::of(&outcomes);
-        Ok(Response::new(v1::EvaluateResponse {
+        Ok(v1::EvaluateResponse {
             planner: r.planner,
             agents: r.agents,
             horizon: outcomes.iter().map(|o| o.horizon).max().unwrap_or(0),
-            episodes: outcomes
-                .iter()
-                .map(|o| v1::EpisodeResult::from(&EpisodeRecord { map: o.map.clone(), seed: o.seed, metrics: o.metrics }))
-                .collect(),
+            episodes: outcomes.iter().map(episode_result).collect(),
             summary: Some(v1::Summary {
                 steps: Some(summary.steps.into()),
                 coverage: Some(summary.coverage.into()),
                 mutual_overlap: Some(summary.mutual_overlap.into()),
             }),
-        }))
+        })
+    }
+}
+
+fn episode_result(o: &EpisodeOutcome) -> v1::EpisodeResult {
+    v1::EpisodeResult::from(&EpisodeRecord { map: o.map.clone(), seed: o.seed, metrics: o.metrics })
+}
+
+type ProgressStream = std::pin::Pin<Box<dyn tokio_stream::Stream<Item = Result<v1::EvaluateProgress, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl Evaluation for EvaluationApi {
+    async fn evaluate(&self, request: Request<v1::EvaluateRequest>) -> Result<Response<v1::EvaluateResponse>, Status> {
+        let job = self.prepare(request.into_inner()).await?;
+        self.execute(job, |_| {}).await.map(Response::new)
+    }
+
+    type EvaluateStreamStream = ProgressStream;
+
+    async fn evaluate_stream(&self, request: Request<v1::EvaluateRequest>) -> Result<Response<Self::EvaluateStreamStream>, Status> {
+        let job = self.prepare(request.into_inner()).await?;
+        let total = job.request.episodes * job.request.maps.len() as u32;
+        let (tx, rx) = tokio::sync::mpsc::channel(16);
+        let api = self.clone();
+        tokio::spawn(async move {
+            let done = Arc::new(std::sync::atomic::AtomicU32::new(0));
+            let progress = tx.clone();
+            let on_done = move |o: &EpisodeOutcome| {
+                let done = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                // A client that went away only stops getting progress; the evaluation finishes.
+                let _ = progress.blocking_send(Ok(v1::EvaluateProgress { done, total, episode: Some(episode_result(o)), result: None }));
+            };
+            let last = api.execute(job, on_done).await.map(|result| v1::EvaluateProgress { done: total, total, episode: None, result: Some(result) });
+            let _ = tx.send(last).await;
+        });
+        Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
     }
 
     async fn list_maps(&self, _request: Request<v1::ListMapsRequest>) -> Result<Response<v1::ListMapsResponse>, Status> {

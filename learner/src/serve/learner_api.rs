@@ -109,18 +109,18 @@ impl LearnerApi {
 /// The messages of one weights version.
 fn pieces(w: &Weights) -> Vec<v1::WeightsChunk> {
     let total = w.bytes.len();
-    let mut out: Vec<v1::WeightsChunk> = w
-        .bytes
-        .chunks(WEIGHTS_PIECE_BYTES)
-        .enumerate()
-        .map(|(i, data)| v1::WeightsChunk {
-            version: w.version,
-            total_bytes: total as u64,
-            offset: (i * WEIGHTS_PIECE_BYTES) as u64,
-            data: data.to_vec(),
-            last: false,
-            learner_stopping: w.stopping,
-            published_unix_micros: w.published_unix_micros,
+    let mut out: Vec<v1::WeightsChunk> = (0..total.div_ceil(WEIGHTS_PIECE_BYTES).max(1))
+        .map(|i| {
+            let start = (i * WEIGHTS_PIECE_BYTES).min(total);
+            v1::WeightsChunk {
+                version: w.version,
+                total_bytes: total as u64,
+                offset: start as u64,
+                data: w.bytes.slice(start..(start + WEIGHTS_PIECE_BYTES).min(total)),
+                last: false,
+                learner_stopping: w.stopping,
+                published_unix_micros: w.published_unix_micros,
+            }
         })
         .collect();
     if let Some(last) = out.last_mut() {
@@ -209,7 +209,7 @@ impl Learner for LearnerApi {
                 let bytes = tokio::task::spawn_blocking(move || kept_weights(&dir, v))
                     .await
                     .map_err(|e| Status::internal(format!("loading checkpoint: {e}")))??;
-                Weights { version: v, bytes: Arc::new(bytes), stopping: false, published_unix_micros: super::state::unix_micros() }
+                Weights { version: v, bytes: bytes.into(), stopping: false, published_unix_micros: super::state::unix_micros() }
             }
         };
         let stream = tokio_stream::iter(pieces(&w).into_iter().map(Ok));

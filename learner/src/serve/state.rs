@@ -5,7 +5,7 @@ use mantm_common::rl::rollout::Rollout;
 use std::collections::{HashMap, HashSet};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, watch};
 
@@ -14,8 +14,8 @@ use tokio::sync::{mpsc, watch};
 pub struct Weights {
     /// Policy version (the learner's update count).
     pub version: u64,
-    /// The weight file's bytes.
-    pub bytes: Arc<Vec<u8>>,
+    /// The weight file's bytes (pieces sent to watchers are slices of it).
+    pub bytes: mantm_proto::Bytes,
     /// The learner is stopping: this is its last version.
     pub stopping: bool,
     /// Publication time, microseconds since the Unix epoch.

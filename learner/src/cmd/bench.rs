@@ -86,7 +86,8 @@ fn run_episodes(spaces: &[Arc<PlanSpace>], args: &BenchArgs, parallel: bool) -> 
     Ok(agent_steps / start.elapsed().as_secs_f64())
 }
 
-fn bundled_spaces() -> anyhow::Result<Vec<Arc<PlanSpace>>> {
+/// Every bundled plan, prepared (also the plans of `loadtest --real-envs`).
+pub fn bundled_spaces() -> anyhow::Result<Vec<Arc<PlanSpace>>> {
     Ok(bundled::all(&LoadOptions::default())?
         .into_iter()
         .map(|p| PlanSpace::new(p).map(Arc::new))

@@ -187,7 +187,7 @@ async fn actor(i: usize, args: Arc<LoadtestArgs>, token: BearerToken, run: Arc<R
     let rollout = Rollout::synthetic(sizes, args.decisions, args.seed.wrapping_add(i as u64));
     let header = ChunkHeader { actor_id, session: reg.session, sequence: 0, policy_version: 0 };
     let template = chunk_from_rollout(&rollout, &header, "synthetic", args.seed);
-    let spaces = if args.real_envs { Some(Arc::new(bundled_spaces()?)) } else { None };
+    let spaces = if args.real_envs { Some(Arc::new(super::bench::bundled_spaces()?)) } else { None };
     let (mut sequence, mut version) = (reg.next_sequence, reg.policy_version);
     while run.take() {
         let mut chunk = match &spaces {
@@ -216,11 +216,6 @@ async fn actor(i: usize, args: Arc<LoadtestArgs>, token: BearerToken, run: Arc<R
         }
     }
     Ok(stats)
-}
-
-fn bundled_spaces() -> anyhow::Result<Vec<Arc<mantm_common::sim::PlanSpace>>> {
-    let plans = mantm_common::floorplan::bundled::all(&mantm_common::floorplan::LoadOptions::default())?;
-    Ok(plans.into_iter().map(|p| mantm_common::sim::PlanSpace::new(p).map(Arc::new)).collect::<Result<_, _>>()?)
 }
 
 /// One real episode of the untrained HTP as a chunk (stepped off the async threads).
@@ -273,17 +268,13 @@ async fn watcher(args: Arc<LoadtestArgs>, token: BearerToken, run: Arc<Run>) -> 
         let Some(piece) = piece? else { break };
         if piece.last {
             if !first {
-                let now = unix_micros();
+                let now = crate::serve::state::unix_micros();
                 let _ = broadcast.micros.record(now.saturating_sub(piece.published_unix_micros).max(1));
             }
             first = false;
         }
     }
     Ok(stats)
-}
-
-fn unix_micros() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_micros() as u64)
 }
 
 /// One sample of the learner's state.

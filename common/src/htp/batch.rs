@@ -2,12 +2,12 @@
 //! the network handles many graphs of different sizes in one call.
 //!
 //! Masks are float tensors (1 valid, 0 padding) because they enter arithmetic: biases
-//! (`(mask − 1) · 10⁹`, which give padding exactly zero probability) and masked pooling; the
-//! boolean [`NodeSet::padding`] form feeds burn's attention op. Empty history graphs hold a
+//! (`(mask − 1) · 10⁹`, which give padding exactly zero probability), masked pooling, and the
+//! fused attention, which skips padding keys. Empty history graphs hold a
 //! [`START_TOKEN`], so no set is ever all padding.
 
 use super::observation::{GLOBAL_FEATURES, HtpObservation, NODE_FEATURES, NodeFeatures, ObservationError};
-use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 
 /// Additive attention bias for padding; `exp(-1e9)` is exactly zero in f32.
 pub const MASK_BIAS: f32 = -1.0e9;
@@ -25,11 +25,6 @@ impl NodeSet {
     /// Attention bias over this set as keys, `[batch, 1, nodes]`.
     pub fn key_bias(&self) -> Tensor<3> {
         (self.mask.clone() - 1.0).mul_scalar(-MASK_BIAS).unsqueeze_dim(1)
-    }
-
-    /// Padding as a boolean attention mask for keys, `[batch, 1, 1, nodes]` (true = padding).
-    pub fn padding(&self) -> Tensor<4, Bool> {
-        self.mask.clone().lower_elem(0.5).unsqueeze_dims(&[1, 2])
     }
 
     /// Nodes per graph including padding.

@@ -3,16 +3,15 @@
 //! (Memory Fusion of a graph with its history) and the [`RelationEncoder`] (agent ↔ node
 //! matching from `f_dis` over projected features and FMM distances).
 //!
-//! Every block works on a whole padded batch at once (`[batch, nodes, width]`), with padding
-//! removed from attention by additive biases of −10⁹ (see [`super::batch`]); no block loops
-//! over nodes or graphs.
+//! Every block works on a whole padded batch at once (`[batch, nodes, width]`); attention skips
+//! padding keys ([`super::attention`]) and the Relation Encoder's softmaxes remove them by
+//! additive biases of −10⁹ (see [`super::batch`]); no block loops over nodes or graphs.
 
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::{relu, softmax};
-use burn::tensor::module::attention;
-use burn::tensor::ops::AttentionModuleOptions;
-use burn::tensor::{Bool, Device, Tensor};
+use super::attention::masked_attention;
+use burn::tensor::{Device, Tensor};
 
 /// Layers with ReLU between them (not after the last): the paper's "MLP layer".
 #[derive(Module, Debug)]
@@ -41,27 +40,6 @@ impl Mlp {
     }
 }
 
-/// Splits `[b, n, d]` into heads `[b, heads, n, d / heads]`.
-fn split_heads(x: Tensor<3>, heads: usize) -> Tensor<4> {
-    let [b, n, d] = x.dims();
-    x.reshape([b, n, heads, d / heads]).swap_dims(1, 2)
-}
-
-/// Joins heads `[b, heads, n, dh]` back into `[b, n, heads · dh]`.
-fn merge_heads(x: Tensor<4>) -> Tensor<3> {
-    let [b, h, n, dh] = x.dims();
-    x.swap_dims(1, 2).reshape([b, n, h * dh])
-}
-
-/// Scaled dot-product attention of `q` over `k`/`v` (all `[b, heads, n, dh]`), keys masked by
-/// `padding` `[b, 1, 1, nk]`: burn's attention op, which the flex backend fuses (tiled, online
-/// softmax) for inference and autodiff decomposes for training.
-fn attend(q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, padding: Tensor<4, Bool>) -> Tensor<4> {
-    let [b, h, nq, _] = q.dims();
-    let nk = k.dims()[2];
-    attention(q, k, v, Some(padding.expand([b, h, nq, nk])), None, AttentionModuleOptions::default())
-}
-
 /// Individual Encoder: `X ← X + f_in([X, W_V X · softmax(W_Q X · W_K X)ᵀ])`, multi-head, over
 /// one graph's nodes.
 #[derive(Module, Debug)]
@@ -84,14 +62,12 @@ impl IndividualEncoder {
         }
     }
 
-    /// Updates `x` `[b, n, d]` given its padding mask `[b, 1, 1, n]`.
-    pub fn forward(&self, x: Tensor<3>, padding: Tensor<4, Bool>) -> Tensor<3> {
+    /// Updates `x` `[b, n, d]` given its validity mask `[b, n]`.
+    pub fn forward(&self, x: Tensor<3>, valid: Tensor<2>) -> Tensor<3> {
         let d = x.dims()[2];
         let qkv = self.qkv.forward(x.clone());
-        let q = split_heads(qkv.clone().narrow(2, 0, d), self.heads);
-        let k = split_heads(qkv.clone().narrow(2, d, d), self.heads);
-        let v = split_heads(qkv.narrow(2, 2 * d, d), self.heads);
-        let message = self.merge.forward(merge_heads(attend(q, k, v, padding)));
+        let (q, k, v) = (qkv.clone().narrow(2, 0, d), qkv.clone().narrow(2, d, d), qkv.narrow(2, 2 * d, d));
+        let message = self.merge.forward(masked_attention(q, k, v, valid, self.heads));
         x.clone() + self.update.forward(Tensor::cat(vec![x, message], 2))
     }
 }
@@ -120,14 +96,12 @@ impl CrossAttention {
         }
     }
 
-    /// Updates `x` `[b, n, d]` from `history` `[b, h, d]` with its padding mask `[b, 1, 1, h]`.
-    pub fn forward(&self, x: Tensor<3>, history: Tensor<3>, padding: Tensor<4, Bool>) -> Tensor<3> {
+    /// Updates `x` `[b, n, d]` from `history` `[b, h, d]` with its validity mask `[b, h]`.
+    pub fn forward(&self, x: Tensor<3>, history: Tensor<3>, history_valid: Tensor<2>) -> Tensor<3> {
         let d = x.dims()[2];
-        let q = split_heads(self.q.forward(x.clone()), self.heads);
         let kv = self.kv.forward(history);
-        let k = split_heads(kv.clone().narrow(2, 0, d), self.heads);
-        let v = split_heads(kv.narrow(2, d, d), self.heads);
-        let message = self.merge.forward(merge_heads(attend(q, k, v, padding)));
+        let (k, v) = (kv.clone().narrow(2, 0, d), kv.narrow(2, d, d));
+        let message = self.merge.forward(masked_attention(self.q.forward(x.clone()), k, v, history_valid, self.heads));
         x.clone() + self.update.forward(Tensor::cat(vec![x, message], 2))
     }
 }

@@ -9,12 +9,14 @@
 //! | [`device`] | backend choice (flex default; others behind features) |
 //! | [`observation`] | the per-decision input as plain vectors, and its validation |
 //! | [`batch`] | observations padded into tensors with masks |
+//! | [`attention`] | fused masked attention with its own backward (burn extension) |
 //! | [`layers`] | Individual Encoder, Memory Fusion cross-attention, Relation Encoder |
 //! | [`network`] | the actor, the graph critic, the model pair |
 //! | [`features`] | observations from the topological map, and the decision history |
 //! | [`planner`] | the HTP as a global planner, with decision recording |
 //! | [`imitation`] | a teacher planner's decisions recorded as labelled observations |
 
+pub mod attention;
 pub mod batch;
 pub mod batcher;
 pub mod checkpoint;

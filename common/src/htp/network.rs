@@ -86,9 +86,9 @@ impl Htp {
         let encoded = encode_sets(&self.encoder, &[current[0], current[1], current[2], history[0], history[1], history[2]]);
         let fused: Vec<Tensor<3>> = (0..3)
             .map(|i| {
-                let own = self.fusion_self[i].forward(encoded[i].clone(), current[i].padding());
-                let past = self.fusion_self[i].forward(encoded[3 + i].clone(), history[i].padding());
-                self.fusion_cross[i].forward(own, past, history[i].padding())
+                let own = self.fusion_self[i].forward(encoded[i].clone(), current[i].mask.clone());
+                let past = self.fusion_self[i].forward(encoded[3 + i].clone(), history[i].mask.clone());
+                self.fusion_cross[i].forward(own, past, history[i].mask.clone())
             })
             .collect();
         let main_scores = select(&self.main_individual, &self.main_relation, fused[0].clone(), fused[1].clone(), &batch.agents, &batch.main, batch.agent_main_distance.clone());
@@ -113,11 +113,11 @@ fn select(
     distance: Tensor<3>,
 ) -> Tensor<3> {
     let (agent_bias, node_bias) = (agent_set.key_bias(), node_set.key_bias());
-    let (agent_padding, node_padding) = (agent_set.padding(), node_set.padding());
+    let (agent_valid, node_valid) = (agent_set.mask.clone(), node_set.mask.clone());
     let mut scores = None;
     for (ind, rel) in individual.iter().zip(relation) {
-        agents = ind.forward(agents, agent_padding.clone());
-        nodes = ind.forward(nodes, node_padding.clone());
+        agents = ind.forward(agents, agent_valid.clone());
+        nodes = ind.forward(nodes, node_valid.clone());
         let out = rel.forward(agents, nodes, distance.clone(), agent_bias.clone(), node_bias.clone());
         (agents, nodes, scores) = (out.agents, out.nodes, Some(out.scores));
     }
@@ -173,7 +173,7 @@ impl Critic {
     pub fn forward(&self, batch: &HtpBatch) -> Tensor<2> {
         let encoded = encode_sets(&self.encoder, &[&batch.agents, &batch.main, &batch.ghosts]);
         let agent_bias = batch.agents.key_bias();
-        let agents = self.agents.forward(encoded[0].clone(), batch.agents.padding());
+        let agents = self.agents.forward(encoded[0].clone(), batch.agents.mask.clone());
         let related = self
             .relation
             .forward(agents, encoded[1].clone(), batch.agent_main_distance.clone(), agent_bias, batch.main.key_bias());

@@ -7,7 +7,9 @@
 //! `--decisions` full-team decisions, the chunk shape `mantm loadtest` sends (the in-process
 //! side of the ingest ratio).
 
-use burn::optim::{AdamConfig, GradientsParams};
+use crate::mappo::config::PpoConfig;
+use crate::mappo::parallel;
+use burn::optim::AdamConfig;
 use burn::tensor::{Int, Tensor, TensorData};
 use mantm_common::floorplan::{LoadOptions, bundled};
 use mantm_common::htp::observation::SyntheticSizes;
@@ -146,9 +148,10 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
     let name = args.backend.name();
     device.seed(0);
     let model = HtpModel::new(&config, &device)?;
+    // Batches are built outside the timed region, as the PyTorch script does.
     for b in [1usize, 32] {
+        let batch = HtpBatch::new(&refs[..b], &device)?;
         let ms = median_ms(args.reps, || {
-            let batch = HtpBatch::new(&refs[..b], &device)?;
             model.actor.forward(&batch).log_probs.into_data();
             Ok(())
         })?;
@@ -157,17 +160,31 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
     let device = args.backend.device().autodiff();
     device.seed(0);
     let mut model = Some(HtpModel::new(&config, &device)?);
-    let mut optim = AdamConfig::new().init();
+    let (mut actor_optim, mut critic_optim) = (AdamConfig::new().init(), AdamConfig::new().init());
     let g = args.main * args.ghosts_per_main;
-    let actions: Vec<i64> = (0..32 * args.agents).map(|i| (i * 37 % g) as i64).collect();
+    // The trainer's step: the batch split into one shard per core (`mappo::parallel`).
+    let shards: Vec<(HtpBatch, Tensor<3, Int>, f32)> = parallel::split(&refs, PpoConfig::default().grad_shards)
+        .into_iter()
+        .map(|part| {
+            let n = part.len();
+            let actions: Vec<i64> = (0..n * args.agents).map(|i| (i * 37 % g) as i64).collect();
+            let a = Tensor::<3, Int>::from_data(TensorData::new(actions, [n, args.agents, 1]), &device);
+            Ok((HtpBatch::new(&part, &device)?, a, n as f32 / 32.0))
+        })
+        .collect::<anyhow::Result<_>>()?;
     let ms = median_ms(args.reps, || {
         let m = model.take().ok_or_else(|| anyhow::anyhow!("model lost"))?;
-        let batch = HtpBatch::new(&refs, &device)?;
-        let out = m.actor.forward(&batch);
-        let a = Tensor::<3, Int>::from_data(TensorData::new(actions.clone(), [32, args.agents, 1]), &device);
-        let loss = out.log_probs.gather(2, a).mean().neg() + m.critic.forward(&batch).powi_scalar(2).mean();
-        let grads = GradientsParams::from_grads(loss.backward(), &m);
-        model = Some(optim.step(1e-4, m, grads));
+        let (grads, _) = parallel::sharded_gradients(&m, &device, shards.iter().collect(), true, |m, (batch, a, weight)| {
+            let out = m.actor.forward(batch);
+            let loss = out.log_probs.gather(2, a.clone()).mean().neg() + m.critic.forward(batch).powi_scalar(2).mean();
+            Ok((loss.mul_scalar(*weight), ()))
+        })?;
+        let HtpModel { actor, critic } = m;
+        let actor = match grads.actor {
+            Some(g) => actor_optim.step(1e-4, actor, g),
+            None => actor,
+        };
+        model = Some(HtpModel { actor, critic: critic_optim.step(1e-4, critic, grads.critic) });
         Ok(())
     })?;
     println!("burn {name} train_step {tag} b32: {ms:.1} ms");

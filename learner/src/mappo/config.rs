@@ -42,6 +42,10 @@ pub struct PpoConfig {
     /// Stop an update's epochs early once the mean approximate KL of an epoch exceeds this
     /// (official: none).
     pub target_kl: Option<f64>,
+    /// Shards of each minibatch whose forward and backward run on parallel threads
+    /// ([`super::parallel`]; 1 = one thread). Results depend on it only through float rounding;
+    /// a fixed number rather than the core count, so a run reproduces on any machine.
+    pub grad_shards: usize,
 }
 
 impl Default for PpoConfig {
@@ -62,6 +66,7 @@ impl Default for PpoConfig {
             value_norm_beta: 0.99999,
             critic_warmup_updates: 0,
             target_kl: None,
+            grad_shards: 2,
         }
     }
 }

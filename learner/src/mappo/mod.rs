@@ -5,11 +5,13 @@
 //! | [`checkpoint`] | atomic, resumable trainer checkpoints |
 //! | [`config`] | every hyper-parameter, official defaults |
 //! | [`loss`] | clipped surrogate and clipped Huber value loss |
+//! | [`parallel`] | data-parallel gradients: one shard per core, each with its own graph |
 //! | [`trainer`] | advantages per agent, minibatch epochs, two Adams |
 
 pub mod checkpoint;
 pub mod config;
 pub mod loss;
+pub mod parallel;
 pub mod trainer;
 
 #[cfg(test)]

@@ -4,6 +4,7 @@
 
 use super::config::TrainConfig;
 use super::loss::{policy_loss, value_loss};
+use super::parallel;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
 use burn::optim::grad_clipping::GradientClippingConfig;
@@ -267,60 +268,86 @@ impl Trainer {
         Ok(stats)
     }
 
-    /// One gradient step on a minibatch.
+    /// One gradient step on a minibatch: its observations split into `grad_shards` shards whose
+    /// losses and gradients are computed in parallel ([`super::parallel`]) and summed.
     fn step(&mut self, observations: &[&HtpObservation], samples: Vec<Prepared>, ppo: &super::config::PpoConfig, train_actor: bool) -> anyhow::Result<UpdateStats> {
+        let n = samples.len();
         let mut local: Vec<usize> = samples.iter().map(|s| s.observation).collect();
         local.sort_unstable();
         local.dedup();
-        let obs: Vec<&HtpObservation> = local.iter().map(|&i| observations[i]).collect();
-        let batch = HtpBatch::new(&obs, &self.device)?;
-        let (a, g) = (batch.agents.len(), batch.ghosts.len());
-        let row = |s: &Prepared| local.binary_search(&s.observation).unwrap_or_else(|_| unreachable!("observation listed")) * a + s.agent;
-        let rows: Vec<i64> = samples.iter().map(|s| row(s) as i64).collect();
-        let cells: Vec<i64> = samples.iter().map(|s| (row(s) * g) as i64 + i64::from(s.action)).collect();
-        let n = samples.len();
-        let int = |v: Vec<i64>| Tensor::<1, Int>::from_data(TensorData::new(v, [n]), &self.device);
-        let float = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [n]), &self.device);
-        let values = self.model().critic.forward(&batch).reshape([obs.len() * a]).select(0, int(rows.clone()));
-        let v_loss = value_loss(
-            values,
-            float(samples.iter().map(|s| s.old_value).collect()),
-            float(samples.iter().map(|s| s.target).collect()),
-            ppo.clip,
-            ppo.huber_delta,
-        );
-        let scalar = |t: Tensor<1>| -> f64 { t.into_data().try_to_vec::<f32>().map(|v| f64::from(v[0])).unwrap_or(f64::NAN) };
-        let mut stats = UpdateStats { samples: n, value_loss: scalar(v_loss.clone().detach()), ..UpdateStats::default() };
-        let value_part = v_loss.mul_scalar(ppo.value_coef);
-        // The actor runs only when it trains: a forward whose graph never reaches `backward`
-        // would stay in burn's autodiff graph (memory grows every step).
-        let loss = if train_actor {
-            let out = self.model().actor.forward(&batch);
-            let b = obs.len();
-            let new_lp = out.log_probs.clone().reshape([b * a * g]).select(0, int(cells));
-            let entropy_rows = (out.log_probs.clone().exp() * out.log_probs).sum_dim(2).neg().reshape([b * a]);
-            let entropy = entropy_rows.select(0, int(rows)).mean();
-            let old_lp = float(samples.iter().map(|s| s.old_log_prob).collect());
-            let advantages = float(samples.iter().map(|s| s.advantage).collect());
-            let p_loss = policy_loss(new_lp.clone(), old_lp.clone(), advantages, ppo.clip);
-            let log_ratio = new_lp.detach() - old_lp;
-            stats.policy_loss = scalar(p_loss.clone().detach());
-            stats.entropy = scalar(entropy.clone().detach());
-            stats.approx_kl = scalar(log_ratio.clone().neg().mean());
-            stats.clip_fraction = scalar(log_ratio.exp().sub_scalar(1.0).abs().greater_elem(ppo.clip).float().mean());
-            p_loss - entropy.mul_scalar(ppo.entropy_coef) + value_part
-        } else {
-            value_part
-        };
-        let mut grads = loss.backward();
-        let actor_grads = train_actor.then(|| GradientsParams::from_module(&mut grads, &self.model().actor));
-        let critic_grads = GradientsParams::from_module(&mut grads, &self.model().critic);
+        let shards: Vec<Vec<Prepared>> = parallel::split(&local, ppo.grad_shards)
+            .into_iter()
+            .map(|part| samples.iter().filter(|s| part.binary_search(&s.observation).is_ok()).copied().collect())
+            .collect();
+        let device = self.device.clone();
+        let (grads, parts) = parallel::sharded_gradients(self.model(), &device, shards, train_actor, |model, shard| {
+            shard_loss(model, &device, observations, &shard, n, ppo, train_actor)
+        })?;
+        let mut stats = UpdateStats { samples: n, ..UpdateStats::default() };
+        for part in parts {
+            stats.policy_loss += part.policy_loss;
+            stats.value_loss += part.value_loss;
+            stats.entropy += part.entropy;
+            stats.approx_kl += part.approx_kl;
+            stats.clip_fraction += part.clip_fraction;
+        }
         let HtpModel { actor, critic } = self.model.take().unwrap_or_else(|| unreachable!("model present"));
-        let actor = match actor_grads {
+        let actor = match grads.actor {
             Some(g) => self.actor_optim.step(ppo.actor_lr, actor, g),
             None => actor,
         };
-        self.model = Some(HtpModel { actor, critic: self.critic_optim.step(ppo.critic_lr, critic, critic_grads) });
+        self.model = Some(HtpModel { actor, critic: self.critic_optim.step(ppo.critic_lr, critic, grads.critic) });
         Ok(stats)
     }
+}
+
+/// One shard's share of a minibatch's loss: its samples' PPO losses weighted by
+/// `samples.len() / total`, so the shards' losses (and gradients, and statistics) sum to the
+/// minibatch's means.
+fn shard_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservation], samples: &[Prepared], total: usize, ppo: &super::config::PpoConfig, train_actor: bool) -> parallel::ShardLoss<UpdateStats> {
+    let mut local: Vec<usize> = samples.iter().map(|s| s.observation).collect();
+    local.sort_unstable();
+    local.dedup();
+    let obs: Vec<&HtpObservation> = local.iter().map(|&i| observations[i]).collect();
+    let batch = HtpBatch::new(&obs, device)?;
+    let (a, g) = (batch.agents.len(), batch.ghosts.len());
+    let row = |s: &Prepared| local.binary_search(&s.observation).unwrap_or_else(|_| unreachable!("observation listed")) * a + s.agent;
+    let rows: Vec<i64> = samples.iter().map(|s| row(s) as i64).collect();
+    let cells: Vec<i64> = samples.iter().map(|s| (row(s) * g) as i64 + i64::from(s.action)).collect();
+    let n = samples.len();
+    let weight = n as f64 / total.max(1) as f64;
+    let int = |v: Vec<i64>| Tensor::<1, Int>::from_data(TensorData::new(v, [n]), device);
+    let float = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [n]), device);
+    let values = model.critic.forward(&batch).reshape([obs.len() * a]).select(0, int(rows.clone()));
+    let v_loss = value_loss(
+        values,
+        float(samples.iter().map(|s| s.old_value).collect()),
+        float(samples.iter().map(|s| s.target).collect()),
+        ppo.clip,
+        ppo.huber_delta,
+    );
+    let scalar = |t: Tensor<1>| -> f64 { weight * t.into_data().try_to_vec::<f32>().map(|v| f64::from(v[0])).unwrap_or(f64::NAN) };
+    let mut stats = UpdateStats { samples: n, value_loss: scalar(v_loss.clone().detach()), ..UpdateStats::default() };
+    let value_part = v_loss.mul_scalar(ppo.value_coef);
+    // The actor runs only when it trains: a forward whose graph never reaches `backward`
+    // would stay in burn's autodiff graph (memory grows every step).
+    let loss = if train_actor {
+        let out = model.actor.forward(&batch);
+        let b = obs.len();
+        let new_lp = out.log_probs.clone().reshape([b * a * g]).select(0, int(cells));
+        let entropy_rows = (out.log_probs.clone().exp() * out.log_probs).sum_dim(2).neg().reshape([b * a]);
+        let entropy = entropy_rows.select(0, int(rows)).mean();
+        let old_lp = float(samples.iter().map(|s| s.old_log_prob).collect());
+        let advantages = float(samples.iter().map(|s| s.advantage).collect());
+        let p_loss = policy_loss(new_lp.clone(), old_lp.clone(), advantages, ppo.clip);
+        let log_ratio = new_lp.detach() - old_lp;
+        stats.policy_loss = scalar(p_loss.clone().detach());
+        stats.entropy = scalar(entropy.clone().detach());
+        stats.approx_kl = scalar(log_ratio.clone().neg().mean());
+        stats.clip_fraction = scalar(log_ratio.exp().sub_scalar(1.0).abs().greater_elem(ppo.clip).float().mean());
+        p_loss - entropy.mul_scalar(ppo.entropy_coef) + value_part
+    } else {
+        value_part
+    };
+    Ok((loss.mul_scalar(weight), stats))
 }

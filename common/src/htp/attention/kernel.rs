@@ -1,0 +1,545 @@
+//! The fused masked attention kernels on plain `f32` slices: a forward pass that also returns
+//! each query row's log-sum-exp, and the backward pass that recomputes the probabilities from
+//! it (FlashAttention's recipe), so no `[queries, keys]` matrix is ever stored.
+//!
+//! Layouts: queries `[batch, queries, heads · head_dim]`, keys and values
+//! `[batch, keys, heads · head_dim]` (the natural output of a linear projection, so no head
+//! transposes are needed), key validity `[batch, keys]` (> 0.5 valid), output like the queries,
+//! log-sum-exp `[batch, heads, queries]`. Padding keys are skipped, not masked: they cost nothing
+//! and get exactly zero probability and zero gradient. One task per (graph, head) runs on
+//! rayon; each row's inner loops run over keys in a transposed copy of that head's keys and
+//! values, so they vectorise (AVX2 + FMA chosen at run time on x86-64).
+
+use rayon::prelude::*;
+
+/// Sizes of one attention call.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Dims {
+    /// Graphs in the batch.
+    pub batch: usize,
+    /// Attention heads.
+    pub heads: usize,
+    /// Query rows per graph.
+    pub queries: usize,
+    /// Key rows per graph (padding included).
+    pub keys: usize,
+    /// Width of one head.
+    pub head_dim: usize,
+}
+
+impl Dims {
+    /// Feature width of a row, `heads · head_dim`.
+    pub fn width(&self) -> usize {
+        self.heads * self.head_dim
+    }
+
+    /// The softmax temperature, `1 / √head_dim` (burn's and PyTorch's default).
+    fn scale(&self) -> f32 {
+        1.0 / (self.head_dim as f32).sqrt()
+    }
+
+    /// Checks slice lengths against the sizes (a mismatch is a caller bug).
+    fn check(&self, q: &[f32], k: &[f32], v: &[f32], valid: &[f32]) {
+        assert_eq!(q.len(), self.batch * self.queries * self.width(), "attention: query length");
+        assert_eq!(k.len(), self.batch * self.keys * self.width(), "attention: key length");
+        assert_eq!(v.len(), k.len(), "attention: value length");
+        assert_eq!(valid.len(), self.batch * self.keys, "attention: key mask length");
+    }
+}
+
+/// Forward results: the attended values and each row's log-sum-exp.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Forward {
+    /// `[batch, queries, heads · head_dim]`.
+    pub out: Vec<f32>,
+    /// `[batch, heads, queries]`: `log Σ_j exp(s_ij)` over valid keys (0 when none is valid).
+    pub lse: Vec<f32>,
+}
+
+/// Gradients of the three inputs, laid out like them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Backward {
+    /// Gradient of the queries.
+    pub dq: Vec<f32>,
+    /// Gradient of the keys (zero on padding keys).
+    pub dk: Vec<f32>,
+    /// Gradient of the values (zero on padding keys).
+    pub dv: Vec<f32>,
+}
+
+/// One head of one graph: its valid keys and their keys/values transposed to
+/// `[head_dim, stride]`, each row zero-padded to `stride` (a multiple of the SIMD lane count,
+/// so the inner loops have no scalar tails).
+struct HeadKeys {
+    index: Vec<usize>,
+    stride: usize,
+    kt: Vec<f32>,
+    vt: Vec<f32>,
+}
+
+impl HeadKeys {
+    fn gather(dims: &Dims, k: &[f32], v: &[f32], valid: &[f32], b: usize, h: usize) -> Self {
+        let index: Vec<usize> = (0..dims.keys).filter(|&j| valid[b * dims.keys + j] > 0.5).collect();
+        let (dh, stride) = (dims.head_dim, index.len().div_ceil(simd::LANES) * simd::LANES);
+        let (mut kt, mut vt) = (vec![0.0; dh * stride], vec![0.0; dh * stride]);
+        for (c, &j) in index.iter().enumerate() {
+            let row = (b * dims.keys + j) * dims.width() + h * dh;
+            for d in 0..dh {
+                kt[d * stride + c] = k[row + d];
+                vt[d * stride + c] = v[row + d];
+            }
+        }
+        Self { index, stride, kt, vt }
+    }
+
+    fn len(&self) -> usize {
+        self.index.len()
+    }
+}
+
+/// Offset of row `i`, head `h` of graph `b` in a `[batch, rows, heads · head_dim]` tensor.
+fn row(dims: &Dims, rows: usize, b: usize, i: usize, h: usize) -> usize {
+    (b * rows + i) * dims.width() + h * dims.head_dim
+}
+
+/// Masked scaled dot-product attention of `q` over `k`/`v`.
+pub fn forward(dims: Dims, q: &[f32], k: &[f32], v: &[f32], valid: &[f32]) -> Forward {
+    dims.check(q, k, v, valid);
+    let tasks: Vec<(Vec<f32>, Vec<f32>)> = (0..dims.batch * dims.heads)
+        .into_par_iter()
+        .map(|t| {
+            let (b, h) = (t / dims.heads, t % dims.heads);
+            let keys = HeadKeys::gather(&dims, k, v, valid, b, h);
+            simd::forward_head(&dims, q, &keys, b, h)
+        })
+        .collect();
+    let mut out = vec![0.0; q.len()];
+    let mut lse = vec![0.0; dims.batch * dims.heads * dims.queries];
+    for (t, (head_out, head_lse)) in tasks.into_iter().enumerate() {
+        let (b, h) = (t / dims.heads, t % dims.heads);
+        for i in 0..dims.queries {
+            let at = row(&dims, dims.queries, b, i, h);
+            out[at..at + dims.head_dim].copy_from_slice(&head_out[i * dims.head_dim..(i + 1) * dims.head_dim]);
+        }
+        lse[t * dims.queries..(t + 1) * dims.queries].copy_from_slice(&head_lse);
+    }
+    Forward { out, lse }
+}
+
+/// Gradients of [`forward`] given the output's gradient `d_out`, from the forward's `out` and
+/// `lse` (probabilities are recomputed, never stored).
+#[allow(clippy::too_many_arguments)]
+pub fn backward(dims: Dims, q: &[f32], k: &[f32], v: &[f32], valid: &[f32], out: &[f32], lse: &[f32], d_out: &[f32]) -> Backward {
+    dims.check(q, k, v, valid);
+    assert_eq!(out.len(), q.len(), "attention: output length");
+    assert_eq!(d_out.len(), q.len(), "attention: output gradient length");
+    assert_eq!(lse.len(), dims.batch * dims.heads * dims.queries, "attention: log-sum-exp length");
+    let tasks: Vec<(HeadKeys, simd::HeadGrads)> = (0..dims.batch * dims.heads)
+        .into_par_iter()
+        .map(|t| {
+            let (b, h) = (t / dims.heads, t % dims.heads);
+            let keys = HeadKeys::gather(&dims, k, v, valid, b, h);
+            let grads = simd::backward_head(&dims, q, out, &lse[t * dims.queries..(t + 1) * dims.queries], d_out, &keys, b, h);
+            (keys, grads)
+        })
+        .collect();
+    let dh = dims.head_dim;
+    let mut grads = Backward { dq: vec![0.0; q.len()], dk: vec![0.0; k.len()], dv: vec![0.0; v.len()] };
+    for (t, (keys, head)) in tasks.into_iter().enumerate() {
+        let (b, h) = (t / dims.heads, t % dims.heads);
+        for i in 0..dims.queries {
+            let at = row(&dims, dims.queries, b, i, h);
+            grads.dq[at..at + dh].copy_from_slice(&head.dq[i * dh..(i + 1) * dh]);
+        }
+        let n = keys.stride;
+        for (c, &j) in keys.index.iter().enumerate() {
+            let at = row(&dims, dims.keys, b, j, h);
+            for d in 0..dh {
+                grads.dk[at + d] = head.dkt[d * n + c];
+                grads.dv[at + d] = head.dvt[d * n + c];
+            }
+        }
+    }
+    grads
+}
+
+/// The per-head loops, written once and compiled twice: for AVX2 + FMA (picked at run time
+/// when the CPU has them) and for the baseline target. The two calls into the AVX2 versions
+/// are the workspace's only `unsafe` (allowed here alone; `unsafe_code` is denied elsewhere).
+mod simd {
+    use super::{Dims, HeadKeys, row};
+
+    /// One head's gradients: queries `[queries, head_dim]`, keys and values transposed
+    /// `[head_dim, stride]` like [`HeadKeys`].
+    pub(super) struct HeadGrads {
+        pub dq: Vec<f32>,
+        pub dkt: Vec<f32>,
+        pub dvt: Vec<f32>,
+    }
+
+    /// Independent accumulators per reduction (two 256-bit registers); key rows are padded to
+    /// a multiple of it.
+    pub(super) const LANES: usize = 16;
+    /// Query rows per block: each key chunk loaded serves this many rows.
+    const ROWS: usize = 4;
+    /// `1.5 · 2²³`: adding and subtracting it rounds an f32 to the nearest integer.
+    const ROUND: f32 = 12_582_912.0;
+
+    #[inline(always)]
+    fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+        if FMA { a.mul_add(b, c) } else { a * b + c }
+    }
+
+    /// `eˣ` for `x ≤ 0` (clamped at −87), Cephes' degree-6 polynomial after range reduction by
+    /// ln 2; relative error below 2·10⁻⁷. Branch-free and without float → int casts (2ᵏ is
+    /// built from the rounded value's bits), so loops over it vectorise.
+    #[inline(always)]
+    fn exp<const FMA: bool>(x: f32) -> f32 {
+        let x = if x < -87.0 { -87.0 } else { x };
+        let rounded = madd::<FMA>(x, std::f32::consts::LOG2_E, ROUND);
+        let k = rounded - ROUND;
+        let r = madd::<FMA>(k, -0.693_359_4, x);
+        let r = madd::<FMA>(k, 2.121_944_4e-4, r);
+        let mut p = 1.987_569_1e-4;
+        for c in [1.398_199_9e-3, 8.333_452e-3, 4.166_579_6e-2, 0.166_666_65, 0.5] {
+            p = madd::<FMA>(p, r, c);
+        }
+        let e = madd::<FMA>(p, r * r, r) + 1.0;
+        // `rounded`'s low mantissa bits hold k + 2²²: subtracting ROUND's bits leaves k.
+        e * f32::from_bits(rounded.to_bits().wrapping_sub(ROUND.to_bits()).wrapping_add(127) << 23)
+    }
+
+    /// `Σ a·b` with [`LANES`] partial sums (lengths are multiples of [`LANES`]).
+    #[inline(always)]
+    fn dot<const FMA: bool>(a: &[f32], b: &[f32]) -> f32 {
+        let mut acc = [0.0f32; LANES];
+        for (x, y) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
+            for l in 0..LANES {
+                acc[l] = madd::<FMA>(x[l], y[l], acc[l]);
+            }
+        }
+        acc.iter().sum()
+    }
+
+    /// `s[r][j] = scale · Σ_d q[r][d] · kt[d][j]` for [`ROWS`] query rows `q` `[ROWS, dh]` and
+    /// every key `j`, [`LANES`] keys at a time: each key chunk is loaded once for all rows and
+    /// the sums over `d` stay in registers.
+    #[inline(always)]
+    fn scores<const FMA: bool>(q: &[f32], kt: &[f32], scale: f32, s: &mut [f32]) {
+        let n = s.len() / ROWS;
+        let dh = q.len() / ROWS;
+        for c in 0..n / LANES {
+            let mut acc = [[0.0f32; LANES]; ROWS];
+            for d in 0..dh {
+                let k = &kt[d * n + c * LANES..][..LANES];
+                for (r, acc) in acc.iter_mut().enumerate() {
+                    let qd = q[r * dh + d];
+                    for l in 0..LANES {
+                        acc[l] = madd::<FMA>(qd, k[l], acc[l]);
+                    }
+                }
+            }
+            for (r, acc) in acc.iter().enumerate() {
+                let out = &mut s[r * n + c * LANES..][..LANES];
+                for l in 0..LANES {
+                    out[l] = acc[l] * scale;
+                }
+            }
+        }
+    }
+
+    /// Copies rows `first..first + ROWS` of head `h` of graph `b` into `block` `[ROWS, dh]`
+    /// (zeros past the last row); returns how many rows are real.
+    #[inline(always)]
+    fn load_rows(dims: &Dims, x: &[f32], b: usize, h: usize, first: usize, block: &mut [f32]) -> usize {
+        let (dh, rows) = (dims.head_dim, ROWS.min(dims.queries - first));
+        block.fill(0.0);
+        for r in 0..rows {
+            let at = row(dims, dims.queries, b, first + r, h);
+            block[r * dh..(r + 1) * dh].copy_from_slice(&x[at..at + dh]);
+        }
+        rows
+    }
+
+    /// Largest of the first `n` entries.
+    #[inline(always)]
+    fn max(s: &[f32], n: usize) -> f32 {
+        let mut acc = [f32::NEG_INFINITY; LANES];
+        for (c, x) in s.chunks_exact(LANES).enumerate() {
+            for l in 0..LANES {
+                let value = if c * LANES + l < n { x[l] } else { f32::NEG_INFINITY };
+                acc[l] = if value > acc[l] { value } else { acc[l] };
+            }
+        }
+        acc.iter().copied().fold(f32::NEG_INFINITY, f32::max)
+    }
+
+    /// `s_j ← exp(s_j − shift)` for the first `n` entries and 0 for the padding after them;
+    /// returns `Σ_j s_j`.
+    #[inline(always)]
+    fn exp_shifted<const FMA: bool>(s: &mut [f32], n: usize, shift: f32) -> f32 {
+        let mut acc = [0.0f32; LANES];
+        for (c, x) in s.chunks_exact_mut(LANES).enumerate() {
+            for l in 0..LANES {
+                x[l] = if c * LANES + l < n { exp::<FMA>(x[l] - shift) } else { 0.0 };
+                acc[l] += x[l];
+            }
+        }
+        acc.iter().sum()
+    }
+
+    #[inline(always)]
+    fn forward_impl<const FMA: bool>(dims: &Dims, q: &[f32], keys: &HeadKeys, b: usize, h: usize) -> (Vec<f32>, Vec<f32>) {
+        let (dh, valid, n, scale) = (dims.head_dim, keys.len(), keys.stride, dims.scale());
+        let mut out = vec![0.0; dims.queries * dh];
+        let mut lse = vec![0.0; dims.queries];
+        if valid == 0 {
+            return (out, lse);
+        }
+        let (mut s, mut qb, mut sums) = (vec![0.0; ROWS * n], vec![0.0; ROWS * dh], [0.0f32; ROWS]);
+        for first in (0..dims.queries).step_by(ROWS) {
+            let rows = load_rows(dims, q, b, h, first, &mut qb);
+            scores::<FMA>(&qb, &keys.kt, scale, &mut s);
+            for r in 0..rows {
+                let sr = &mut s[r * n..(r + 1) * n];
+                let m = max(sr, valid);
+                sums[r] = exp_shifted::<FMA>(sr, valid, m);
+                lse[first + r] = m + sums[r].ln();
+            }
+            for d in 0..dh {
+                let mut acc = [[0.0f32; LANES]; ROWS];
+                for c in 0..n / LANES {
+                    let v = &keys.vt[d * n + c * LANES..][..LANES];
+                    for (r, acc) in acc.iter_mut().enumerate() {
+                        let pr = &s[r * n + c * LANES..][..LANES];
+                        for l in 0..LANES {
+                            acc[l] = madd::<FMA>(pr[l], v[l], acc[l]);
+                        }
+                    }
+                }
+                for r in 0..rows {
+                    out[(first + r) * dh + d] = acc[r].iter().sum::<f32>() / sums[r];
+                }
+            }
+        }
+        (out, lse)
+    }
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn backward_impl<const FMA: bool>(dims: &Dims, q: &[f32], out: &[f32], lse: &[f32], d_out: &[f32], keys: &HeadKeys, b: usize, h: usize) -> HeadGrads {
+        let (dh, valid, n, scale) = (dims.head_dim, keys.len(), keys.stride, dims.scale());
+        let mut grads = HeadGrads { dq: vec![0.0; dims.queries * dh], dkt: vec![0.0; dh * n], dvt: vec![0.0; dh * n] };
+        if valid == 0 {
+            return grads;
+        }
+        // Rows in blocks of ROWS: each load and store of a key, dK or dV chunk serves ROWS
+        // queries.
+        let (mut p, mut ds) = (vec![0.0; ROWS * n], vec![0.0; ROWS * n]);
+        let (mut qb, mut gb) = (vec![0.0; ROWS * dh], vec![0.0; ROWS * dh]);
+        let (mut gq, mut gv) = ([0.0f32; ROWS], [0.0f32; ROWS]);
+        for first in (0..dims.queries).step_by(ROWS) {
+            let rows = load_rows(dims, q, b, h, first, &mut qb);
+            load_rows(dims, d_out, b, h, first, &mut gb);
+            scores::<FMA>(&qb, &keys.kt, scale, &mut p);
+            scores::<FMA>(&gb, &keys.vt, 1.0, &mut ds);
+            for r in 0..rows {
+                let at = row(dims, dims.queries, b, first + r, h);
+                let delta: f32 = out[at..at + dh].iter().zip(&gb[r * dh..(r + 1) * dh]).map(|(o, g)| o * g).sum();
+                let (pr, dsr) = (&mut p[r * n..(r + 1) * n], &mut ds[r * n..(r + 1) * n]);
+                exp_shifted::<FMA>(pr, valid, lse[first + r]);
+                for (g, &pj) in dsr.iter_mut().zip(pr.iter()) {
+                    *g = pj * (*g - delta);
+                }
+            }
+            for d in 0..dh {
+                for r in 0..rows {
+                    gv[r] = gb[r * dh + d];
+                    gq[r] = scale * qb[r * dh + d];
+                    grads.dq[(first + r) * dh + d] = scale * dot::<FMA>(&ds[r * n..(r + 1) * n], &keys.kt[d * n..(d + 1) * n]);
+                }
+                let dvt = &mut grads.dvt[d * n..(d + 1) * n];
+                let dkt = &mut grads.dkt[d * n..(d + 1) * n];
+                for (c, (dv, dk)) in dvt.chunks_exact_mut(LANES).zip(dkt.chunks_exact_mut(LANES)).enumerate() {
+                    let (mut av, mut ak) = ([0.0f32; LANES], [0.0f32; LANES]);
+                    av.copy_from_slice(dv);
+                    ak.copy_from_slice(dk);
+                    for r in 0..rows {
+                        let (pr, dsr) = (&p[r * n + c * LANES..][..LANES], &ds[r * n + c * LANES..][..LANES]);
+                        for l in 0..LANES {
+                            av[l] = madd::<FMA>(gv[r], pr[l], av[l]);
+                            ak[l] = madd::<FMA>(gq[r], dsr[l], ak[l]);
+                        }
+                    }
+                    dv.copy_from_slice(&av);
+                    dk.copy_from_slice(&ak);
+                }
+            }
+        }
+        grads
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn forward_avx2(dims: &Dims, q: &[f32], keys: &HeadKeys, b: usize, h: usize) -> (Vec<f32>, Vec<f32>) {
+        forward_impl::<true>(dims, q, keys, b, h)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    fn backward_avx2(dims: &Dims, q: &[f32], out: &[f32], lse: &[f32], d_out: &[f32], keys: &HeadKeys, b: usize, h: usize) -> HeadGrads {
+        backward_impl::<true>(dims, q, out, lse, d_out, keys, b, h)
+    }
+
+    fn has_avx2_fma() -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            false
+        }
+    }
+
+    /// One head's output `[queries, head_dim]` and log-sum-exp `[queries]`.
+    #[allow(unsafe_code)]
+    pub(super) fn forward_head(dims: &Dims, q: &[f32], keys: &HeadKeys, b: usize, h: usize) -> (Vec<f32>, Vec<f32>) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2_fma() {
+            // SAFETY: the CPU was just checked for AVX2 and FMA.
+            return unsafe { forward_avx2(dims, q, keys, b, h) };
+        }
+        forward_impl::<false>(dims, q, keys, b, h)
+    }
+
+    /// One head's gradients.
+    #[allow(clippy::too_many_arguments, unsafe_code)]
+    pub(super) fn backward_head(dims: &Dims, q: &[f32], out: &[f32], lse: &[f32], d_out: &[f32], keys: &HeadKeys, b: usize, h: usize) -> HeadGrads {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2_fma() {
+            // SAFETY: the CPU was just checked for AVX2 and FMA.
+            return unsafe { backward_avx2(dims, q, out, lse, d_out, keys, b, h) };
+        }
+        backward_impl::<false>(dims, q, out, lse, d_out, keys, b, h)
+    }
+
+    #[cfg(test)]
+    mod tests {
+        #[test]
+        fn exp_matches_std_over_the_softmax_range() {
+            let mut worst = 0.0f32;
+            for i in 0..=80_000 {
+                let x = -80.0 * i as f32 / 80_000.0;
+                for fast in [super::exp::<false>(x), super::exp::<true>(x)] {
+                    worst = worst.max((fast - x.exp()).abs() / x.exp());
+                }
+            }
+            assert!(worst < 5e-7, "worst relative error {worst}");
+            assert_eq!(super::exp::<false>(-1e9), super::exp::<false>(-87.0));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Plain softmax attention with the full score matrix, in f64.
+    fn reference(dims: Dims, q: &[f32], k: &[f32], v: &[f32], valid: &[f32]) -> Vec<f64> {
+        let mut out = vec![0.0; q.len()];
+        let scale = 1.0 / (dims.head_dim as f64).sqrt();
+        for b in 0..dims.batch {
+            for h in 0..dims.heads {
+                for i in 0..dims.queries {
+                    let qi = row(&dims, dims.queries, b, i, h);
+                    let mut w = vec![0.0f64; dims.keys];
+                    for (j, wj) in w.iter_mut().enumerate() {
+                        let kj = row(&dims, dims.keys, b, j, h);
+                        let s: f64 = (0..dims.head_dim).map(|d| q[qi + d] as f64 * k[kj + d] as f64).sum();
+                        *wj = if valid[b * dims.keys + j] > 0.5 { s * scale } else { f64::NEG_INFINITY };
+                    }
+                    let m = w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                    let total: f64 = w.iter().map(|x| (x - m).exp()).sum();
+                    for (j, wj) in w.iter().enumerate() {
+                        let p = (wj - m).exp() / total;
+                        let vj = row(&dims, dims.keys, b, j, h);
+                        for d in 0..dims.head_dim {
+                            out[qi + d] += p * v[vj + d] as f64;
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn random(n: usize, seed: u64) -> Vec<f32> {
+        let mut state = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+        (0..n)
+            .map(|_| {
+                state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+                ((state >> 40) as f32 / (1u64 << 24) as f32) * 4.0 - 2.0
+            })
+            .collect()
+    }
+
+    fn case() -> (Dims, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+        let dims = Dims { batch: 2, heads: 3, queries: 5, keys: 37, head_dim: 4 };
+        let q = random(dims.batch * dims.queries * dims.width(), 1);
+        let k = random(dims.batch * dims.keys * dims.width(), 2);
+        let v = random(dims.batch * dims.keys * dims.width(), 3);
+        let valid: Vec<f32> = (0..dims.batch * dims.keys).map(|i| if i % 37 < 30 - 7 * (i / 37) && i % 5 != 3 { 1.0 } else { 0.0 }).collect();
+        (dims, q, k, v, valid)
+    }
+
+    #[test]
+    fn forward_matches_the_full_softmax() {
+        let (dims, q, k, v, valid) = case();
+        let got = forward(dims, &q, &k, &v, &valid);
+        for (g, r) in got.out.iter().zip(reference(dims, &q, &k, &v, &valid)) {
+            assert!((*g as f64 - r).abs() < 1e-5, "{g} vs {r}");
+        }
+    }
+
+    /// `L = Σ out ⊙ w` for fixed weights `w`, so `∂L/∂out = w`; each input's gradient is checked
+    /// against central differences of the f64 reference.
+    #[test]
+    fn backward_matches_finite_differences() {
+        let (dims, q, k, v, valid) = case();
+        let w = random(q.len(), 9);
+        let fwd = forward(dims, &q, &k, &v, &valid);
+        let grads = backward(dims, &q, &k, &v, &valid, &fwd.out, &fwd.lse, &w);
+        let loss = |q: &[f32], k: &[f32], v: &[f32]| -> f64 { reference(dims, q, k, v, &valid).iter().zip(&w).map(|(o, w)| o * *w as f64).sum() };
+        let eps = 1e-3f32;
+        for (which, grad) in [(0, &grads.dq), (1, &grads.dk), (2, &grads.dv)] {
+            for idx in (0..grad.len()).step_by(7) {
+                let mut inputs = [q.clone(), k.clone(), v.clone()];
+                inputs[which][idx] += eps;
+                let up = loss(&inputs[0], &inputs[1], &inputs[2]);
+                inputs[which][idx] -= 2.0 * eps;
+                let down = loss(&inputs[0], &inputs[1], &inputs[2]);
+                let numeric = (up - down) / (2.0 * eps as f64);
+                assert!((grad[idx] as f64 - numeric).abs() < 2e-3 * (1.0 + numeric.abs()), "input {which}[{idx}]: {} vs {numeric}", grad[idx]);
+            }
+        }
+        for (j, _) in valid.iter().enumerate().filter(|(_, m)| **m < 0.5) {
+            let (b, key) = (j / dims.keys, j % dims.keys);
+            for h in 0..dims.heads {
+                let at = row(&dims, dims.keys, b, key, h);
+                assert!(grads.dk[at..at + dims.head_dim].iter().chain(&grads.dv[at..at + dims.head_dim]).all(|g| *g == 0.0));
+            }
+        }
+    }
+
+    #[test]
+    fn no_valid_key_gives_zero_output_and_gradients() {
+        let (dims, q, k, v, _) = case();
+        let valid = vec![0.0; dims.batch * dims.keys];
+        let fwd = forward(dims, &q, &k, &v, &valid);
+        assert!(fwd.out.iter().all(|x| *x == 0.0));
+        let grads = backward(dims, &q, &k, &v, &valid, &fwd.out, &fwd.lse, &q);
+        assert!(grads.dq.iter().chain(&grads.dk).chain(&grads.dv).all(|g| *g == 0.0));
+    }
+}

@@ -115,7 +115,7 @@ pub fn evaluate(trainer: &Trainer, spaces: &[Arc<PlanSpace>], episodes: u64, hor
             let space = spaces[i as usize % spaces.len()].clone();
             let cfg = episode_config(&space, agents, horizon);
             let mut env = Env::new(space, cfg, 1_000_000 + i)?;
-            let mut explorer = Explorer::new(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::Greedy)));
+            let mut explorer = Explorer::new(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::EVALUATION)));
             let m = run_to_horizon(&mut env, &mut explorer, |_| {})?;
             Ok((f64::from(m.steps), m.coverage))
         })

@@ -91,7 +91,7 @@ impl EvaluationApi {
 fn policy_of(choice: &Choice, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, PolicyError> {
     match choice {
         Choice::Baseline(name) => mantm_common::policy::by_name(name, seed),
-        Choice::Htp(actor) => Ok(Box::new(Explorer::new(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::Greedy))))),
+        Choice::Htp(actor) => Ok(Box::new(Explorer::new(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::EVALUATION))))),
     }
 }
 

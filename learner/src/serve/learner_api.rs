@@ -181,7 +181,12 @@ impl Learner for LearnerApi {
         tokio::spawn(async move {
             loop {
                 let w = updates.borrow_and_update().clone();
-                if have.is_none_or(|h| w.version > h) || w.stopping {
+                // Any version other than the one the client holds, lower ones too: a learner
+                // killed after publishing a version it had not checkpointed yet resumes below
+                // it, and an actor kept on that lost version would have every chunk refused as
+                // "newer than the learner's" until the learner moved past it, which it cannot
+                // without accepted chunks.
+                if have.is_none_or(|h| w.version != h) || w.stopping {
                     for piece in pieces(&w) {
                         if tx.send(Ok(piece)).await.is_err() {
                             return;

@@ -275,13 +275,16 @@ impl Trainer {
         let mut local: Vec<usize> = samples.iter().map(|s| s.observation).collect();
         local.sort_unstable();
         local.dedup();
-        let shards: Vec<Vec<Prepared>> = parallel::split(&local, ppo.grad_shards)
+        let shards: Vec<(Vec<usize>, Vec<Prepared>)> = parallel::split(&local, ppo.grad_shards)
             .into_iter()
-            .map(|part| samples.iter().filter(|s| part.binary_search(&s.observation).is_ok()).copied().collect())
+            .map(|part| {
+                let mine = samples.iter().filter(|s| part.binary_search(&s.observation).is_ok()).copied().collect();
+                (part, mine)
+            })
             .collect();
         let device = self.device.clone();
         let (grads, parts) = parallel::sharded_gradients(self.model(), &device, shards, train_actor, |model, shard| {
-            shard_loss(model, &device, observations, &shard, n, ppo, train_actor)
+            shard_loss(model, &device, observations, &shard.0, &shard.1, n, ppo, train_actor)
         })?;
         let mut stats = UpdateStats { samples: n, ..UpdateStats::default() };
         for part in parts {
@@ -301,13 +304,12 @@ impl Trainer {
     }
 }
 
-/// One shard's share of a minibatch's loss: its samples' PPO losses weighted by
+/// One shard's share of a minibatch's loss, over its observations `local` (sorted indices
+/// into `observations`): its samples' PPO losses weighted by
 /// `samples.len() / total`, so the shards' losses (and gradients, and statistics) sum to the
 /// minibatch's means.
-fn shard_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservation], samples: &[Prepared], total: usize, ppo: &super::config::PpoConfig, train_actor: bool) -> parallel::ShardLoss<UpdateStats> {
-    let mut local: Vec<usize> = samples.iter().map(|s| s.observation).collect();
-    local.sort_unstable();
-    local.dedup();
+#[allow(clippy::too_many_arguments)]
+fn shard_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservation], local: &[usize], samples: &[Prepared], total: usize, ppo: &super::config::PpoConfig, train_actor: bool) -> parallel::ShardLoss<UpdateStats> {
     let obs: Vec<&HtpObservation> = local.iter().map(|&i| observations[i]).collect();
     let batch = HtpBatch::new(&obs, device)?;
     let (a, g) = (batch.agents.len(), batch.ghosts.len());

@@ -83,10 +83,10 @@ impl HeadKeys {
         let (dh, stride) = (dims.head_dim, index.len().div_ceil(simd::LANES) * simd::LANES);
         let (mut kt, mut vt) = (vec![0.0; dh * stride], vec![0.0; dh * stride]);
         for (c, &j) in index.iter().enumerate() {
-            let row = (b * dims.keys + j) * dims.width() + h * dh;
+            let at = row(dims, dims.keys, b, j, h);
             for d in 0..dh {
-                kt[d * stride + c] = k[row + d];
-                vt[d * stride + c] = v[row + d];
+                kt[d * stride + c] = k[at + d];
+                vt[d * stride + c] = v[at + d];
             }
         }
         Self { index, stride, kt, vt }

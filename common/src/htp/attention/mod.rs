@@ -93,7 +93,8 @@ impl FusedAttention for Flex {
     }
 }
 
-/// What the backward step keeps: inputs, output and log-sum-exp (no probability matrix).
+/// What the backward step keeps: inputs, output and log-sum-exp (no probability matrix), all
+/// contiguous f32.
 #[derive(Debug, Clone)]
 struct Saved {
     q: FlexTensor,
@@ -116,8 +117,7 @@ impl Backward<Flex, 3> for AttentionBackward {
         let s = ops.state;
         let d_out = values(&grads.consume::<Flex>(&ops.node));
         let dims = dims(&s.q, &s.k, s.heads);
-        let (q, k, v, valid, out, lse) = (values(&s.q), values(&s.k), values(&s.v), values(&s.valid), values(&s.out), values(&s.lse));
-        let g = kernel::backward(dims, slice(&q), slice(&k), slice(&v), slice(&valid), slice(&out), slice(&lse), slice(&d_out));
+        let g = kernel::backward(dims, slice(&s.q), slice(&s.k), slice(&s.v), slice(&s.valid), slice(&s.out), slice(&s.lse), slice(&d_out));
         let [pq, pk, pv] = ops.parents;
         let (q_shape, k_shape) = (vec![dims.batch, dims.queries, dims.width()], vec![dims.batch, dims.keys, dims.width()]);
         for (parent, grad, shape) in [(pq, g.dq, q_shape), (pk, g.dk, k_shape.clone()), (pv, g.dv, k_shape)] {
@@ -131,7 +131,8 @@ impl Backward<Flex, 3> for AttentionBackward {
 impl<C: CheckpointStrategy> FusedAttention for Autodiff<Flex, C> {
     fn masked_attention(q: FloatTensor<Self>, k: FloatTensor<Self>, v: FloatTensor<Self>, key_valid: FloatTensor<Self>, heads: usize) -> FloatTensor<Self> {
         let guards = [q.node(), k.node(), v.node()];
-        let (q, k, v, valid) = (q.into_primitive(), k.into_primitive(), v.into_primitive(), key_valid.into_primitive());
+        // Contiguous once: the forward reads these and the backward step keeps them.
+        let (q, k, v, valid) = (values(&q.into_primitive()), values(&k.into_primitive()), values(&v.into_primitive()), values(&key_valid.into_primitive()));
         let (out, lse) = flex_forward(&q, &k, &v, &valid, heads);
         match AttentionBackward.prepare::<C>(guards).compute_bound().stateful() {
             OpsKind::Tracked(prep) => prep.finish(Saved { q, k, v, valid, out: out.clone(), lse, heads }, out),

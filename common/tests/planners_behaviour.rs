@@ -107,3 +107,32 @@ fn every_planner_explores_a_small_home() {
         assert!(mean >= floor, "{name}: mean coverage {mean:.3} below {floor}");
     }
 }
+
+#[test]
+fn the_oracle_sends_agents_to_unseen_area_and_explores_a_home() {
+    let plan = bundled::by_name("61b1d655", &LoadOptions::default()).expect("plan");
+    let space = Arc::new(PlanSpace::new(plan).expect("space"));
+    let cfg = EnvConfig { n_agents: 2, horizon: 300, ..EnvConfig::default() };
+    for seed in 0..2 {
+        let mut env = Env::new(space.clone(), cfg, seed).expect("env");
+        let mut explorer = Explorer::new(by_name("oracle", seed).expect("planner"));
+        let mut checked = 0;
+        while !env.is_done() {
+            let decisions = explorer.decisions();
+            let actions = mantm_common::policy::ActionPolicy::act(&mut explorer, &env);
+            let tracker = env.tracker();
+            let global = tracker.step() % mantm_common::planners::GLOBAL_STEP_ENV_STEPS == 0;
+            if global && explorer.decisions() > decisions && tracker.coverage() < 0.8 {
+                // Goals of a fresh full-team decision are explorable cells nobody has seen.
+                for goal in explorer.goals().iter().flatten() {
+                    let i = tracker.explorable().index(*goal).expect("goal on the grid");
+                    assert!(tracker.explorable().as_slice()[i] && tracker.seen_by()[i] == 0, "seed {seed}: goal {goal:?} already seen");
+                    checked += 1;
+                }
+            }
+            env.step(&actions).expect("step");
+        }
+        assert!(checked >= 4, "seed {seed}: only {checked} goals checked");
+        assert!(env.metrics().coverage >= 0.9, "seed {seed}: coverage {:.3}", env.metrics().coverage);
+    }
+}

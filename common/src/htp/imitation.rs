@@ -1,13 +1,25 @@
 //! [`Imitation`]: a teacher planner driving the team while the HTP's observation is recorded
 //! with the teacher's choice as a label (the ghost nearest to each teacher goal), for a
-//! behaviour-cloning warm start before MAPPO.
+//! behaviour-cloning warm start before MAPPO. [`label`] is that choice, also used to label the
+//! HTP's own decisions (DAgger, [`HtpPlanner::with_teacher`](super::HtpPlanner::with_teacher)).
 
-use super::features::EpisodeView;
+use super::features::{Candidates, EpisodeView};
 use super::planner::{Decision, Recorder, record};
 use crate::grid::Cell;
 use crate::planners::{GlobalPlanner, PlanContext};
 use crate::sim::Env;
 use crate::topo::TopoMap;
+
+/// The ghost standing for a teacher's `goal`: the candidate nearest to it (0 when none).
+pub fn label(candidates: &Candidates, goal: Cell) -> usize {
+    let (gx, gy) = goal.centre_m();
+    candidates
+        .ghosts_m
+        .iter()
+        .enumerate()
+        .min_by(|x, y| (x.1.0 - gx).hypot(x.1.1 - gy).total_cmp(&(y.1.0 - gx).hypot(y.1.1 - gy)))
+        .map_or(0, |(j, _)| j)
+}
 
 /// A teacher planner whose decisions are recorded as HTP observations with labels.
 pub struct Imitation {
@@ -38,14 +50,8 @@ impl GlobalPlanner for Imitation {
         let Some((observation, candidates)) = self.view.observe(ctx) else { return goals };
         let n = ctx.n_agents();
         let mut actions = vec![0u32; n];
-        for (a, goal) in goals.iter().enumerate() {
-            let (gx, gy) = goal.centre_m();
-            let nearest = candidates
-                .ghosts_m
-                .iter()
-                .enumerate()
-                .min_by(|x, y| (x.1.0 - gx).hypot(x.1.1 - gy).total_cmp(&(y.1.0 - gx).hypot(y.1.1 - gy)))
-                .map_or(0, |(j, _)| j);
+        for (a, &goal) in goals.iter().enumerate() {
+            let nearest = label(&candidates, goal);
             actions[a] = nearest as u32;
             self.view.commit(ctx, &candidates, a, nearest);
         }

@@ -84,6 +84,7 @@ pub struct HtpPlanner {
     mode: ActionMode,
     view: EpisodeView,
     record: Option<Recorder>,
+    teacher: Option<Box<dyn GlobalPlanner>>,
 }
 
 /// Where a recording planner appends its decisions (shared with whoever drives the episode,
@@ -114,12 +115,13 @@ impl HtpPlanner {
             mode,
             view: EpisodeView::default(),
             record: None,
+            teacher: None,
         }
     }
 
     /// A planner whose forwards go through `batcher`, batched with other envs' decisions.
     pub fn batched(batcher: std::sync::Arc<Batcher>, mode: ActionMode) -> Self {
-        Self { net: Net::Batched(batcher), mode, view: EpisodeView::default(), record: None }
+        Self { net: Net::Batched(batcher), mode, view: EpisodeView::default(), record: None, teacher: None }
     }
 
     /// An evaluation planner ([`ActionMode::EVALUATION`]) with weights from a file, on the CPU.
@@ -138,6 +140,15 @@ impl HtpPlanner {
     /// Appends every decision to `recorder`.
     pub fn with_recorder(mut self, recorder: Recorder) -> Self {
         self.record = Some(recorder);
+        self
+    }
+
+    /// Records `teacher`'s choices (the ghost nearest each of its goals) as the actions of the
+    /// recorded decisions, while the HTP still drives: DAgger's labels on the student's own
+    /// states, which behaviour cloning on the teacher's episodes never visits. Log-probabilities
+    /// stay the HTP's own choice's, so the recording is for imitation only.
+    pub fn with_teacher(mut self, teacher: Box<dyn GlobalPlanner>) -> Self {
+        self.teacher = Some(teacher);
         self
     }
 
@@ -171,6 +182,16 @@ impl HtpPlanner {
             actions[a] = j as u32;
             chosen[a] = row(a)[j];
             goals[a] = Some(self.view.commit(ctx, &candidates, a, j));
+        }
+        if let Some(teacher) = &mut self.teacher {
+            let team = deciding.len() == acting.len();
+            let goals = if team { teacher.plan(ctx) } else { Vec::new() };
+            for &a in &deciding {
+                let goal = if team { goals.get(a).copied() } else { Some(teacher.replan_agent(ctx, a)) };
+                if let Some(goal) = goal {
+                    actions[a] = super::imitation::label(&candidates, goal) as u32;
+                }
+            }
         }
         if let Some(recorder) = &self.record {
             record(recorder, Decision { step: self.view.step(), observation, acting: acting.to_vec(), actions, log_probs: chosen });
@@ -249,6 +270,9 @@ impl GlobalPlanner for HtpPlanner {
 
     fn observe(&mut self, env: &Env) {
         self.view.follow(env);
+        if let Some(teacher) = &mut self.teacher {
+            teacher.observe(env);
+        }
     }
 
     fn topo_map(&self) -> Option<&TopoMap> {

@@ -74,6 +74,30 @@ pub fn kmeans(points: &[Cell], k: usize, rng: &mut impl Rng) -> Vec<usize> {
     label
 }
 
+/// CoScan's allocation: points labelled into `k` clusters, each agent's nearest reachable member
+/// of each cluster by `distance(agent, point)`, clusters assigned to agents by minimum total
+/// distance (clusters reused when there are fewer than agents); each agent's goal is the
+/// nearest member of its cluster, `None` when it reaches none.
+pub fn allocate(n: usize, k: usize, points: &[Cell], label: &[usize], mut distance: impl FnMut(usize, Cell) -> Option<f32>) -> Vec<Option<Cell>> {
+    let k = k.max(1);
+    let mut nearest: Vec<Vec<Option<(f32, Cell)>>> = vec![vec![None; k]; n];
+    for (a, row) in nearest.iter_mut().enumerate() {
+        for (p, &l) in points.iter().zip(label) {
+            if let Some(d) = distance(a, *p)
+                && row[l].is_none_or(|(bd, _): (f32, Cell)| d < bd)
+            {
+                row[l] = Some((d, *p));
+            }
+        }
+    }
+    let cols: Vec<usize> = (0..n).map(|j| j % k).collect();
+    let cost: Vec<Vec<f64>> = (0..n)
+        .map(|a| cols.iter().map(|&c| nearest[a][c].map_or(UNREACHABLE_COST, |(d, _)| f64::from(d))).collect())
+        .collect();
+    let assignment = assign(&cost).unwrap_or_else(|| (0..n).collect());
+    (0..n).map(|a| nearest[a][cols[assignment[a]]].map(|(_, g)| g)).collect()
+}
+
 impl GlobalPlanner for CoScan {
     fn name(&self) -> &'static str {
         "coscan"
@@ -87,33 +111,11 @@ impl GlobalPlanner for CoScan {
         }
         let k = n.min(points.len());
         let label = kmeans(&points, k, &mut self.rng);
-        // For each agent and cluster: the nearest reachable member and its distance.
-        let mut nearest: Vec<Vec<Option<(f32, Cell)>>> = Vec::with_capacity(n);
-        for a in 0..n {
-            let field = ctx.field(a);
-            let mut row = vec![None; k];
-            for (p, &l) in points.iter().zip(&label) {
-                if let Some(d) = field.get(*p)
-                    && row[l].is_none_or(|(bd, _): (f32, Cell)| d < bd)
-                {
-                    row[l] = Some((d, *p));
-                }
-            }
-            nearest.push(row);
-        }
-        // Square the problem when there are fewer clusters than agents: clusters are reused.
-        let cols: Vec<usize> = (0..n).map(|j| j % k).collect();
-        let cost: Vec<Vec<f64>> = (0..n)
-            .map(|a| cols.iter().map(|&c| nearest[a][c].map_or(UNREACHABLE_COST, |(d, _)| f64::from(d))).collect())
-            .collect();
-        let assignment = assign(&cost).unwrap_or_else(|| (0..n).collect());
-        (0..n)
-            .map(|a| {
-                nearest[a][cols[assignment[a]]]
-                    .map(|(_, g)| g)
-                    .or_else(|| nearest_goal(ctx, a))
-                    .unwrap_or_else(|| fallback_goal(ctx, a))
-            })
+        let goals = allocate(n, k, &points, &label, |a, p| ctx.field(a).get(p));
+        goals
+            .into_iter()
+            .enumerate()
+            .map(|(a, g)| g.or_else(|| nearest_goal(ctx, a)).unwrap_or_else(|| fallback_goal(ctx, a)))
             .collect()
     }
 }

@@ -10,6 +10,9 @@
 //! | `voronoi` | [`voronoi::VoronoiPlanner`] | Hu et al. 2020 |
 //! | `tf` | [`topo_frontier::TopologicalFrontier`] | ghost nodes of the topological map |
 //! | `random` | [`random_goal::RandomGoal`] | — |
+//!
+//! `oracle` ([`oracle::Oracle`]) is not a baseline: it reads the ground truth, as a teacher for
+//! imitation only, so `--planner all` leaves it out.
 
 pub mod coscan;
 mod explorer;
@@ -17,6 +20,7 @@ pub mod frontier;
 pub mod hungarian;
 pub mod local;
 pub mod nearest;
+pub mod oracle;
 pub mod random_goal;
 pub mod topo_frontier;
 pub mod utility;
@@ -57,7 +61,7 @@ pub const PLANNER_NAMES: &[&str] = &["nearest", "utility", "coscan", "voronoi", 
 #[derive(Debug, thiserror::Error)]
 pub enum PlannerError {
     /// The name is not known.
-    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, htp, htp:PATH, htp:fresh")]
+    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, oracle (privileged teacher), htp, htp:PATH, htp:fresh")]
     Unknown(String),
     /// An HTP weight file could not be used.
     #[error("planner `{name}`: {source}")]
@@ -94,6 +98,7 @@ pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, PlannerE
         "voronoi" => Box::new(voronoi::VoronoiPlanner),
         "tf" => Box::new(topo_frontier::TopologicalFrontier::new()),
         "random" => Box::new(random_goal::RandomGoal::new(seed)),
+        "oracle" => Box::new(oracle::Oracle::new(seed)),
         other => return Err(PlannerError::Unknown(other.to_string())),
     })
 }

@@ -108,12 +108,36 @@ pub fn teacher_episode(
     seed: u64,
     teacher: Box<dyn crate::planners::GlobalPlanner>,
 ) -> Result<(Vec<Decision>, EpisodeMetrics, u64), SimError> {
-    let mut env = Env::new(space, cfg, seed)?;
     let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
-    let mut explorer = Explorer::new(Box::new(crate::htp::imitation::Imitation::new(teacher, recorder.clone())));
+    labelled(space, cfg, seed, Box::new(crate::htp::imitation::Imitation::new(teacher, recorder.clone())), &recorder)
+}
+
+/// Runs one episode driven by `actor` (decoded by `mode`) with every decision labelled by
+/// `teacher`'s choice on the actor's own states (DAgger data), its metrics and env steps.
+pub fn student_episode(
+    space: Arc<PlanSpace>,
+    cfg: EnvConfig,
+    seed: u64,
+    (actor, device, mode): (Htp, Device, ActionMode),
+    teacher: Box<dyn crate::planners::GlobalPlanner>,
+) -> Result<(Vec<Decision>, EpisodeMetrics, u64), SimError> {
+    let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
+    let planner = HtpPlanner::new(actor, device, mode).with_recorder(recorder.clone()).with_teacher(teacher);
+    labelled(space, cfg, seed, Box::new(planner), &recorder)
+}
+
+/// Runs `planner`, which records labelled decisions into `recorder`, to the horizon.
+fn labelled(
+    space: Arc<PlanSpace>,
+    cfg: EnvConfig,
+    seed: u64,
+    planner: Box<dyn crate::planners::GlobalPlanner>,
+    recorder: &Recorder,
+) -> Result<(Vec<Decision>, EpisodeMetrics, u64), SimError> {
+    let mut env = Env::new(space, cfg, seed)?;
+    let mut explorer = Explorer::new(planner);
     let metrics = crate::policy::run_to_horizon(&mut env, &mut explorer, |_| {})?;
-    let decisions = crate::htp::planner::drain(&recorder);
-    Ok((decisions, metrics, u64::from(env.tracker().step())))
+    Ok((crate::htp::planner::drain(recorder), metrics, u64::from(env.tracker().step())))
 }
 
 impl Rollout {
@@ -147,5 +171,40 @@ impl Rollout {
         let env_steps = (decisions.len() * 15) as u64;
         let metrics = EpisodeMetrics { steps: env_steps as u32, coverage: 0.5, mutual_overlap: 0.2, reached_target: false };
         Self { decisions, samples, metrics, env_steps }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::floorplan::procedural::{ProceduralConfig, generate};
+    use crate::htp::planner::{drain, fresh_model};
+    use crate::planners::by_name;
+
+    /// DAgger episodes: the HTP drives exactly as without a teacher, and each decision carries
+    /// the teacher's label for the HTP's own state rather than the HTP's choice.
+    #[test]
+    fn student_episodes_are_driven_by_the_student_and_labelled_by_the_teacher() {
+        let space = Arc::new(PlanSpace::new(generate(21, &ProceduralConfig::default()).expect("plan")).expect("space"));
+        let cfg = EnvConfig { n_agents: 2, horizon: 90, ..EnvConfig::default() };
+        let student = || (fresh_model().actor.clone(), Device::flex(), ActionMode::EVALUATION);
+        let teacher = || by_name("nearest", 0).expect("planner");
+        let (labelled, metrics, steps) = student_episode(space.clone(), cfg, 3, student(), teacher()).expect("student episode");
+
+        let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
+        let (actor, device, mode) = student();
+        let mut explorer = Explorer::new(Box::new(HtpPlanner::new(actor, device, mode).with_recorder(recorder.clone())));
+        let mut env = Env::new(space.clone(), cfg, 3).expect("env");
+        let alone = crate::policy::run_to_horizon(&mut env, &mut explorer, |_| {}).expect("episode");
+        let own = drain(&recorder);
+        assert_eq!((metrics, steps), (alone, u64::from(env.tracker().step())), "the teacher must not drive");
+        assert_eq!(labelled.len(), own.len());
+        assert!(labelled.iter().zip(&own).all(|(l, o)| l.observation == o.observation && l.acting == o.acting));
+        assert!(labelled.iter().zip(&own).any(|(l, o)| l.actions != o.actions), "labels are the student's own choices");
+
+        // At the first decision both episodes are in the same state: the labels are the teacher's.
+        let (taught, _, _) = teacher_episode(space, cfg, 3, teacher()).expect("teacher episode");
+        assert_eq!(labelled[0].observation, taught[0].observation);
+        assert_eq!(labelled[0].actions, taught[0].actions);
     }
 }

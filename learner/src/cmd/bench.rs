@@ -174,17 +174,14 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
         .collect::<anyhow::Result<_>>()?;
     let ms = median_ms(args.reps, || {
         let m = model.take().ok_or_else(|| anyhow::anyhow!("model lost"))?;
-        let (grads, _) = parallel::sharded_gradients(&m, &device, shards.iter().collect(), true, |m, (batch, a, weight)| {
+        let (grads, _) = parallel::sharded_gradients(&m, &device, shards.iter().collect(), parallel::Training::BOTH, |m, (batch, a, weight)| {
             let out = m.actor.forward(batch);
             let loss = out.log_probs.gather(2, a.clone()).mean().neg() + m.critic.forward(batch).powi_scalar(2).mean();
             Ok((loss.mul_scalar(*weight), ()))
         })?;
+        let (Some(actor_grads), Some(critic_grads)) = (grads.actor, grads.critic) else { anyhow::bail!("both modules train") };
         let HtpModel { actor, critic } = m;
-        let actor = match grads.actor {
-            Some(g) => actor_optim.step(1e-4, actor, g),
-            None => actor,
-        };
-        model = Some(HtpModel { actor, critic: critic_optim.step(1e-4, critic, grads.critic) });
+        model = Some(HtpModel { actor: actor_optim.step(1e-4, actor, actor_grads), critic: critic_optim.step(1e-4, critic, critic_grads) });
         Ok(())
     })?;
     println!("burn {name} train_step {tag} b32: {ms:.1} ms");

@@ -17,6 +17,7 @@ pub mod plans;
 pub mod render;
 pub mod train;
 pub mod report;
+pub mod warm_start;
 
 /// The plans, team size and seeds a batch of episodes runs on (shared by `eval` and `report`).
 #[derive(Debug, clap::Args)]

@@ -72,7 +72,8 @@ pub struct TrainArgs {
     /// Start from these HTP weights (a safetensors file, e.g. `models/htp.safetensors`) instead of fresh ones.
     #[arg(long)]
     pub init: Option<PathBuf>,
-    /// Warm start: clone this planner's goal choices first (e.g. `coscan`), then run MAPPO.
+    /// Warm start: clone this planner's goal choices first (e.g. `coscan`; see
+    /// [`super::warm_start`]), then run MAPPO.
     #[arg(long)]
     pub teacher: Option<String>,
     /// Teacher episodes for the warm start.
@@ -81,6 +82,16 @@ pub struct TrainArgs {
     /// Passes over the teacher's decisions.
     #[arg(long, default_value_t = 8)]
     pub bc_epochs: usize,
+    /// DAgger rounds after cloning: the HTP drives, the teacher labels its states, and the actor
+    /// is cloned again on all labels so far (with `--teacher`).
+    #[arg(long, default_value_t = 0)]
+    pub dagger_rounds: u64,
+    /// Episodes per DAgger round.
+    #[arg(long, default_value_t = 32)]
+    pub dagger_episodes: u64,
+    /// Passes over all labels so far after each DAgger round.
+    #[arg(long, default_value_t = 2)]
+    pub dagger_epochs: usize,
     /// Start afresh even if the run folder holds a checkpoint (it is otherwise resumed).
     #[arg(long)]
     pub fresh: bool,
@@ -136,25 +147,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         ProgressStyle::with_template("{bar:30} {elapsed}/{len}s {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let mut rows: Vec<Row> = Vec::new();
-    if let Some(teacher) = args.teacher.as_ref().filter(|_| update == 0) {
-        mantm_common::planners::by_name(teacher, 0)?;
-        let episodes: Vec<(Vec<mantm_common::htp::Decision>, mantm_common::metrics::EpisodeMetrics, u64)> = (0..args.bc_episodes)
-            .into_par_iter()
-            .map(|i| {
-                let space = spaces[i as usize % spaces.len()].clone();
-                let agents = args.agents[i as usize % args.agents.len()];
-                let planner = mantm_common::planners::by_name(teacher, i).map_err(anyhow::Error::from)?;
-                let cfg = episode_config(&space, agents, args.horizon);
-                Ok(mantm_common::rl::rollout::teacher_episode(space, cfg, 2_000_000 + i, planner)?)
-            })
-            .collect::<anyhow::Result<_>>()?;
-        env_steps += episodes.iter().map(|e| e.2).sum::<u64>();
-        let decisions: Vec<_> = episodes.into_iter().flat_map(|(d, _, _)| d).collect();
-        let (loss, accuracy) = trainer.imitate(&decisions, args.bc_epochs, 16)?;
-        tracing::info!(teacher, decisions = decisions.len(), loss, accuracy, "behaviour cloning done");
-        let (steps, coverage) = evaluate(&trainer, &spaces, args.eval_episodes, args.horizon, 3)?;
-        tracing::info!(steps, coverage, "cloned policy, greedy evaluation");
-        checkpoint::save(&dir.join("htp-cloned.safetensors"), &trainer.inference_model(), &config.network)?;
+    if let Some(teacher) = args.teacher.as_deref().filter(|_| update == 0) {
+        env_steps += super::warm_start::run(&mut trainer, &args, teacher, &spaces, &dir)?;
     }
     while start.elapsed() < budget && args.max_updates.is_none_or(|m| update < m) {
         let agents = args.agents[(update as usize) % args.agents.len()];

@@ -12,30 +12,56 @@ use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use mantm_common::htp::HtpModel;
 
-/// The summed gradients of one step, per optimiser.
+/// The summed gradients of one step, per optimiser (`None` for a module that did not train).
 pub struct StepGradients {
-    /// Actor gradients (`None` when the actor did not train this step).
+    /// Actor gradients.
     pub actor: Option<GradientsParams>,
     /// Critic gradients.
-    pub critic: GradientsParams,
+    pub critic: Option<GradientsParams>,
+}
+
+/// Which modules a step trains: only they are forked per shard and get gradients.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Training {
+    /// The actor trains.
+    pub actor: bool,
+    /// The critic trains.
+    pub critic: bool,
+}
+
+impl Training {
+    /// Actor and critic.
+    pub const BOTH: Self = Self { actor: true, critic: true };
 }
 
 /// One shard's loss (already weighted by its share of the minibatch) and its statistics.
 pub type ShardLoss<S> = anyhow::Result<(Tensor<1>, S)>;
 
+/// Forks the modules that train (each shard gets its own autodiff graph) and shares the
+/// others. A frozen module is never forked: forking a parameter records a device-copy node on
+/// it, and those nodes stay in burn's graph registry until the parameter is replaced by an
+/// optimiser step, so forks of a parameter that never steps pile up and every later backward
+/// pass sweeps them all.
+fn fork(model: &HtpModel, device: &Device, training: Training) -> HtpModel {
+    let actor = if training.actor { model.actor.clone().fork(device) } else { model.actor.clone() };
+    let critic = if training.critic { model.critic.clone().fork(device) } else { model.critic.clone() };
+    HtpModel { actor, critic }
+}
+
 /// Runs `loss` on each shard, each on its own thread with a fork of `model` on `device`, and
-/// returns the summed gradients (actor ones only when `with_actor`) and each shard's statistics
-/// in shard order. One shard runs on the calling thread.
-pub fn sharded_gradients<T, S>(model: &HtpModel, device: &Device, shards: Vec<T>, with_actor: bool, loss: impl Fn(&HtpModel, T) -> ShardLoss<S> + Sync) -> anyhow::Result<(StepGradients, Vec<S>)>
+/// returns the summed gradients of the modules in `training` and each shard's statistics in
+/// shard order. One shard runs on the calling thread. `loss` must use only modules that train.
+pub fn sharded_gradients<T, S>(model: &HtpModel, device: &Device, shards: Vec<T>, training: Training, loss: impl Fn(&HtpModel, T) -> ShardLoss<S> + Sync) -> anyhow::Result<(StepGradients, Vec<S>)>
 where
     T: Send,
     S: Send,
 {
-    let run = |shard: T, fork: &HtpModel| -> anyhow::Result<(GradientsParams, Option<GradientsParams>, S)> {
+    let run = |shard: T, fork: &HtpModel| -> anyhow::Result<(Option<GradientsParams>, Option<GradientsParams>, S)> {
         let (value, stats) = loss(fork, shard)?;
         let mut grads = value.backward();
-        let actor = with_actor.then(|| GradientsParams::from_module(&mut grads, &fork.actor));
-        Ok((GradientsParams::from_module(&mut grads, &fork.critic), actor, stats))
+        let actor = training.actor.then(|| GradientsParams::from_module(&mut grads, &fork.actor));
+        let critic = training.critic.then(|| GradientsParams::from_module(&mut grads, &fork.critic));
+        Ok((actor, critic, stats))
     };
     let results: Vec<anyhow::Result<_>> = if shards.len() <= 1 {
         shards.into_iter().map(|shard| run(shard, model)).collect()
@@ -44,7 +70,7 @@ where
             let handles: Vec<_> = shards
                 .into_iter()
                 .map(|shard| {
-                    let fork = model.clone().fork(device);
+                    let fork = fork(model, device, training);
                     let run = &run;
                     scope.spawn(move || run(shard, &fork))
                 })
@@ -52,17 +78,19 @@ where
             handles.into_iter().map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))).collect()
         })
     };
-    let (mut critic, mut actor) = (GradientsAccumulator::new(), GradientsAccumulator::new());
+    let (mut actor, mut critic) = (GradientsAccumulator::new(), GradientsAccumulator::new());
     let mut stats = Vec::with_capacity(results.len());
     for result in results {
-        let (c, a, s) = result?;
-        critic.accumulate(&model.critic, c);
+        let (a, c, s) = result?;
         if let Some(a) = a {
             actor.accumulate(&model.actor, a);
         }
+        if let Some(c) = c {
+            critic.accumulate(&model.critic, c);
+        }
         stats.push(s);
     }
-    Ok((StepGradients { actor: with_actor.then(|| actor.grads()), critic: critic.grads() }, stats))
+    Ok((StepGradients { actor: training.actor.then(|| actor.grads()), critic: training.critic.then(|| critic.grads()) }, stats))
 }
 
 /// Splits `items` into at most `shards` contiguous, nearly equal parts (none empty).
@@ -92,7 +120,7 @@ mod tests {
     fn gradients(model: &HtpModel, device: &Device, observations: &[HtpObservation], shards: usize) -> (Vec<Vec<f32>>, Vec<Vec<f32>>, f64) {
         let refs: Vec<&HtpObservation> = observations.iter().collect();
         let total = refs.len();
-        let (grads, stats) = sharded_gradients(model, device, split(&refs, shards), true, |m, part| {
+        let (grads, stats) = sharded_gradients(model, device, split(&refs, shards), Training::BOTH, |m, part| {
             let batch = HtpBatch::new(&part, device)?;
             let (b, a) = (part.len(), batch.agents.len());
             let actions = Tensor::<3, Int>::from_data(TensorData::new((0..b * a).map(|i| (2 * (i % a)) as i64).collect::<Vec<_>>(), [b, a, 1]), device);
@@ -104,7 +132,7 @@ mod tests {
         .expect("gradients");
         let mut actor = Collect(grads.actor.as_ref().expect("actor trained"), Vec::new());
         model.actor.visit(&mut actor);
-        let mut critic = Collect(&grads.critic, Vec::new());
+        let mut critic = Collect(grads.critic.as_ref().expect("critic trained"), Vec::new());
         model.critic.visit(&mut critic);
         (actor.1, critic.1, stats.iter().sum())
     }

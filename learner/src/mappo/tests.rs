@@ -1,5 +1,5 @@
-//! Trainer tests on real (tiny) episodes: resuming from a checkpoint continues exactly, and
-//! checkpoints rotate.
+//! Trainer tests on real (small) episodes: resuming from a checkpoint continues exactly,
+//! checkpoints rotate, and a short run raises the mean reward.
 
 use super::config::TrainConfig;
 use super::trainer::Trainer;
@@ -78,4 +78,64 @@ fn checkpoints_are_pruned_and_latest_points_at_the_newest() {
     let (loaded, steps) = Trainer::load_latest(dir.path()).expect("load").expect("some");
     assert_eq!((loaded.updates, steps), (2, 20));
     assert!(Trainer::load_latest(&dir.path().join("absent")).expect("no error").is_none());
+}
+
+/// The learning signal end to end: on one small procedural plan (12–16 m), one agent, the same
+/// 16 seeded episodes every update (so only the policy changes between updates), 24 MAPPO
+/// updates raise the mean episode reward of the sampled policy. The critic trains alone for
+/// the first 3 updates (a random critic's advantages are mostly noise), so the first updates'
+/// reward is the untrained policy's. Seen on three plan/seed pairs: +10 %, +12 %, +21 %.
+#[test]
+fn a_short_run_on_a_small_plan_improves_mean_reward() {
+    use rayon::prelude::*;
+    const EPISODES: u64 = 16;
+    const UPDATES: usize = 24;
+    const WARMUP_UPDATES: usize = 3;
+    let plan = ProceduralConfig { min_side_m: 12.0, max_side_m: 16.0, ..ProceduralConfig::default() };
+    let space = Arc::new(PlanSpace::new(generate(13, &plan).expect("plan")).expect("space"));
+    let mut config = small_config();
+    config.ppo.actor_lr = 2e-3;
+    config.ppo.critic_lr = 1e-3;
+    config.ppo.epochs = 4;
+    config.ppo.critic_warmup_updates = WARMUP_UPDATES as u64;
+    config.ppo.target_kl = None;
+    let mut trainer = Trainer::new(config, 7).expect("trainer");
+    let mut rewards = Vec::with_capacity(UPDATES);
+    for _ in 0..UPDATES {
+        let actor = trainer.inference_model().actor;
+        let batch: Vec<Rollout> = (0..EPISODES)
+            .into_par_iter()
+            .map(|seed| {
+                let cfg = EnvConfig { n_agents: 1, horizon: 90, ..EnvConfig::default() };
+                rollout(space.clone(), cfg, seed, actor.clone(), Device::flex(), &TrainConfig::default().rewards).expect("episode")
+            })
+            .collect();
+        rewards.push(batch.iter().flat_map(|r| &r.samples).map(|s| s.terms.total()).sum::<f64>() / EPISODES as f64);
+        trainer.update(&batch).expect("update");
+    }
+    let untrained = rewards[..WARMUP_UPDATES].iter().sum::<f64>() / WARMUP_UPDATES as f64;
+    let last = rewards[UPDATES - 4..].iter().sum::<f64>() / 4.0;
+    assert!(last > 1.05 * untrained, "mean reward per episode {untrained:.4} untrained, {last:.4} over the last 4 updates: {rewards:.3?}");
+}
+
+/// Behaviour cloning (sharded over two threads) fits a teacher's labels: its loss falls and
+/// its accuracy rises with more passes.
+#[test]
+fn imitation_fits_the_teachers_labels() {
+    let space = tiny_space();
+    let decisions: Vec<_> = (0..4)
+        .flat_map(|seed| {
+            let cfg = EnvConfig { n_agents: 2, horizon: 60, ..EnvConfig::default() };
+            let teacher = mantm_common::planners::by_name("nearest", seed).expect("planner");
+            mantm_common::rl::rollout::teacher_episode(space.clone(), cfg, seed, teacher).expect("episode").0
+        })
+        .collect();
+    assert!(decisions.len() >= 8, "{} decisions", decisions.len());
+    let mut config = small_config();
+    config.ppo.actor_lr = 3e-3;
+    let mut trainer = Trainer::new(config, 9).expect("trainer");
+    let (first_loss, first_accuracy) = trainer.imitate(&decisions, 1, 4).expect("one pass");
+    let (loss, accuracy) = trainer.imitate(&decisions, 12, 4).expect("more passes");
+    assert!(loss < 0.8 * first_loss, "loss {first_loss:.3} → {loss:.3} on {} decisions", decisions.len());
+    assert!(accuracy > first_accuracy, "accuracy {first_accuracy:.3} → {accuracy:.3}");
 }

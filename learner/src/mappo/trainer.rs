@@ -6,7 +6,7 @@ use super::config::TrainConfig;
 use super::loss::{policy_loss, value_loss};
 use super::parallel;
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
+use burn::optim::{AdamConfig, ModuleOptimizer, OptimizerRecord};
 use burn::optim::grad_clipping::GradientClippingConfig;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use mantm_common::htp::{Decision, HtpBatch, HtpModel, HtpObservation};
@@ -186,40 +186,30 @@ impl Trainer {
     }
 
     /// Behaviour cloning of the actor on labelled decisions (cross-entropy of each acting
-    /// agent's label), `epochs` passes of `minibatch`-observation steps with the actor's Adam;
-    /// returns the last epoch's mean loss and label accuracy.
+    /// agent's label), `epochs` passes of `minibatch`-observation steps with the actor's Adam,
+    /// each step's gradient computed in `grad_shards` shards ([`super::parallel`]); returns the
+    /// last epoch's mean loss and label accuracy.
     pub fn imitate(&mut self, decisions: &[Decision], epochs: usize, minibatch: usize) -> anyhow::Result<(f64, f64)> {
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0xBC);
         let mut order: Vec<usize> = (0..decisions.len()).collect();
-        let lr = self.config.ppo.actor_lr;
+        let (lr, shards) = (self.config.ppo.actor_lr, self.config.ppo.grad_shards);
         let mut last = (f64::NAN, f64::NAN);
         for _ in 0..epochs {
             order.shuffle(&mut rng);
             let (mut loss_sum, mut hits, mut count, mut steps) = (0.0, 0usize, 0usize, 0usize);
             for chunk in order.chunks(minibatch.max(1)) {
-                let obs: Vec<&HtpObservation> = chunk.iter().map(|&i| &decisions[i].observation).collect();
-                let batch = HtpBatch::new(&obs, &self.device)?;
-                let (a, g) = (batch.agents.len(), batch.ghosts.len());
-                let mut cells = Vec::new();
-                for (b, &i) in chunk.iter().enumerate() {
-                    for (agent, _) in decisions[i].acting.iter().enumerate().filter(|(_, on)| **on) {
-                        cells.push(((b * a + agent) * g) as i64 + i64::from(decisions[i].actions[agent]));
-                    }
+                let total = chunk.iter().map(|&i| decisions[i].acting.iter().filter(|on| **on).count()).sum();
+                let device = self.device.clone();
+                let (grads, parts) = parallel::sharded_gradients(self.model(), &device, parallel::split(chunk, shards), parallel::Training { actor: true, critic: false }, |model, part: Vec<usize>| {
+                    imitation_loss(model, &device, decisions, &part, total)
+                })?;
+                for (loss, h) in parts {
+                    loss_sum += loss;
+                    hits += h;
                 }
-                let n = cells.len();
-                let log_probs = self.model().actor.forward(&batch).log_probs;
-                let predicted = log_probs.clone().argmax(2).reshape([chunk.len() * a]).into_data().convert::<i64>().try_to_vec::<i64>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-                for (b, &i) in chunk.iter().enumerate() {
-                    for (agent, _) in decisions[i].acting.iter().enumerate().filter(|(_, on)| **on) {
-                        hits += usize::from(predicted[b * a + agent] == i64::from(decisions[i].actions[agent]));
-                    }
-                }
-                let chosen = log_probs.reshape([chunk.len() * a * g]).select(0, Tensor::<1, Int>::from_data(TensorData::new(cells, [n]), &self.device));
-                let loss = chosen.mean().neg();
-                loss_sum += loss.clone().into_data().try_to_vec::<f32>().map(|v| f64::from(v[0])).unwrap_or(f64::NAN);
-                count += n;
+                count += total;
                 steps += 1;
-                let grads = GradientsParams::from_grads(loss.backward(), &self.model().actor);
+                let grads = grads.actor.unwrap_or_else(|| unreachable!("actor gradients requested"));
                 let HtpModel { actor, critic } = self.model.take().unwrap_or_else(|| unreachable!("model present"));
                 self.model = Some(HtpModel { actor: self.actor_optim.step(lr, actor, grads), critic });
             }
@@ -283,7 +273,7 @@ impl Trainer {
             })
             .collect();
         let device = self.device.clone();
-        let (grads, parts) = parallel::sharded_gradients(self.model(), &device, shards, train_actor, |model, shard| {
+        let (grads, parts) = parallel::sharded_gradients(self.model(), &device, shards, parallel::Training { actor: train_actor, critic: true }, |model, shard| {
             shard_loss(model, &device, observations, &shard.0, &shard.1, n, ppo, train_actor)
         })?;
         let mut stats = UpdateStats { samples: n, ..UpdateStats::default() };
@@ -299,7 +289,11 @@ impl Trainer {
             Some(g) => self.actor_optim.step(ppo.actor_lr, actor, g),
             None => actor,
         };
-        self.model = Some(HtpModel { actor, critic: self.critic_optim.step(ppo.critic_lr, critic, grads.critic) });
+        let critic = match grads.critic {
+            Some(g) => self.critic_optim.step(ppo.critic_lr, critic, g),
+            None => critic,
+        };
+        self.model = Some(HtpModel { actor, critic });
         Ok(stats)
     }
 }
@@ -352,4 +346,27 @@ fn shard_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservation
         value_part
     };
     Ok((loss.mul_scalar(weight), stats))
+}
+
+/// One shard's share of a behaviour-cloning minibatch: minus the log-probability of each label
+/// of `decisions[part]`, summed and divided by the minibatch's `total` labels (so the shards sum
+/// to the minibatch's mean), with the shard's loss value and correctly predicted labels.
+fn imitation_loss(model: &HtpModel, device: &Device, decisions: &[Decision], part: &[usize], total: usize) -> parallel::ShardLoss<(f64, usize)> {
+    let obs: Vec<&HtpObservation> = part.iter().map(|&i| &decisions[i].observation).collect();
+    let batch = HtpBatch::new(&obs, device)?;
+    let (a, g) = (batch.agents.len(), batch.ghosts.len());
+    let labels: Vec<(usize, u32)> = part
+        .iter()
+        .enumerate()
+        .flat_map(|(b, &i)| decisions[i].acting.iter().enumerate().filter(|(_, on)| **on).map(move |(agent, _)| (b * a + agent, decisions[i].actions[agent])))
+        .collect();
+    let log_probs = model.actor.forward(&batch).log_probs;
+    let predicted = log_probs.clone().argmax(2).reshape([obs.len() * a]).into_data().convert::<i64>().try_to_vec::<i64>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let hits = labels.iter().filter(|&&(row, label)| predicted[row] == i64::from(label)).count();
+    let cells: Vec<i64> = labels.iter().map(|&(row, label)| (row * g) as i64 + i64::from(label)).collect();
+    let n = cells.len();
+    let chosen = log_probs.reshape([obs.len() * a * g]).select(0, Tensor::<1, Int>::from_data(TensorData::new(cells, [n]), device));
+    let loss = chosen.sum().neg().div_scalar(total.max(1) as f64);
+    let value = loss.clone().detach().into_data().try_to_vec::<f32>().map(|v| f64::from(v[0])).unwrap_or(f64::NAN);
+    Ok((loss, (value, hits)))
 }

@@ -1,0 +1,82 @@
+//! [`Oracle`]: a privileged teacher for imitation, never a baseline. It reads the ground truth
+//! through [`GlobalPlanner::observe`] (the plan's navigable cells, which explorable cells nobody
+//! has seen yet, the agents' true poses) and allocates the *unseen area itself* CoScan's way:
+//! k-means on unseen explorable cells with k = N, clusters assigned to agents by true geodesic
+//! distance, each agent sent to the nearest unseen cell of its cluster. CoScan can only cluster
+//! frontier cells, so it cannot tell a frontier opening onto a large room from one onto a
+//! closet; the HTP learns from these labels (DAgger, "learning by cheating") on its own
+//! observations only.
+
+use super::coscan::{CoScan, allocate, kmeans};
+use super::{GlobalPlanner, PlanContext};
+use crate::fmm::FmmSolver;
+use crate::grid::{Cell, Grid};
+use crate::sim::Env;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// Unseen cells are sampled on a lattice of this pitch (cells) to keep k-means cheap.
+const SAMPLE_PITCH_CELLS: usize = 4;
+
+/// The privileged CoScan teacher (seeded k-means).
+pub struct Oracle {
+    rng: ChaCha8Rng,
+    solver: FmmSolver,
+    navigable: Option<Grid<bool>>,
+    unseen: Vec<Cell>,
+    true_cells: Vec<Cell>,
+    /// Goals when nothing unseen is reachable (the end of an episode).
+    coscan: CoScan,
+}
+
+impl Oracle {
+    /// An oracle with its own seed.
+    pub fn new(seed: u64) -> Self {
+        Self {
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x0BAC_1E00),
+            solver: FmmSolver::new(),
+            navigable: None,
+            unseen: Vec::new(),
+            true_cells: Vec::new(),
+            coscan: CoScan::new(seed),
+        }
+    }
+}
+
+impl GlobalPlanner for Oracle {
+    fn name(&self) -> &'static str {
+        "oracle"
+    }
+
+    fn observe(&mut self, env: &Env) {
+        let navigable = env.space().navigable();
+        if self.navigable.as_ref().is_none_or(|g| (g.width(), g.height()) != (navigable.width(), navigable.height())) {
+            self.navigable = Some(navigable.clone());
+        }
+        let tracker = env.tracker();
+        let (explorable, seen) = (tracker.explorable(), tracker.seen_by());
+        let w = explorable.width();
+        self.unseen = (0..explorable.height())
+            .step_by(SAMPLE_PITCH_CELLS)
+            .flat_map(|row| (0..w).step_by(SAMPLE_PITCH_CELLS).map(move |col| (row, col)))
+            .filter(|&(row, col)| explorable.as_slice()[row * w + col] && seen[row * w + col] == 0)
+            .map(|(row, col)| Cell::new(row as i32, col as i32))
+            .collect();
+        self.true_cells = env.agents().iter().map(|a| Cell::from_metres(a.true_pose.x_m, a.true_pose.y_m)).collect();
+    }
+
+    fn plan(&mut self, ctx: &mut PlanContext<'_>) -> Vec<Cell> {
+        let n = ctx.n_agents();
+        let Some(navigable) = &self.navigable else { return self.coscan.plan(ctx) };
+        let fields: Vec<_> = (0..n).map(|a| self.solver.solve(navigable, &[self.true_cells.get(a).copied().unwrap_or_else(|| ctx.agent_cell(a))])).collect();
+        let points: Vec<Cell> = self.unseen.iter().copied().filter(|&p| fields.iter().any(|f| f.get(p).is_some())).collect();
+        if points.is_empty() {
+            return self.coscan.plan(ctx);
+        }
+        let k = n.min(points.len());
+        let label = kmeans(&points, k, &mut self.rng);
+        let goals = allocate(n, k, &points, &label, |a, p| fields[a].get(p));
+        let fallback = if goals.iter().any(Option::is_none) { self.coscan.plan(ctx) } else { Vec::new() };
+        goals.into_iter().enumerate().map(|(a, g)| g.unwrap_or_else(|| fallback[a])).collect()
+    }
+}

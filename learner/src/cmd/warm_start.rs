@@ -1,0 +1,91 @@
+//! The warm start of `mantm train --local --teacher P`: behaviour cloning of the teacher's goal
+//! choices on the teacher's own episodes, then DAgger rounds (Ross et al. 2011): the current
+//! HTP drives (evaluation decoding), the teacher labels every decision on the HTP's own states,
+//! the labels join the data set and the actor is cloned again on all of it. Cloning alone only
+//! sees the teacher's states, so the clone's own mistakes lead it where it has no labels.
+
+use super::train::TrainArgs;
+use crate::mappo::trainer::Trainer;
+use crate::runlog::{episode_config, evaluate};
+use anyhow::Context;
+use burn::tensor::Device;
+use mantm_common::htp::{ActionMode, Decision, checkpoint};
+use mantm_common::metrics::EpisodeMetrics;
+use mantm_common::planners::by_name;
+use mantm_common::rl::rollout::{student_episode, teacher_episode};
+use mantm_common::sim::PlanSpace;
+use rayon::prelude::*;
+use std::fmt::Write as _;
+use std::path::Path;
+use std::sync::Arc;
+
+/// Observations per behaviour-cloning step.
+const MINIBATCH: usize = 16;
+/// Seeds of the teacher's episodes start here (apart from training and evaluation seeds).
+const TEACHER_SEED: u64 = 2_000_000;
+/// Seeds of DAgger round `r` start at `DAGGER_SEED + r · DAGGER_ROUND_SEEDS`.
+const DAGGER_SEED: u64 = 3_000_000;
+/// Seeds set aside per DAgger round.
+const DAGGER_ROUND_SEEDS: u64 = 10_000;
+
+/// One labelled episode: decisions, metrics, env steps.
+type Labelled = (Vec<Decision>, EpisodeMetrics, u64);
+
+/// Runs the warm start into `trainer`, writing `htp-cloned.safetensors`, one
+/// `htp-dagger-<round>.safetensors` per round and `warm-start.csv` into `dir`; returns the env
+/// steps it took.
+pub fn run(trainer: &mut Trainer, args: &TrainArgs, teacher: &str, spaces: &[Arc<PlanSpace>], dir: &Path) -> anyhow::Result<u64> {
+    by_name(teacher, 0)?;
+    let network = trainer.config.network.clone();
+    let mut csv = String::from("round,decisions,episode_steps,episode_coverage,loss,accuracy,eval_steps,eval_coverage\n");
+    let mut env_steps = 0;
+    let mut data: Vec<Decision> = Vec::new();
+    for round in 0..=args.dagger_rounds {
+        let (episodes, count) = if round == 0 { (teacher_episodes(args, teacher, spaces)?, args.bc_episodes) } else { (student_episodes(trainer, args, teacher, spaces, round)?, args.dagger_episodes) };
+        if count == 0 {
+            continue;
+        }
+        env_steps += episodes.iter().map(|e| e.2).sum::<u64>();
+        let n = episodes.len().max(1) as f64;
+        let episode_steps = episodes.iter().map(|e| f64::from(e.1.steps)).sum::<f64>() / n;
+        let episode_coverage = episodes.iter().map(|e| e.1.coverage).sum::<f64>() / n;
+        data.extend(episodes.into_iter().flat_map(|e| e.0));
+        let epochs = if round == 0 { args.bc_epochs } else { args.dagger_epochs };
+        let (loss, accuracy) = trainer.imitate(&data, epochs, MINIBATCH)?;
+        let (eval_steps, eval_coverage) = evaluate(trainer, spaces, args.eval_episodes, args.horizon, 3)?;
+        tracing::info!(teacher, round, decisions = data.len(), episode_steps, loss, accuracy, eval_steps, eval_coverage, "warm-start round");
+        writeln!(csv, "{round},{},{episode_steps:.2},{episode_coverage:.4},{loss:.5},{accuracy:.4},{eval_steps:.4},{eval_coverage:.4}", data.len())?;
+        let name = if round == 0 { "htp-cloned.safetensors".to_string() } else { format!("htp-dagger-{round}.safetensors") };
+        checkpoint::save(&dir.join(name), &trainer.inference_model(), &network)?;
+        std::fs::write(dir.join("warm-start.csv"), &csv).with_context(|| format!("writing {}", dir.display()))?;
+    }
+    Ok(env_steps)
+}
+
+/// The teacher's own episodes (behaviour cloning data), team sizes and plans cycled.
+fn teacher_episodes(args: &TrainArgs, teacher: &str, spaces: &[Arc<PlanSpace>]) -> anyhow::Result<Vec<Labelled>> {
+    (0..args.bc_episodes)
+        .into_par_iter()
+        .map(|i| {
+            let space = spaces[i as usize % spaces.len()].clone();
+            let cfg = episode_config(&space, args.agents[i as usize % args.agents.len()], args.horizon);
+            Ok(teacher_episode(space, cfg, TEACHER_SEED + i, by_name(teacher, i)?)?)
+        })
+        .collect()
+}
+
+/// Round `round`'s episodes driven by the current actor and labelled by the teacher.
+fn student_episodes(trainer: &Trainer, args: &TrainArgs, teacher: &str, spaces: &[Arc<PlanSpace>], round: u64) -> anyhow::Result<Vec<Labelled>> {
+    let actor = trainer.inference_model().actor;
+    (0..args.dagger_episodes)
+        .into_par_iter()
+        .map(|i| {
+            let k = round * args.dagger_episodes + i;
+            let space = spaces[k as usize % spaces.len()].clone();
+            let cfg = episode_config(&space, args.agents[k as usize % args.agents.len()], args.horizon);
+            let student = (actor.clone(), Device::flex(), ActionMode::EVALUATION);
+            let seed = DAGGER_SEED + round * DAGGER_ROUND_SEEDS + i;
+            Ok(student_episode(space, cfg, seed, student, by_name(teacher, seed)?)?)
+        })
+        .collect()
+}

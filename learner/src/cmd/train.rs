@@ -1,5 +1,7 @@
 //! `mantm train`: MAPPO training of the HTP. Without `--local` it starts a learner server and
-//! actor processes on this machine ([`super::launch`]). `--local` trains in one process. Each update samples a batch
+//! actor processes on this machine ([`super::launch`]). `--local` trains in one process, after
+//! an optional warm start (`--teacher`: behaviour cloning, then `--dagger-rounds`, see
+//! [`super::warm_start`]). Each update samples a batch
 //! of episodes in parallel (rayon) with the current actor, runs one [`Trainer::update`], and
 //! logs a CSV row; every few updates a fixed greedy evaluation set is run and the weights are
 //! written atomically with a resumable trainer checkpoint (an existing run folder is resumed

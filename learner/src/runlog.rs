@@ -148,35 +148,43 @@ impl CsvLog {
 
 /// Four panels: reward terms, evaluation Steps and Coverage, losses, entropy.
 pub fn draw_curves(rows: &[Row], path: &Path) -> anyhow::Result<()> {
+    draw_panels(path, rows, ("update", |r| r.update as f64), (2, 2), vec![
+        ("reward per agent-episode", vec![
+            ("total", |r| Some(r.reward)),
+            ("individual", |r| Some(r.r_individual)),
+            ("team", |r| Some(r.r_team)),
+            ("bonus", |r| Some(r.r_bonus)),
+            ("time", |r| Some(r.r_time)),
+            ("proximity", |r| Some(r.r_proximity)),
+        ]),
+        ("evaluation (greedy, N = 3): Steps ÷ horizon and Coverage", vec![
+            ("Steps/horizon", |r| r.eval_steps.zip(r.horizon).map(|(s, h)| s / f64::from(h.max(1)))),
+            ("Coverage", |r| r.eval_coverage),
+            ("train Coverage", |r| Some(r.train_coverage)),
+        ]),
+        ("losses", vec![("policy", |r| Some(r.policy_loss)), ("value", |r| Some(r.value_loss))]),
+        ("entropy and KL", vec![("entropy", |r| Some(r.entropy)), ("approx KL × 100", |r| Some(r.approx_kl * 100.0))]),
+    ])
+}
+
+/// One line of a chart panel: its legend and its value for a row (`None` where it has none).
+pub type Series<R> = (&'static str, fn(&R) -> Option<f64>);
+
+/// Draws `panels` (title and lines) as a `layout` = (rows, columns) grid of line charts of
+/// `rows` against `x` (axis name and value) into a PNG, 400 px per panel row.
+pub fn draw_panels<R>(path: &Path, rows: &[R], x: (&str, fn(&R) -> f64), layout: (usize, usize), panels: Vec<(&str, Vec<Series<R>>)>) -> anyhow::Result<()> {
     use plotters::prelude::*;
-    crate::cmd::save_chart(path, (1200, 800), |root| {
-        type Series = (&'static str, fn(&Row) -> Option<f64>);
-        let panels: [(&str, Vec<Series>); 4] = [
-            ("reward per agent-episode", vec![
-                ("total", |r| Some(r.reward)),
-                ("individual", |r| Some(r.r_individual)),
-                ("team", |r| Some(r.r_team)),
-                ("bonus", |r| Some(r.r_bonus)),
-                ("time", |r| Some(r.r_time)),
-                ("proximity", |r| Some(r.r_proximity)),
-            ]),
-            ("evaluation (greedy, N = 3): Steps ÷ horizon and Coverage", vec![
-                ("Steps/horizon", |r| r.eval_steps.zip(r.horizon).map(|(s, h)| s / f64::from(h.max(1)))),
-                ("Coverage", |r| r.eval_coverage),
-                ("train Coverage", |r| Some(r.train_coverage)),
-            ]),
-            ("losses", vec![("policy", |r| Some(r.policy_loss)), ("value", |r| Some(r.value_loss))]),
-            ("entropy and KL", vec![("entropy", |r| Some(r.entropy)), ("approx KL × 100", |r| Some(r.approx_kl * 100.0))]),
-        ];
-        for (area, (title, series)) in root.split_evenly((2, 2)).iter().zip(panels) {
+    let (x_desc, x_of) = x;
+    crate::cmd::save_chart(path, (1200, 400 * layout.0 as u32), |root| {
+        for (area, (title, series)) in root.split_evenly(layout).iter().zip(panels) {
             let points: Vec<Vec<(f64, f64)>> = series
                 .iter()
-                .map(|(_, f)| rows.iter().filter_map(|r| f(r).filter(|v| v.is_finite()).map(|v| (r.update as f64, v))).collect())
+                .map(|(_, f)| rows.iter().filter_map(|r| f(r).filter(|v| v.is_finite()).map(|v| (x_of(r), v))).collect())
                 .collect();
             let all = points.iter().flatten();
             let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
             let (lo, hi) = if lo.is_finite() { (lo.min(0.0), if hi > lo { hi } else { lo + 1.0 }) } else { (0.0, 1.0) };
-            let x_max = rows.last().map_or(1.0, |r| r.update as f64).max(1.0);
+            let x_max = rows.last().map_or(1.0, x_of).max(1.0);
             let mut chart = ChartBuilder::on(area)
                 .caption(title, ("sans-serif", 16))
                 .margin(10)
@@ -184,7 +192,7 @@ pub fn draw_curves(rows: &[Row], path: &Path) -> anyhow::Result<()> {
                 .y_label_area_size(50)
                 .build_cartesian_2d(0f64..x_max, lo..hi + (hi - lo) * 0.05)
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
-            chart.configure_mesh().x_desc("update").label_style(("sans-serif", 12)).draw().map_err(|e| anyhow::anyhow!("{e}"))?;
+            chart.configure_mesh().x_desc(x_desc).label_style(("sans-serif", 12)).draw().map_err(|e| anyhow::anyhow!("{e}"))?;
             for (i, ((name, _), pts)) in series.iter().zip(points).enumerate() {
                 let colour = mantm_common::render::AGENT_COLOURS[i % 8];
                 chart
@@ -224,8 +232,9 @@ pub struct RunInfo {
     pub episodes_per_update: u64,
 }
 
-/// Writes `report.md` in `dir` from the rows of the run.
-pub fn write_report(dir: &Path, rows: &[Row], info: &RunInfo, wall_s: f64) -> anyhow::Result<()> {
+/// Writes `report.md` in `dir` from the rows of the run and its `env_steps` (warm start
+/// included), linking the warm start's rounds when the run had one.
+pub fn write_report(dir: &Path, rows: &[Row], info: &RunInfo, env_steps: u64, wall_s: f64) -> anyhow::Result<()> {
     let last_eval = rows.iter().rev().find(|r| r.eval_steps.is_some());
     let first = rows.first();
     let last = rows.last();
@@ -235,7 +244,7 @@ pub fn write_report(dir: &Path, rows: &[Row], info: &RunInfo, wall_s: f64) -> an
         info.name,
         info.mode,
         rows.len(),
-        last.map_or(0, |r| r.env_steps),
+        env_steps,
         wall_s,
         info.seed,
         info.plans,
@@ -254,7 +263,13 @@ pub fn write_report(dir: &Path, rows: &[Row], info: &RunInfo, wall_s: f64) -> an
             e.eval_coverage.unwrap_or(f64::NAN)
         ));
     }
-    md.push_str("![training curves](curves.png)\n\nFiles: `metrics.csv` (one row per update), `htp.safetensors` (weights), `config.json`.\n");
+    if dir.join("warm-start.csv").exists() {
+        md.push_str("Warm start (behaviour cloning, then DAgger rounds): `warm-start.csv`, one weight file per round.\n\n![warm start](warm-start.png)\n\n");
+    }
+    if !rows.is_empty() {
+        md.push_str("![training curves](curves.png)\n\n");
+    }
+    md.push_str("Files: `metrics.csv` (one row per update), `htp.safetensors` (weights), `config.json`.\n");
     std::fs::write(dir.join("report.md"), md)?;
     Ok(())
 }

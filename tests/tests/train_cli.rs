@@ -1,5 +1,6 @@
-//! `mantm train --local` through the real binary: a short run writes its report, curves, CSV
-//! and weights (which `eval` loads), and a second call resumes from its checkpoint.
+//! `mantm train --local` through the real binary: a short run with a warm start (cloning and a
+//! DAgger round) writes its report, curves, CSVs and weights (which `eval` loads), and a second
+//! call resumes from its checkpoint.
 
 use mantm_tests::{run, stderr};
 
@@ -16,12 +17,16 @@ fn train(runs: &std::path::Path, max_updates: &str, extra: &[&str]) -> std::proc
 #[test]
 fn a_short_run_writes_its_report_and_resumes() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let o = train(dir.path(), "2", &["--teacher", "nearest", "--bc-episodes", "2", "--bc-epochs", "1"]);
+    let warm = ["--teacher", "nearest", "--bc-episodes", "2", "--bc-epochs", "1", "--dagger-rounds", "1", "--dagger-episodes", "2", "--dagger-epochs", "1"];
+    let o = train(dir.path(), "2", &warm);
     assert!(o.status.success(), "{}", stderr(&o));
     let run_dir = dir.path().join("t");
-    for f in ["report.md", "curves.png", "metrics.csv", "htp.safetensors", "htp-cloned.safetensors", "config.json", "checkpoints/latest"] {
+    for f in ["report.md", "curves.png", "metrics.csv", "htp.safetensors", "htp-cloned.safetensors", "htp-dagger-1.safetensors", "warm-start.png", "config.json", "checkpoints/latest"] {
         assert!(run_dir.join(f).exists(), "{f} missing");
     }
+    let rounds = std::fs::read_to_string(run_dir.join("warm-start.csv")).expect("warm-start csv");
+    assert_eq!(rounds.lines().map(|l| l.split(',').next().expect("round")).collect::<Vec<_>>(), ["round", "0", "1"], "{rounds}");
+    assert!(std::fs::read_to_string(run_dir.join("report.md")).expect("report").contains("warm-start.png"));
     let csv = std::fs::read_to_string(run_dir.join("metrics.csv")).expect("csv");
     assert_eq!(csv.lines().count(), 3, "header + 2 updates:\n{csv}");
     assert!(csv.lines().next().expect("header").contains("r_proximity"));

@@ -5,8 +5,9 @@
 //! of episodes in parallel (rayon) with the current actor, runs one [`Trainer::update`], and
 //! logs a CSV row; every few updates a fixed greedy evaluation set is run and the weights are
 //! written atomically with a resumable trainer checkpoint (an existing run folder is resumed
-//! unless `--fresh`). The run folder `runs/<name>/` ends with `metrics.csv`, `curves.png`,
-//! `htp.safetensors`, `checkpoints/`, `config.json` and `report.md`.
+//! unless `--fresh`). The run folder `runs/<name>/` ends with `metrics.csv`, `curves.png` (when
+//! it made updates), `htp.safetensors`, `checkpoints/`, `config.json` and `report.md`; a warm
+//! start adds `warm-start.csv`, `warm-start.png` and one weight file per round.
 
 use crate::mappo::config::TrainConfig;
 use crate::mappo::trainer::{Trainer, UpdateStats};
@@ -184,7 +185,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     checkpoint::save(&dir.join("htp.safetensors"), &trainer.inference_model(), &config.network)?;
     trainer.save_checkpoint(&checkpoints, env_steps, args.keep_checkpoints)?;
-    draw_curves(&rows, &dir.join("curves.png"))?;
+    if !rows.is_empty() {
+        draw_curves(&rows, &dir.join("curves.png"))?;
+    }
     let info = RunInfo {
         name: args.name.clone(),
         mode: "local".into(),
@@ -194,7 +197,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         horizon: args.horizon,
         episodes_per_update: args.episodes_per_update,
     };
-    write_report(&dir, &rows, &info, start.elapsed().as_secs_f64())?;
+    write_report(&dir, &rows, &info, env_steps, start.elapsed().as_secs_f64())?;
     println!("trained {update} updates, {env_steps} env steps in {:.0} s → {}", start.elapsed().as_secs_f64(), dir.display());
     Ok(())
 }

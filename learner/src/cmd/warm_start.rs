@@ -6,7 +6,7 @@
 
 use super::train::TrainArgs;
 use crate::mappo::trainer::Trainer;
-use crate::runlog::{episode_config, evaluate};
+use crate::runlog::{draw_panels, episode_config, evaluate};
 use anyhow::Context;
 use burn::tensor::Device;
 use mantm_common::htp::{ActionMode, Decision, checkpoint};
@@ -31,13 +31,31 @@ const DAGGER_ROUND_SEEDS: u64 = 10_000;
 /// One labelled episode: decisions, metrics, env steps.
 type Labelled = (Vec<Decision>, EpisodeMetrics, u64);
 
+/// What one round did: the episodes it added (the teacher's in round 0, the HTP's after), the
+/// fit on all labels so far and the greedy evaluation set afterwards.
+#[derive(Debug, Clone, Copy)]
+struct Round {
+    round: u64,
+    decisions: usize,
+    episode_steps: f64,
+    episode_coverage: f64,
+    loss: f64,
+    accuracy: f64,
+    eval_steps: f64,
+    eval_coverage: f64,
+}
+
+impl Round {
+    const CSV_HEADER: &'static str = "round,decisions,episode_steps,episode_coverage,loss,accuracy,eval_steps,eval_coverage";
+}
+
 /// Runs the warm start into `trainer`, writing `htp-cloned.safetensors`, one
-/// `htp-dagger-<round>.safetensors` per round and `warm-start.csv` into `dir`; returns the env
-/// steps it took.
+/// `htp-dagger-<round>.safetensors` per round, `warm-start.csv` and `warm-start.png` into
+/// `dir`; returns the env steps it took.
 pub fn run(trainer: &mut Trainer, args: &TrainArgs, teacher: &str, spaces: &[Arc<PlanSpace>], dir: &Path) -> anyhow::Result<u64> {
     by_name(teacher, 0)?;
     let network = trainer.config.network.clone();
-    let mut csv = String::from("round,decisions,episode_steps,episode_coverage,loss,accuracy,eval_steps,eval_coverage\n");
+    let mut rounds: Vec<Round> = Vec::new();
     let mut env_steps = 0;
     let mut data: Vec<Decision> = Vec::new();
     for round in 0..=args.dagger_rounds {
@@ -54,12 +72,27 @@ pub fn run(trainer: &mut Trainer, args: &TrainArgs, teacher: &str, spaces: &[Arc
         let (loss, accuracy) = trainer.imitate(&data, epochs, MINIBATCH)?;
         let (eval_steps, eval_coverage) = evaluate(trainer, spaces, args.eval_episodes, args.horizon, 3)?;
         tracing::info!(teacher, round, decisions = data.len(), episode_steps, loss, accuracy, eval_steps, eval_coverage, "warm-start round");
-        writeln!(csv, "{round},{},{episode_steps:.2},{episode_coverage:.4},{loss:.5},{accuracy:.4},{eval_steps:.4},{eval_coverage:.4}", data.len())?;
+        rounds.push(Round { round, decisions: data.len(), episode_steps, episode_coverage, loss, accuracy, eval_steps, eval_coverage });
         let name = if round == 0 { "htp-cloned.safetensors".to_string() } else { format!("htp-dagger-{round}.safetensors") };
         checkpoint::save(&dir.join(name), &trainer.inference_model(), &network)?;
-        std::fs::write(dir.join("warm-start.csv"), &csv).with_context(|| format!("writing {}", dir.display()))?;
+        write_rounds(dir, &rounds)?;
     }
     Ok(env_steps)
+}
+
+/// `warm-start.csv` and `warm-start.png`: Steps of each round's episodes and of the evaluation
+/// set, and the fit (loss, label accuracy).
+fn write_rounds(dir: &Path, rounds: &[Round]) -> anyhow::Result<()> {
+    let mut csv = format!("{}\n", Round::CSV_HEADER);
+    for r in rounds {
+        writeln!(csv, "{},{},{:.2},{:.4},{:.5},{:.4},{:.4},{:.4}", r.round, r.decisions, r.episode_steps, r.episode_coverage, r.loss, r.accuracy, r.eval_steps, r.eval_coverage)?;
+    }
+    let path = dir.join("warm-start.csv");
+    std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
+    draw_panels(&dir.join("warm-start.png"), rounds, ("round (0: the teacher's episodes)", |r| r.round as f64), (1, 2), vec![
+        ("Steps to 90 % coverage", vec![("the round's episodes", |r| Some(r.episode_steps)), ("evaluation set (greedy, N = 3)", |r| Some(r.eval_steps))]),
+        ("imitation of all labels so far", vec![("loss", |r| Some(r.loss)), ("label accuracy", |r| Some(r.accuracy))]),
+    ])
 }
 
 /// The teacher's own episodes (behaviour cloning data), team sizes and plans cycled.

@@ -127,11 +127,13 @@ pub fn run(
     }
     if let Some(dir) = &settings.run_dir {
         checkpoint::save(&dir.join("htp.safetensors"), &trainer.inference_model(), &trainer.config.network)?;
-        draw_curves(&rows, &dir.join("curves.png"))?;
+        if !rows.is_empty() {
+            draw_curves(&rows, &dir.join("curves.png"))?;
+        }
         let mut info = settings.info.clone();
         info.plans = seen_maps.iter().map(|(m, n)| format!("{m} ({n} episodes)")).collect::<Vec<_>>().join(", ");
         info.agents = pending.keys().copied().chain(rows.iter().map(|r| r.agents)).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
-        write_report(dir, &rows, &info, start.elapsed().as_secs_f64())?;
+        write_report(dir, &rows, &info, env_steps, start.elapsed().as_secs_f64())?;
     }
     weights.send_replace(publish(&trainer, true)?);
     tracing::info!(version = trainer.updates, env_steps, "training stopped");

@@ -226,4 +226,14 @@ impl HtpModel {
         model.visit(&mut Materialise);
         Ok(model)
     }
+
+    /// Fresh weights drawn from `seed`: seeding and drawing hold one process-wide lock, since
+    /// burn's generator is global and two models built at once in different threads (tests,
+    /// several trainers) would otherwise interleave their draws and not get their seeds' weights.
+    pub fn seeded(config: &HtpConfig, device: &Device, seed: u64) -> Result<Self, ConfigError> {
+        static SEEDING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let _guard = SEEDING.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        device.seed(seed);
+        Self::new(config, device)
+    }
 }

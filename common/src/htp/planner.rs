@@ -218,13 +218,11 @@ pub fn shipped_weights() -> std::path::PathBuf {
 pub const FRESH_SEED: u64 = 0;
 
 /// The default-config network initialised from [`FRESH_SEED`] on the CPU, built once per
-/// process (burn's seeding is global, so concurrent initialisations would race).
+/// process and shared (its weights drawn under [`HtpModel::seeded`]'s lock).
 pub fn fresh_model() -> &'static HtpModel {
     static MODEL: std::sync::OnceLock<HtpModel> = std::sync::OnceLock::new();
     MODEL.get_or_init(|| {
-        let device = Device::flex();
-        device.seed(FRESH_SEED);
-        HtpModel::new(&HtpConfig::default(), &device).unwrap_or_else(|e| unreachable!("default config is valid: {e}"))
+        HtpModel::seeded(&HtpConfig::default(), &Device::flex(), FRESH_SEED).unwrap_or_else(|e| unreachable!("default config is valid: {e}"))
     })
 }
 

@@ -16,8 +16,7 @@ fn small_config() -> HtpConfig {
 }
 
 fn model(device: &Device, seed: u64) -> HtpModel {
-    device.seed(seed);
-    HtpModel::new(&small_config(), device).expect("valid config")
+    HtpModel::seeded(&small_config(), device, seed).expect("valid config")
 }
 
 fn values(t: Tensor<3>) -> Vec<f32> {

@@ -146,8 +146,7 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
     let config = HtpConfig::default();
     let device = args.backend.device();
     let name = args.backend.name();
-    device.seed(0);
-    let model = HtpModel::new(&config, &device)?;
+    let model = HtpModel::seeded(&config, &device, 0)?;
     // Batches are built outside the timed region, as the PyTorch script does.
     for b in [1usize, 32] {
         let batch = HtpBatch::new(&refs[..b], &device)?;
@@ -158,8 +157,7 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
         println!("burn {name} forward {tag} b{b}: {ms:.2} ms");
     }
     let device = args.backend.device().autodiff();
-    device.seed(0);
-    let mut model = Some(HtpModel::new(&config, &device)?);
+    let mut model = Some(HtpModel::seeded(&config, &device, 0)?);
     let (mut actor_optim, mut critic_optim) = (AdamConfig::new().init(), AdamConfig::new().init());
     let g = args.main * args.ghosts_per_main;
     // The trainer's step: the batch split into one shard per core (`mappo::parallel`).

@@ -140,8 +140,7 @@ mod tests {
     #[test]
     fn sharded_gradients_equal_the_whole_batchs() {
         let device = Device::flex().autodiff();
-        device.seed(5);
-        let model = HtpModel::new(&HtpConfig::default(), &device).expect("model");
+        let model = HtpModel::seeded(&HtpConfig::default(), &device, 5).expect("model");
         let sizes = SyntheticSizes { agents: 3, main: 6, ghosts_per_main: 4, history_steps: 3 };
         let observations: Vec<HtpObservation> = (0..7).map(|seed| HtpObservation::synthetic(sizes, seed)).collect();
         let (actor_1, critic_1, loss_1) = gradients(&model, &device, &observations, 1);

@@ -78,8 +78,7 @@ impl Trainer {
     /// A trainer with fresh weights from `seed` on an autodiff CPU device.
     pub fn new(config: TrainConfig, seed: u64) -> anyhow::Result<Self> {
         let device = Device::flex().autodiff();
-        device.seed(seed);
-        let model = HtpModel::new(&config.network, &device)?;
+        let model = HtpModel::seeded(&config.network, &device, seed)?;
         Ok(Self::with_model(model, config, seed, device))
     }
 

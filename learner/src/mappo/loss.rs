@@ -26,6 +26,13 @@ pub fn value_loss(values: Tensor<1>, old_values: Tensor<1>, returns: Tensor<1>, 
     huber(values - returns.clone(), delta).max_pair(huber(clipped - returns, delta)).mean()
 }
 
+/// Mean KL(old ‖ new) from per-sample `log_ratio` = ln π_new − ln π_old, as (r − 1) − ln r
+/// (Schulman's k3 estimator): unbiased and never negative, unlike the plain mean of −ln r, so a
+/// `target_kl` stop compares against a real divergence.
+pub fn approx_kl(log_ratio: Tensor<1>) -> Tensor<1> {
+    log_ratio.clone().exp().sub_scalar(1.0).sub(log_ratio).mean()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -58,5 +65,15 @@ mod tests {
         // v = 2, old = 0, R = 1.5: unclipped huber(0.5) = 0.125; clipped v = 0.2 → huber(−1.3) = 0.845.
         let loss = value_loss(t(&[2.0]), t(&[0.0]), t(&[1.5]), 0.2, 10.0);
         assert!((scalar(loss) - 0.845).abs() < 1e-5);
+    }
+
+    #[test]
+    fn approx_kl_is_k3_and_never_negative() {
+        // r = 1 → 0; r = 2 → 2 − 1 − ln 2; r = ½ → ½ − 1 + ln 2.
+        let ln2 = std::f32::consts::LN_2;
+        let kl = scalar(approx_kl(t(&[0.0, ln2, -ln2])));
+        assert!((kl - ((1.0 - ln2) + (ln2 - 0.5)) / 3.0).abs() < 1e-6, "{kl}");
+        // Where the plain mean of −ln r is −0.1, k3 stays positive.
+        assert!(scalar(approx_kl(t(&[0.3, -0.1]))) > 0.0);
     }
 }

@@ -3,7 +3,7 @@
 //! the critic learns value-normalised returns; actor and critic have their own Adam.
 
 use super::config::TrainConfig;
-use super::loss::{policy_loss, value_loss};
+use super::loss::{approx_kl, policy_loss, value_loss};
 use super::parallel;
 use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer, OptimizerRecord};
@@ -31,7 +31,7 @@ pub struct UpdateStats {
     pub value_loss: f64,
     /// Mean policy entropy (nats).
     pub entropy: f64,
-    /// Mean approximate KL between old and new policy.
+    /// Mean approximate KL between old and new policy (the non-negative k3 estimator).
     pub approx_kl: f64,
     /// Fraction of samples whose ratio left the clip range.
     pub clip_fraction: f64,
@@ -338,7 +338,7 @@ fn shard_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservation
         let log_ratio = new_lp.detach() - old_lp;
         stats.policy_loss = scalar(p_loss.clone().detach());
         stats.entropy = scalar(entropy.clone().detach());
-        stats.approx_kl = scalar(log_ratio.clone().neg().mean());
+        stats.approx_kl = scalar(approx_kl(log_ratio.clone()));
         stats.clip_fraction = scalar(log_ratio.exp().sub_scalar(1.0).abs().greater_elem(ppo.clip).float().mean());
         p_loss - entropy.mul_scalar(ppo.entropy_coef) + value_part
     } else {

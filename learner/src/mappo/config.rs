@@ -27,7 +27,8 @@ pub struct PpoConfig {
     pub value_coef: f64,
     /// Huber δ of the value loss (official 10).
     pub huber_delta: f64,
-    /// Gradient-norm clip (official 10; burn clips each parameter tensor's gradient norm).
+    /// Global gradient-norm clip per optimiser, actor and critic each (official 10; see
+    /// [`super::grad_norm`]).
     pub max_grad_norm: f32,
     /// Discount per decision (official 0.99 per global step).
     pub gamma: f64,

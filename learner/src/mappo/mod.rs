@@ -10,6 +10,7 @@
 
 pub mod checkpoint;
 pub mod config;
+pub mod grad_norm;
 pub mod loss;
 pub mod parallel;
 pub mod trainer;

@@ -4,10 +4,10 @@
 
 use super::config::TrainConfig;
 use super::loss::{approx_kl, policy_loss, value_loss};
+use super::grad_norm::clip_global_norm;
 use super::parallel;
 use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer, OptimizerRecord};
-use burn::optim::grad_clipping::GradientClippingConfig;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use mantm_common::htp::{Decision, HtpBatch, HtpModel, HtpObservation};
 use mantm_common::rl::advantage::{ValueNorm, gae};
@@ -68,10 +68,7 @@ pub struct Trainer {
 }
 
 fn adam(config: &TrainConfig) -> ModuleOptimizer {
-    AdamConfig::new()
-        .with_epsilon(config.ppo.adam_eps)
-        .with_grad_clipping(Some(GradientClippingConfig::Norm(config.ppo.max_grad_norm)))
-        .init()
+    AdamConfig::new().with_epsilon(config.ppo.adam_eps).init()
 }
 
 impl Trainer {
@@ -191,7 +188,7 @@ impl Trainer {
     pub fn imitate(&mut self, decisions: &[Decision], epochs: usize, minibatch: usize) -> anyhow::Result<(f64, f64)> {
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0xBC);
         let mut order: Vec<usize> = (0..decisions.len()).collect();
-        let (lr, shards) = (self.config.ppo.actor_lr, self.config.ppo.grad_shards);
+        let (lr, shards, max_norm) = (self.config.ppo.actor_lr, self.config.ppo.grad_shards, f64::from(self.config.ppo.max_grad_norm));
         let mut last = (f64::NAN, f64::NAN);
         for _ in 0..epochs {
             order.shuffle(&mut rng);
@@ -210,6 +207,7 @@ impl Trainer {
                 steps += 1;
                 let grads = grads.actor.unwrap_or_else(|| unreachable!("actor gradients requested"));
                 let HtpModel { actor, critic } = self.model.take().unwrap_or_else(|| unreachable!("model present"));
+                let (grads, _) = clip_global_norm(&actor, grads, max_norm);
                 self.model = Some(HtpModel { actor: self.actor_optim.step(lr, actor, grads), critic });
             }
             last = (loss_sum / steps.max(1) as f64, hits as f64 / count.max(1) as f64);
@@ -284,12 +282,19 @@ impl Trainer {
             stats.clip_fraction += part.clip_fraction;
         }
         let HtpModel { actor, critic } = self.model.take().unwrap_or_else(|| unreachable!("model present"));
+        let max_norm = f64::from(ppo.max_grad_norm);
         let actor = match grads.actor {
-            Some(g) => self.actor_optim.step(ppo.actor_lr, actor, g),
+            Some(g) => {
+                let g = clip_global_norm(&actor, g, max_norm).0;
+                self.actor_optim.step(ppo.actor_lr, actor, g)
+            }
             None => actor,
         };
         let critic = match grads.critic {
-            Some(g) => self.critic_optim.step(ppo.critic_lr, critic, g),
+            Some(g) => {
+                let g = clip_global_norm(&critic, g, max_norm).0;
+                self.critic_optim.step(ppo.critic_lr, critic, g)
+            }
             None => critic,
         };
         self.model = Some(HtpModel { actor, critic });

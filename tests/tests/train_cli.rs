@@ -56,6 +56,8 @@ fn bad_training_requests_fail_clearly() {
     let runs = dir.path().to_str().expect("utf8");
     let o = run("mantm", &["train", "--maps", "61b1d655", "--runs-dir", runs, "--teacher", "coscan"]);
     assert!(!o.status.success() && stderr(&o).contains("--local"), "behaviour cloning is local only: {}", stderr(&o));
+    let o = train(dir.path(), "1", &["--dagger-rounds", "2"]);
+    assert!(!o.status.success() && stderr(&o).contains("--teacher"), "{}", stderr(&o));
     let o = train(dir.path(), "1", &["--teacher", "nobody"]);
     assert!(!o.status.success() && stderr(&o).contains("nobody"), "{}", stderr(&o));
 }

@@ -110,6 +110,7 @@ pub struct TrainArgs {
 /// Runs training: in this process with `--local`, else as a learner and actor processes.
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     anyhow::ensure!(!args.agents.is_empty() && args.agents.iter().all(|&n| (1..=8).contains(&n)), "--agents takes counts in 1..=8");
+    anyhow::ensure!(args.dagger_rounds == 0 || args.teacher.is_some(), "--dagger-rounds needs a --teacher to label the HTP's states");
     if !args.local {
         return super::launch::run(&args);
     }

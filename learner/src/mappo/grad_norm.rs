@@ -10,9 +10,10 @@ use burn::tensor::Tensor;
 /// Scales `grads` (of `module`'s parameters) so that their global L2 norm is at most
 /// `max_norm`; returns them with the norm they had.
 pub fn clip_global_norm<M: Module>(module: &M, grads: GradientsParams, max_norm: f64) -> (GradientsParams, f64) {
-    let mut squares = SumSquares { grads: &grads, total: 0.0 };
+    let mut squares = SumSquares { grads: &grads, total: None };
     module.visit(&mut squares);
-    let norm = squares.total.sqrt();
+    let total = squares.total.map_or(Ok(0.0), |t| t.into_data().try_to_vec::<f32>().map(|v| f64::from(v[0])));
+    let norm = total.unwrap_or(f64::NAN).sqrt();
     if norm.is_nan() || norm <= max_norm {
         return (grads, norm);
     }
@@ -21,17 +22,20 @@ pub fn clip_global_norm<M: Module>(module: &M, grads: GradientsParams, max_norm:
     (scale.grads, norm)
 }
 
-/// Sums the squared entries of every parameter's gradient.
+/// Sums the squared entries of every parameter's gradient, as one tensor (read back once).
 struct SumSquares<'a> {
     grads: &'a GradientsParams,
-    total: f64,
+    total: Option<Tensor<1>>,
 }
 
 impl ModuleVisitor for SumSquares<'_> {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
         if let Some(g) = self.grads.get::<D>(param.id) {
-            let sum = g.powi_scalar(2).sum().into_data().try_to_vec::<f32>().map_or(f64::NAN, |v| f64::from(v[0]));
-            self.total += sum;
+            let sum = g.powi_scalar(2).sum();
+            self.total = Some(match self.total.take() {
+                Some(t) => t + sum,
+                None => sum,
+            });
         }
     }
 }

@@ -39,6 +39,9 @@ pub struct Row {
     pub entropy: f64,
     pub approx_kl: f64,
     pub clip_fraction: f64,
+    /// Mean horizon of the evaluation episodes (for the chart's Steps ÷ horizon; not a column).
+    #[serde(skip)]
+    pub eval_horizon: Option<f64>,
 }
 
 
@@ -70,8 +73,25 @@ impl Row {
             entropy: stats.entropy,
             approx_kl: stats.approx_kl,
             clip_fraction: stats.clip_fraction,
+            eval_horizon: None,
         }
     }
+
+    /// The row with the evaluation set's mean horizon, when the row has an evaluation.
+    pub fn with_eval_horizon(mut self, horizon: f64) -> Self {
+        self.eval_horizon = self.eval_steps.map(|_| horizon);
+        self
+    }
+}
+
+/// Mean horizon of the fixed evaluation set of [`evaluate`] (plans cycled, `horizon` 0 meaning
+/// each plan's default); NaN for an empty set.
+pub fn evaluation_horizon(spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32) -> f64 {
+    if spaces.is_empty() || episodes == 0 {
+        return f64::NAN;
+    }
+    let total: f64 = (0..episodes).map(|i| f64::from(episode_config(&spaces[i as usize % spaces.len()], 1, horizon).horizon)).sum();
+    total / episodes as f64
 }
 
 /// `metrics.csv` of a run, appended to row by row.
@@ -158,7 +178,7 @@ pub fn draw_curves(rows: &[Row], path: &Path) -> anyhow::Result<()> {
             ("proximity", |r| Some(r.r_proximity)),
         ]),
         ("evaluation (greedy, N = 3): Steps ÷ horizon and Coverage", vec![
-            ("Steps/horizon", |r| r.eval_steps.zip(r.horizon).map(|(s, h)| s / f64::from(h.max(1)))),
+            ("Steps/horizon", |r| r.eval_steps.zip(r.eval_horizon).map(|(s, h)| s / h.max(1.0))),
             ("Coverage", |r| r.eval_coverage),
             ("train Coverage", |r| Some(r.train_coverage)),
         ]),

@@ -48,7 +48,7 @@ pub struct Row {
 impl Row {
     /// The row of update `update` from its rollouts and statistics.
     #[allow(clippy::too_many_arguments)]
-    pub fn new(update: u64, env_steps: u64, wall_s: f64, agents: usize, rollouts: &[Rollout], stats: &UpdateStats, eval: Option<(f64, f64)>, horizon: u32) -> Self {
+    pub fn new(update: u64, env_steps: u64, wall_s: f64, agents: usize, rollouts: &[Rollout], stats: &UpdateStats, eval: Option<Evaluation>, horizon: u32) -> Self {
         let terms = mean_terms(rollouts);
         let n = rollouts.len().max(1) as f64;
         Self {
@@ -65,33 +65,28 @@ impl Row {
             r_proximity: terms.proximity,
             train_coverage: rollouts.iter().map(|r| r.metrics.coverage).sum::<f64>() / n,
             train_steps: rollouts.iter().map(|r| f64::from(r.metrics.steps)).sum::<f64>() / n,
-            eval_coverage: eval.map(|e| e.1),
-            eval_steps: eval.map(|e| e.0),
+            eval_coverage: eval.map(|e| e.coverage),
+            eval_steps: eval.map(|e| e.steps),
             horizon: (horizon > 0).then_some(horizon),
             policy_loss: stats.policy_loss,
             value_loss: stats.value_loss,
             entropy: stats.entropy,
             approx_kl: stats.approx_kl,
             clip_fraction: stats.clip_fraction,
-            eval_horizon: None,
+            eval_horizon: eval.map(|e| e.horizon),
         }
-    }
-
-    /// The row with the evaluation set's mean horizon, when the row has an evaluation.
-    pub fn with_eval_horizon(mut self, horizon: f64) -> Self {
-        self.eval_horizon = self.eval_steps.map(|_| horizon);
-        self
     }
 }
 
-/// Mean horizon of the fixed evaluation set of [`evaluate`] (plans cycled, `horizon` 0 meaning
-/// each plan's default); NaN for an empty set.
-pub fn evaluation_horizon(spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32) -> f64 {
-    if spaces.is_empty() || episodes == 0 {
-        return f64::NAN;
-    }
-    let total: f64 = (0..episodes).map(|i| f64::from(episode_config(&spaces[i as usize % spaces.len()], 1, horizon).horizon)).sum();
-    total / episodes as f64
+/// Means over the greedy evaluation set.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Evaluation {
+    /// Steps to 90 % coverage (the horizon when not reached).
+    pub steps: f64,
+    /// Coverage at the horizon.
+    pub coverage: f64,
+    /// Episode horizon (plans may have their own).
+    pub horizon: f64,
 }
 
 /// `metrics.csv` of a run, appended to row by row.
@@ -126,22 +121,23 @@ pub fn episode_config(space: &PlanSpace, agents: usize, horizon: u32) -> EnvConf
     EnvConfig { n_agents: agents, horizon, ..EnvConfig::default() }
 }
 
-/// Greedy episodes of the current actor on the fixed evaluation set: (mean Steps, mean Coverage).
-pub fn evaluate(trainer: &Trainer, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32, agents: usize) -> anyhow::Result<(f64, f64)> {
+/// Greedy episodes of the current actor on the fixed evaluation set, averaged.
+pub fn evaluate(trainer: &Trainer, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32, agents: usize) -> anyhow::Result<Evaluation> {
     let actor = trainer.inference_model().actor;
-    let results: Vec<(f64, f64)> = (0..episodes)
+    let results: Vec<Evaluation> = (0..episodes)
         .into_par_iter()
-        .map(|i| -> anyhow::Result<(f64, f64)> {
+        .map(|i| -> anyhow::Result<Evaluation> {
             let space = spaces[i as usize % spaces.len()].clone();
             let cfg = episode_config(&space, agents, horizon);
             let mut env = Env::new(space, cfg, 1_000_000 + i)?;
             let mut explorer = Explorer::new(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::EVALUATION)));
             let m = run_to_horizon(&mut env, &mut explorer, |_| {})?;
-            Ok((f64::from(m.steps), m.coverage))
+            Ok(Evaluation { steps: f64::from(m.steps), coverage: m.coverage, horizon: f64::from(cfg.horizon) })
         })
         .collect::<anyhow::Result<_>>()?;
     let n = results.len().max(1) as f64;
-    Ok((results.iter().map(|r| r.0).sum::<f64>() / n, results.iter().map(|r| r.1).sum::<f64>() / n))
+    let mean = |f: fn(&Evaluation) -> f64| results.iter().map(f).sum::<f64>() / n;
+    Ok(Evaluation { steps: mean(|e| e.steps), coverage: mean(|e| e.coverage), horizon: mean(|e| e.horizon) })
 }
 
 impl CsvLog {

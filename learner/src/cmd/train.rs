@@ -11,7 +11,7 @@
 
 use crate::mappo::config::TrainConfig;
 use crate::mappo::trainer::{Trainer, UpdateStats};
-use crate::runlog::{CsvLog, Row, RunInfo, draw_curves, episode_config, evaluate, evaluation_horizon, write_report};
+use crate::runlog::{CsvLog, Row, RunInfo, draw_curves, episode_config, evaluate, write_report};
 use anyhow::Context;
 use burn::tensor::Device;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -151,7 +151,6 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         ProgressStyle::with_template("{bar:30} {elapsed}/{len}s {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let mut rows: Vec<Row> = Vec::new();
-    let eval_horizon = evaluation_horizon(&spaces, args.eval_episodes, args.horizon);
     if let Some(teacher) = args.teacher.as_deref().filter(|_| update == 0) {
         env_steps += super::warm_start::run(&mut trainer, &args, teacher, &spaces, &dir)?;
     }
@@ -177,7 +176,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         } else {
             None
         };
-        let row = Row::new(update, env_steps, start.elapsed().as_secs_f64(), agents, &rollouts, &stats, eval, args.horizon).with_eval_horizon(eval_horizon);
+        let row = Row::new(update, env_steps, start.elapsed().as_secs_f64(), agents, &rollouts, &stats, eval, args.horizon);
         csv.write(&row)?;
         tracing::info!(update, env_steps, reward = row.reward, entropy = row.entropy, value_loss = row.value_loss, "update");
         bar.set_position(start.elapsed().as_secs().min(budget.as_secs()));

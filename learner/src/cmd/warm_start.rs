@@ -6,7 +6,7 @@
 
 use super::train::TrainArgs;
 use crate::mappo::trainer::Trainer;
-use crate::runlog::{draw_panels, episode_config, evaluate};
+use crate::runlog::{Evaluation, draw_panels, episode_config, evaluate};
 use anyhow::Context;
 use burn::tensor::Device;
 use mantm_common::htp::{ActionMode, Decision, checkpoint};
@@ -70,7 +70,7 @@ pub fn run(trainer: &mut Trainer, args: &TrainArgs, teacher: &str, spaces: &[Arc
         data.extend(episodes.into_iter().flat_map(|e| e.0));
         let epochs = if round == 0 { args.bc_epochs } else { args.dagger_epochs };
         let (loss, accuracy) = trainer.imitate(&data, epochs, MINIBATCH)?;
-        let (eval_steps, eval_coverage) = evaluate(trainer, spaces, args.eval_episodes, args.horizon, 3)?;
+        let Evaluation { steps: eval_steps, coverage: eval_coverage, .. } = evaluate(trainer, spaces, args.eval_episodes, args.horizon, 3)?;
         tracing::info!(teacher, round, decisions = data.len(), episode_steps, loss, accuracy, eval_steps, eval_coverage, "warm-start round");
         rounds.push(Round { round, decisions: data.len(), episode_steps, episode_coverage, loss, accuracy, eval_steps, eval_coverage });
         let name = if round == 0 { "htp-cloned.safetensors".to_string() } else { format!("htp-dagger-{round}.safetensors") };

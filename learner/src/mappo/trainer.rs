@@ -7,7 +7,7 @@ use super::loss::{approx_kl, policy_loss, value_loss};
 use super::grad_norm::clip_global_norm;
 use super::parallel;
 use burn::module::Module;
-use burn::optim::{AdamConfig, ModuleOptimizer, OptimizerRecord};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use mantm_common::htp::{Decision, HtpBatch, HtpModel, HtpObservation};
 use mantm_common::rl::advantage::{ValueNorm, gae};
@@ -69,6 +69,13 @@ pub struct Trainer {
 
 fn adam(config: &TrainConfig) -> ModuleOptimizer {
     AdamConfig::new().with_epsilon(config.ppo.adam_eps).init()
+}
+
+/// One optimiser step of `module` at `lr` with its gradients clipped to the global norm
+/// `max_norm` ([`clip_global_norm`]).
+fn clipped_step<M: Module>(optim: &mut ModuleOptimizer, lr: f64, module: M, grads: GradientsParams, max_norm: f32) -> M {
+    let (grads, _) = clip_global_norm(&module, grads, f64::from(max_norm));
+    optim.step(lr, module, grads)
 }
 
 impl Trainer {
@@ -188,7 +195,7 @@ impl Trainer {
     pub fn imitate(&mut self, decisions: &[Decision], epochs: usize, minibatch: usize) -> anyhow::Result<(f64, f64)> {
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0xBC);
         let mut order: Vec<usize> = (0..decisions.len()).collect();
-        let (lr, shards, max_norm) = (self.config.ppo.actor_lr, self.config.ppo.grad_shards, f64::from(self.config.ppo.max_grad_norm));
+        let (lr, shards, max_norm) = (self.config.ppo.actor_lr, self.config.ppo.grad_shards, self.config.ppo.max_grad_norm);
         let mut last = (f64::NAN, f64::NAN);
         for _ in 0..epochs {
             order.shuffle(&mut rng);
@@ -207,8 +214,7 @@ impl Trainer {
                 steps += 1;
                 let grads = grads.actor.unwrap_or_else(|| unreachable!("actor gradients requested"));
                 let HtpModel { actor, critic } = self.model.take().unwrap_or_else(|| unreachable!("model present"));
-                let (grads, _) = clip_global_norm(&actor, grads, max_norm);
-                self.model = Some(HtpModel { actor: self.actor_optim.step(lr, actor, grads), critic });
+                self.model = Some(HtpModel { actor: clipped_step(&mut self.actor_optim, lr, actor, grads, max_norm), critic });
             }
             last = (loss_sum / steps.max(1) as f64, hits as f64 / count.max(1) as f64);
         }
@@ -282,19 +288,12 @@ impl Trainer {
             stats.clip_fraction += part.clip_fraction;
         }
         let HtpModel { actor, critic } = self.model.take().unwrap_or_else(|| unreachable!("model present"));
-        let max_norm = f64::from(ppo.max_grad_norm);
         let actor = match grads.actor {
-            Some(g) => {
-                let g = clip_global_norm(&actor, g, max_norm).0;
-                self.actor_optim.step(ppo.actor_lr, actor, g)
-            }
+            Some(g) => clipped_step(&mut self.actor_optim, ppo.actor_lr, actor, g, ppo.max_grad_norm),
             None => actor,
         };
         let critic = match grads.critic {
-            Some(g) => {
-                let g = clip_global_norm(&critic, g, max_norm).0;
-                self.critic_optim.step(ppo.critic_lr, critic, g)
-            }
+            Some(g) => clipped_step(&mut self.critic_optim, ppo.critic_lr, critic, g, ppo.max_grad_norm),
             None => critic,
         };
         self.model = Some(HtpModel { actor, critic });

@@ -9,7 +9,7 @@
 
 use super::state::{Shared, Weights, Work};
 use crate::mappo::trainer::Trainer;
-use crate::runlog::{CsvLog, Row, RunInfo, draw_curves, evaluate, evaluation_horizon, write_report};
+use crate::runlog::{CsvLog, Row, RunInfo, draw_curves, evaluate, write_report};
 use mantm_common::htp::checkpoint;
 use mantm_common::rl::rollout::Rollout;
 use mantm_common::sim::PlanSpace;
@@ -69,7 +69,6 @@ pub fn run(
         None => None,
     };
     let mut rows = Vec::new();
-    let eval_horizon = evaluation_horizon(&eval_spaces, settings.eval_episodes, settings.eval_horizon);
     let mut pending: BTreeMap<usize, Vec<Rollout>> = BTreeMap::new();
     let mut seen_maps: BTreeMap<String, u64> = BTreeMap::new();
     let mut last_checkpoint = trainer.updates;
@@ -114,8 +113,7 @@ pub fn run(
         } else {
             None
         };
-        let row = Row::new(trainer.updates, env_steps, start.elapsed().as_secs_f64(), agents, &batch, &stats, eval, settings.info.horizon)
-            .with_eval_horizon(eval_horizon);
+        let row = Row::new(trainer.updates, env_steps, start.elapsed().as_secs_f64(), agents, &batch, &stats, eval, settings.info.horizon);
         if let Some(csv) = csv.as_mut() {
             csv.write(&row)?;
         }

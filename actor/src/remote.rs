@@ -123,7 +123,7 @@ async fn train(args: &Args, url: &str) -> anyhow::Result<()> {
         tracing::info!(actor = actor_id, session = reg.session, version = reg.policy_version, next_sequence = place.sequence, "registered with the learner");
         let watcher = tokio::spawn(follow(client.clone(), latest_tx.clone()));
         let got_weights = matches!(
-            tokio::time::timeout(FIRST_WEIGHTS_TIMEOUT, latest.wait_for(|p| p.as_ref().is_some_and(|p| p.version >= reg.policy_version))).await,
+            tokio::time::timeout(FIRST_WEIGHTS_TIMEOUT, latest.wait_for(|p| p.as_ref().is_some_and(|p| p.incarnation == reg.incarnation && p.version >= reg.policy_version))).await,
             Ok(Ok(_))
         );
         if !got_weights {
@@ -220,7 +220,13 @@ async fn session(
                 let env_steps: u64 = rollouts.iter().map(|(r, _, _)| r.env_steps).sum();
                 tracing::info!(version = policy.version, agents, episodes = rollouts.len(), env_steps_per_s = env_steps as f64 / started.elapsed().as_secs_f64(), "batch done");
                 for (r, map, seed) in rollouts {
-                    let header = ChunkHeader { actor_id: actor_id.to_string(), session, sequence: place.sequence, policy_version: policy.version };
+                    let header = ChunkHeader {
+                        actor_id: actor_id.to_string(),
+                        session,
+                        sequence: place.sequence,
+                        policy_version: policy.version,
+                        policy_incarnation: policy.incarnation,
+                    };
                     place.sequence += 1;
                     place.unsent.push_back(chunk_from_rollout(&r, &header, &map, seed));
                 }

@@ -16,6 +16,8 @@ const MAX_WEIGHTS_BYTES: u64 = 256 << 20;
 pub struct Policy {
     /// Version.
     pub version: u64,
+    /// The learner incarnation that published it (versions are unique only within one).
+    pub incarnation: u64,
     /// The actor network.
     pub actor: Htp,
 }
@@ -31,8 +33,8 @@ pub enum WatchEnd {
 
 /// Streams versions into `latest` until the stream ends.
 pub async fn follow(mut client: Client, latest: watch::Sender<Option<Arc<Policy>>>) -> WatchEnd {
-    let have_version = latest.borrow().as_ref().map(|p| p.version);
-    let mut stream = match client.watch_weights(v1::WatchWeightsRequest { have_version }).await {
+    let (have_version, have_incarnation) = latest.borrow().as_ref().map(|p| (p.version, p.incarnation)).unzip();
+    let mut stream = match client.watch_weights(v1::WatchWeightsRequest { have_version, have_incarnation }).await {
         Ok(r) => r.into_inner(),
         Err(s) => return WatchEnd::Lost(s.message().to_string()),
     };
@@ -51,12 +53,12 @@ pub async fn follow(mut client: Client, latest: watch::Sender<Option<Arc<Policy>
             continue;
         }
         let bytes = std::mem::take(&mut buf);
-        let version = piece.version;
+        let (version, incarnation) = (piece.version, piece.incarnation);
         let decoded = tokio::task::spawn_blocking(move || checkpoint::from_bytes(std::path::Path::new("<learner weights>"), bytes, &Device::flex())).await;
         match decoded {
             Ok(Ok((model, _))) => {
-                tracing::info!(version, "new policy version");
-                latest.send_replace(Some(Arc::new(Policy { version, actor: model.actor })));
+                tracing::info!(version, incarnation, "new policy version");
+                latest.send_replace(Some(Arc::new(Policy { version, incarnation, actor: model.actor })));
             }
             Ok(Err(e)) => return WatchEnd::Lost(format!("version {version}: {e}")),
             Err(e) => return WatchEnd::Lost(format!("decoding version {version}: {e}")),

@@ -23,6 +23,8 @@ pub struct ChunkHeader {
     pub sequence: u64,
     /// Policy version that acted.
     pub policy_version: u64,
+    /// Learner incarnation that published that version.
+    pub policy_incarnation: u64,
 }
 
 /// Node sets of an observation in wire order.
@@ -153,6 +155,7 @@ pub fn chunk_from_rollout(rollout: &Rollout, header: &ChunkHeader, map: &str, se
         session: header.session,
         sequence: header.sequence,
         policy_version: header.policy_version,
+        policy_incarnation: header.policy_incarnation,
         decisions: rollout.decisions.iter().map(Into::into).collect(),
         samples: rollout
             .samples
@@ -215,7 +218,13 @@ pub fn rollout_from_chunk(chunk: &v1::TrajectoryChunk) -> Result<(ChunkHeader, E
     if chunk.env_steps == 0 || chunk.env_steps > u64::from(mantm_common::sim::MAX_HORIZON_STEPS) {
         return Err(err(M, "env_steps", format!("{} env steps (1..={} allowed)", chunk.env_steps, mantm_common::sim::MAX_HORIZON_STEPS)));
     }
-    let header = ChunkHeader { actor_id: chunk.actor_id.clone(), session: chunk.session, sequence: chunk.sequence, policy_version: chunk.policy_version };
+    let header = ChunkHeader {
+        actor_id: chunk.actor_id.clone(),
+        session: chunk.session,
+        sequence: chunk.sequence,
+        policy_version: chunk.policy_version,
+        policy_incarnation: chunk.policy_incarnation,
+    };
     let rollout = Rollout { decisions, samples, metrics: record.metrics, env_steps: chunk.env_steps };
     Ok((header, record, rollout))
 }
@@ -250,7 +259,7 @@ mod tests {
     }
 
     fn header() -> ChunkHeader {
-        ChunkHeader { actor_id: "a-1".into(), session: 7, sequence: 3, policy_version: 2 }
+        ChunkHeader { actor_id: "a-1".into(), session: 7, sequence: 3, policy_version: 2, policy_incarnation: 11 }
     }
 
     #[test]
@@ -299,7 +308,7 @@ mod properties {
 
     fn good() -> v1::TrajectoryChunk {
         let sizes = SyntheticSizes { agents: 2, main: 3, ghosts_per_main: 2, history_steps: 1 };
-        let header = ChunkHeader { actor_id: "p".into(), session: 1, sequence: 0, policy_version: 0 };
+        let header = ChunkHeader { actor_id: "p".into(), session: 1, sequence: 0, policy_version: 0, policy_incarnation: 1 };
         chunk_from_rollout(&Rollout::synthetic(sizes, 3, 1), &header, "m", 0)
     }
 

@@ -40,7 +40,7 @@ async fn chunks_are_checked_counted_and_never_double_counted() {
     assert_eq!(e.code(), Code::InvalidArgument);
 
     let r = episode(5);
-    let header = |sequence: u64| ChunkHeader { actor_id: "tester".into(), session: reg.session, sequence, policy_version: 0 };
+    let header = |sequence: u64| ChunkHeader { actor_id: "tester".into(), session: reg.session, sequence, policy_version: 0, policy_incarnation: reg.incarnation };
     let good = chunk_from_rollout(&r, &header(0), "61b1d6555f6ba6281deed0bd6fc33571", 5);
     let ack = client.push_chunk(good.clone()).await.expect("a real episode is accepted").into_inner();
     assert_eq!(ack.accepted_transitions, r.samples.len() as u64);
@@ -63,6 +63,10 @@ async fn chunks_are_checked_counted_and_never_double_counted() {
     let mut stranger = good.clone();
     stranger.sequence = 1;
     stranger.session ^= 1;
+    // Version 0 of an earlier run of the learner is not this run's version 0.
+    let mut earlier_run = good.clone();
+    earlier_run.sequence = 1;
+    earlier_run.policy_incarnation = reg.incarnation - 1;
     let mut infinite = good.clone();
     infinite.sequence = 1;
     infinite.samples[0].terms.as_mut().expect("terms").team = f64::INFINITY;
@@ -79,6 +83,7 @@ async fn chunks_are_checked_counted_and_never_double_counted() {
         ("huge node count", counts, Code::InvalidArgument, "nodes"),
         ("future policy version", future, Code::FailedPrecondition, "newer"),
         ("unknown session", stranger, Code::FailedPrecondition, "not registered"),
+        ("another learner incarnation's policy", earlier_run, Code::FailedPrecondition, "incarnation"),
         ("oversized message", huge, Code::OutOfRange, "too large"),
     ];
     for (what, chunk, code, words) in cases {
@@ -88,7 +93,7 @@ async fn chunks_are_checked_counted_and_never_double_counted() {
     }
     let after = status(client.status(v1::StatusRequest {}).await.expect("status").into_inner());
     assert_eq!((after.0, after.1), (before.0, before.1), "refusals change nothing accepted");
-    assert_eq!(after.2, 6, "six refusals reach the service (the oversized one is refused by the transport)");
+    assert_eq!(after.2, 7, "seven refusals reach the service (the oversized one is refused by the transport)");
 
     let mut next = chunk_from_rollout(&episode(6), &header(1), "61b1d6555f6ba6281deed0bd6fc33571", 6);
     let mut bad = next.clone();
@@ -103,13 +108,24 @@ async fn chunks_are_checked_counted_and_never_double_counted() {
     assert_eq!((summary.chunks, summary.duplicates), (1, 0));
 
     let metrics = learner.metrics();
-    for reason in ["invalid_shape", "invalid_actions", "future_version", "unknown_session"] {
+    for reason in ["invalid_shape", "invalid_actions", "future_version", "unknown_session", "other_incarnation"] {
         assert!(metrics.contains(&format!("mantm_chunks_rejected_total{{reason=\"{reason}\"}} 1")), "{reason} not counted:\n{metrics}");
     }
+
+    // A watcher holding this run's current version gets nothing new; one holding the same
+    // number from another run gets the current weights at once.
+    let watch = |have_incarnation: u64| v1::WatchWeightsRequest { have_version: Some(0), have_incarnation: Some(have_incarnation) };
+    let mut same = client.watch_weights(watch(reg.incarnation)).await.expect("watch").into_inner();
+    let quiet = tokio::time::timeout(std::time::Duration::from_millis(300), same.message()).await;
+    assert!(quiet.is_err(), "the held version is not sent again: {quiet:?}");
+    let mut other = client.watch_weights(watch(reg.incarnation - 1)).await.expect("watch").into_inner();
+    let first = other.message().await.expect("piece").expect("a piece");
+    assert_eq!((first.version, first.offset, first.incarnation), (0, 0, reg.incarnation));
 
     let mut pieces = client.get_weights(v1::GetWeightsRequest { version: None }).await.expect("weights").into_inner();
     let mut bytes = Vec::new();
     while let Some(p) = pieces.message().await.expect("piece") {
+        assert_eq!(p.incarnation, reg.incarnation);
         assert_eq!(p.offset as usize, bytes.len());
         bytes.extend(p.data);
         if p.last {

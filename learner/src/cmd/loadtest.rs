@@ -185,7 +185,7 @@ async fn actor(i: usize, args: Arc<LoadtestArgs>, token: BearerToken, run: Arc<R
     let reg = reg.context("Register")?.into_inner();
     let sizes = SyntheticSizes { agents: args.agents, main: args.main_nodes, ghosts_per_main: args.ghosts_per_main, history_steps: 20 };
     let rollout = Rollout::synthetic(sizes, args.decisions, args.seed.wrapping_add(i as u64));
-    let header = ChunkHeader { actor_id, session: reg.session, sequence: 0, policy_version: 0 };
+    let header = ChunkHeader { actor_id, session: reg.session, sequence: 0, policy_version: 0, policy_incarnation: reg.incarnation };
     let template = chunk_from_rollout(&rollout, &header, "synthetic", args.seed);
     let spaces = if args.real_envs { Some(Arc::new(super::bench::bundled_spaces()?)) } else { None };
     let (mut sequence, mut version) = (reg.next_sequence, reg.policy_version);
@@ -257,7 +257,7 @@ async fn evaluator(args: Arc<LoadtestArgs>, token: BearerToken, run: Arc<Run>) -
 async fn watcher(args: Arc<LoadtestArgs>, token: BearerToken, run: Arc<Run>) -> anyhow::Result<Stats> {
     let mut stats = Stats::new();
     let mut client: Learner = LearnerClient::with_interceptor(connect(&args.target).await?, token).max_decoding_message_size(64 << 20);
-    let mut stream = client.watch_weights(v1::WatchWeightsRequest { have_version: None }).await.context("WatchWeights")?.into_inner();
+    let mut stream = client.watch_weights(v1::WatchWeightsRequest { have_version: None, have_incarnation: None }).await.context("WatchWeights")?.into_inner();
     let mut first = true;
     let broadcast = stats.entry("WeightsBroadcast").or_insert_with(RpcStats::new);
     loop {

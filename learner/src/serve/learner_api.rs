@@ -2,7 +2,8 @@
 //! queue, and weights as chunked streams.
 //!
 //! Ingest order of checks: learner stopping (`UNAVAILABLE`), chunk contents (`INVALID_ARGUMENT`,
-//! naming the field), session (`FAILED_PRECONDITION`), policy version too old or from the future
+//! naming the field), the acting policy's learner incarnation (`FAILED_PRECONDITION`: a resumed
+//! learner reuses version numbers), session (`FAILED_PRECONDITION`), policy version too old or from the future
 //! (`FAILED_PRECONDITION`: stale data is refused, not down-weighted, so every update is at most
 //! `max_policy_lag` versions off-policy), duplicate sequence (acknowledged, not re-added), then
 //! the queue: a full queue makes the call wait up to `push_timeout`, then `RESOURCE_EXHAUSTED`.
@@ -49,6 +50,17 @@ impl LearnerApi {
         }
         let (header, record, rollout) = rollout_from_chunk(&chunk).map_err(|e| self.reject(format!("invalid_{}", e.field), Status::invalid_argument(e.to_string())))?;
         let current = shared.weights().version;
+        if header.policy_incarnation != shared.incarnation() {
+            return Err(self.reject(
+                "other_incarnation".into(),
+                Status::failed_precondition(format!(
+                    "policy version {} of learner incarnation {} is not this learner's (incarnation {}): its number may name other weights here",
+                    header.policy_version,
+                    header.policy_incarnation,
+                    shared.incarnation()
+                )),
+            ));
+        }
         if header.policy_version > current {
             return Err(self.reject(
                 "future_version".into(),
@@ -106,8 +118,8 @@ impl LearnerApi {
     }
 }
 
-/// The messages of one weights version.
-fn pieces(w: &Weights) -> Vec<v1::WeightsChunk> {
+/// The messages of one weights version published by learner `incarnation`.
+fn pieces(w: &Weights, incarnation: u64) -> Vec<v1::WeightsChunk> {
     let total = w.bytes.len();
     let mut out: Vec<v1::WeightsChunk> = (0..total.div_ceil(WEIGHTS_PIECE_BYTES).max(1))
         .map(|i| {
@@ -120,6 +132,7 @@ fn pieces(w: &Weights) -> Vec<v1::WeightsChunk> {
                 last: false,
                 learner_stopping: w.stopping,
                 published_unix_micros: w.published_unix_micros,
+                incarnation,
             }
         })
         .collect();
@@ -153,6 +166,7 @@ impl Learner for LearnerApi {
             reward_config_json: self.shared.reward_json.clone(),
             max_message_bytes: self.shared.ingest.max_message_bytes as u64,
             next_sequence,
+            incarnation: self.shared.incarnation(),
         }))
     }
 
@@ -175,7 +189,10 @@ impl Learner for LearnerApi {
     type WatchWeightsStream = WeightsStream;
 
     async fn watch_weights(&self, request: Request<v1::WatchWeightsRequest>) -> Result<Response<Self::WatchWeightsStream>, Status> {
-        let mut have = request.into_inner().have_version;
+        let request = request.into_inner();
+        let incarnation = self.shared.incarnation();
+        // A version of another incarnation is no version of ours, whatever its number.
+        let mut have = request.have_version.filter(|_| request.have_incarnation == Some(incarnation));
         let mut updates = self.shared.subscribe();
         let (tx, rx) = tokio::sync::mpsc::channel(4);
         tokio::spawn(async move {
@@ -187,7 +204,7 @@ impl Learner for LearnerApi {
                 // "newer than the learner's" until the learner moved past it, which it cannot
                 // without accepted chunks.
                 if have.is_none_or(|h| w.version != h) || w.stopping {
-                    for piece in pieces(&w) {
+                    for piece in pieces(&w, incarnation) {
                         if tx.send(Ok(piece)).await.is_err() {
                             return;
                         }
@@ -217,7 +234,7 @@ impl Learner for LearnerApi {
                 Weights { version: v, bytes: bytes.into(), stopping: false, published_unix_micros: super::state::unix_micros() }
             }
         };
-        let stream = tokio_stream::iter(pieces(&w).into_iter().map(Ok));
+        let stream = tokio_stream::iter(pieces(&w, self.shared.incarnation()).into_iter().map(Ok));
         Ok(Response::new(Box::pin(stream)))
     }
 

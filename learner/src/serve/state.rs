@@ -110,6 +110,7 @@ pub struct Shared {
     queue: mpsc::Sender<Work>,
     stopping: AtomicBool,
     actors: Mutex<HashMap<String, ActorEntry>>,
+    incarnation: u64,
     session_base: u64,
     next_session: AtomicU64,
     /// Counters.
@@ -121,8 +122,10 @@ pub struct Shared {
 impl Shared {
     /// State around the weights channel and the ingest queue.
     pub fn new(ingest: IngestSettings, checkpoint_dir: PathBuf, reward_json: String, weights: watch::Receiver<Weights>, queue: mpsc::Sender<Work>) -> Self {
-        // Sessions from an earlier run of the learner must not match: start from the clock.
-        let session_base = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(1, |d| d.as_micros() as u64) << 8;
+        // Sessions and versions from an earlier run of the learner must not match: this run is
+        // named by its start time.
+        let incarnation = unix_micros().max(1);
+        let session_base = incarnation << 8;
         Self {
             ingest,
             checkpoint_dir,
@@ -131,11 +134,18 @@ impl Shared {
             queue,
             stopping: AtomicBool::new(false),
             actors: Mutex::new(HashMap::new()),
+            incarnation,
             session_base,
             next_session: AtomicU64::new(1),
             counters: Counters::default(),
             updates: AtomicU64::new(0),
         }
+    }
+
+    /// This run of the learner (its start time, µs since the Unix epoch): version numbers are
+    /// unique only within one incarnation, since a resumed learner reuses numbers past its checkpoint.
+    pub fn incarnation(&self) -> u64 {
+        self.incarnation
     }
 
     /// The current weights.

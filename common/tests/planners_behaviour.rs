@@ -136,3 +136,33 @@ fn the_oracle_sends_agents_to_unseen_area_and_explores_a_home() {
         assert!(env.metrics().coverage >= 0.9, "seed {seed}: coverage {:.3}", env.metrics().coverage);
     }
 }
+
+#[test]
+fn a_planner_on_ghosts_only_sends_agents_to_ghost_nodes() {
+    let plan = bundled::by_name("61b1d655", &LoadOptions::default()).expect("plan");
+    let space = Arc::new(PlanSpace::new(plan).expect("space"));
+    let cfg = EnvConfig { n_agents: 2, horizon: 300, ..EnvConfig::default() };
+    let mut env = Env::new(space, cfg, 3).expect("env");
+    let mut explorer = Explorer::new(by_name("ghosts:coscan", 3).expect("planner"));
+    let mut checked = 0;
+    while !env.is_done() {
+        let before = explorer.goals().to_vec();
+        let actions = mantm_common::policy::ActionPolicy::act(&mut explorer, &env);
+        let topo = explorer.topo_map().expect("the wrapper keeps a topological map");
+        let ghosts: Vec<Cell> = topo.ghosts().map(|(_, g)| Cell::from_metres(g.pos_m.0, g.pos_m.1)).collect();
+        // Goals set at this step (a lone replan keeps the others' older goals) are ghost nodes.
+        for (goal, old) in explorer.goals().iter().zip(before.iter().chain(std::iter::repeat(&None))) {
+            if let Some(goal) = goal
+                && Some(*goal) != *old
+                && !ghosts.is_empty()
+            {
+                assert!(ghosts.contains(goal), "goal {goal:?} is no ghost node");
+                checked += 1;
+            }
+        }
+        env.step(&actions).expect("step");
+    }
+    assert!(checked >= 20, "{checked} goals checked");
+    assert!(env.metrics().coverage >= 0.85, "coverage {:.3}", env.metrics().coverage);
+    assert!(matches!(by_name("ghosts:nope", 0), Err(mantm_common::planners::PlannerError::Unknown(n)) if n == "nope"));
+}

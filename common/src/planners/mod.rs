@@ -12,7 +12,9 @@
 //! | `random` | [`random_goal::RandomGoal`] | — |
 //!
 //! `oracle` ([`oracle::Oracle`]) is not a baseline: it reads the ground truth, as a teacher for
-//! imitation only, so `--planner all` leaves it out.
+//! imitation only, so `--planner all` leaves it out. Nor is `ghosts:<planner>`
+//! ([`on_ghosts::OnGhosts`]): any planner with its goals moved onto the nearest ghost nodes,
+//! the HTP's action space, to measure what that space costs.
 
 pub mod coscan;
 mod explorer;
@@ -20,6 +22,7 @@ pub mod frontier;
 pub mod hungarian;
 pub mod local;
 pub mod nearest;
+pub mod on_ghosts;
 pub mod oracle;
 pub mod random_goal;
 pub mod topo_frontier;
@@ -61,7 +64,7 @@ pub const PLANNER_NAMES: &[&str] = &["nearest", "utility", "coscan", "voronoi", 
 #[derive(Debug, thiserror::Error)]
 pub enum PlannerError {
     /// The name is not known.
-    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, oracle (privileged teacher), htp, htp:PATH, htp:fresh")]
+    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, oracle (privileged teacher), htp, htp:PATH, htp:fresh, ghosts:<planner>")]
     Unknown(String),
     /// An HTP weight file could not be used.
     #[error("planner `{name}`: {source}")]
@@ -75,14 +78,17 @@ pub enum PlannerError {
 
 /// Builds a global planner by name, seeded: a baseline, `htp` (the shipped weights, see
 /// [`crate::htp::planner::shipped_weights`]), `htp:PATH` (HTP with weights from a
-/// safetensors file, greedy) or `htp:fresh` (HTP with the fixed untrained weights of
-/// [`crate::htp::planner::fresh_model`]).
+/// safetensors file, greedy), `htp:fresh` (HTP with the fixed untrained weights of
+/// [`crate::htp::planner::fresh_model`]) or `ghosts:<name>` (that planner on ghost nodes).
 pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, PlannerError> {
     if name == "htp" {
         let path = crate::htp::planner::shipped_weights();
         return crate::htp::HtpPlanner::from_file(&path)
             .map(|p| Box::new(p) as Box<dyn GlobalPlanner>)
             .map_err(|source| PlannerError::Weights { name: name.to_string(), source });
+    }
+    if let Some(inner) = name.strip_prefix(on_ghosts::PREFIX) {
+        return Ok(Box::new(on_ghosts::OnGhosts::new(by_name(inner, seed)?)));
     }
     if let Some(rest) = name.strip_prefix("htp:") {
         return Ok(Box::new(match rest {

@@ -1,5 +1,5 @@
 //! The topological map (paper, Topological Mapper): main nodes where the agents have been, and
-//! ghost nodes — m = 12 directions at λ = 3 m around each main node — for the unexplored places
+//! ghost nodes — [`GHOSTS_PER_NODE`] directions at λ = 3 m around each main node — for the unexplored places
 //! next to them, in one team graph (petgraph) in the shared world frame. Each main node records
 //! the agent that made it, so an agent's own graph is the subgraph of its nodes.
 //!
@@ -30,8 +30,11 @@ use petgraph::Undirected;
 use petgraph::stable_graph::{NodeIndex, StableGraph};
 use petgraph::visit::{EdgeRef, IntoEdgeReferences};
 
-/// Ghost nodes per main node (paper m = 12; the official scripts use 24).
-pub const GHOSTS_PER_NODE: usize = 12;
+/// Ghost nodes per main node: 24 as in the official train and eval scripts, not the paper's
+/// m = 12, because the finer ring is clearly better: with goals restricted to ghost nodes the
+/// privileged oracle needs 214.4 Steps instead of 238.2 (N = 3, 52 training plans), and the HTP
+/// trained on 12-ghost rings already 233.9 instead of 242.8 (`models/README.md`).
+pub const GHOSTS_PER_NODE: usize = 24;
 /// Distance of ghosts from their main node, metres (paper λ = 3 m).
 pub const GHOST_DISTANCE_M: f64 = 3.0;
 /// Cosine similarity under which a place is new (paper 0.75).

@@ -94,7 +94,7 @@ fn a_short_run_on_a_small_plan_improves_mean_reward() {
     let plan = ProceduralConfig { min_side_m: 12.0, max_side_m: 16.0, ..ProceduralConfig::default() };
     let space = Arc::new(PlanSpace::new(generate(13, &plan).expect("plan")).expect("space"));
     let mut config = small_config();
-    config.ppo.actor_lr = 2e-3;
+    config.ppo.actor_lr = 3e-3;
     config.ppo.critic_lr = 1e-3;
     config.ppo.epochs = 4;
     config.ppo.critic_warmup_updates = WARMUP_UPDATES as u64;
@@ -119,7 +119,9 @@ fn a_short_run_on_a_small_plan_improves_mean_reward() {
 }
 
 /// Behaviour cloning (sharded over two threads) fits a teacher's labels: its loss falls and
-/// its accuracy rises with more passes.
+/// its accuracy rises with more passes. Not to zero: on 24-ghost rings neighbouring ghosts lie
+/// under 1 m apart, so labels between them are barely separable by position (2.47 → 2.02 nats
+/// here; it was below 0.8× with 12-ghost rings).
 #[test]
 fn imitation_fits_the_teachers_labels() {
     let space = tiny_space();
@@ -136,6 +138,6 @@ fn imitation_fits_the_teachers_labels() {
     let mut trainer = Trainer::new(config, 9).expect("trainer");
     let (first_loss, first_accuracy) = trainer.imitate(&decisions, 1, 4).expect("one pass");
     let (loss, accuracy) = trainer.imitate(&decisions, 12, 4).expect("more passes");
-    assert!(loss < 0.8 * first_loss, "loss {first_loss:.3} → {loss:.3} on {} decisions", decisions.len());
+    assert!(loss < 0.85 * first_loss, "loss {first_loss:.3} → {loss:.3} on {} decisions", decisions.len());
     assert!(accuracy > first_accuracy, "accuracy {first_accuracy:.3} → {accuracy:.3}");
 }

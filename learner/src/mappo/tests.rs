@@ -94,7 +94,7 @@ fn a_short_run_on_a_small_plan_improves_mean_reward() {
     let plan = ProceduralConfig { min_side_m: 12.0, max_side_m: 16.0, ..ProceduralConfig::default() };
     let space = Arc::new(PlanSpace::new(generate(13, &plan).expect("plan")).expect("space"));
     let mut config = small_config();
-    config.ppo.actor_lr = 3e-3;
+    config.ppo.actor_lr = 2e-3;
     config.ppo.critic_lr = 1e-3;
     config.ppo.epochs = 4;
     config.ppo.critic_warmup_updates = WARMUP_UPDATES as u64;

@@ -12,13 +12,17 @@ use crate::topo::TopoMap;
 
 /// The ghost standing for a teacher's `goal`: the candidate nearest to it (0 when none).
 pub fn label(candidates: &Candidates, goal: Cell) -> usize {
+    nearest_ghost(&candidates.ghosts_m, goal).unwrap_or(0)
+}
+
+/// Index of the ghost position nearest to `goal` (straight line); `None` when there is none.
+pub fn nearest_ghost(ghosts_m: &[(f64, f64)], goal: Cell) -> Option<usize> {
     let (gx, gy) = goal.centre_m();
-    candidates
-        .ghosts_m
+    ghosts_m
         .iter()
         .enumerate()
         .min_by(|x, y| (x.1.0 - gx).hypot(x.1.1 - gy).total_cmp(&(y.1.0 - gx).hypot(y.1.1 - gy)))
-        .map_or(0, |(j, _)| j)
+        .map(|(j, _)| j)
 }
 
 /// A teacher planner whose decisions are recorded as HTP observations with labels.

@@ -1,12 +1,13 @@
 //! [`OnGhosts`]: any planner restricted to the HTP's action space. Every goal the inner planner
 //! picks becomes the ghost node nearest to it, which is also the label behaviour cloning and
-//! DAgger give the HTP for that goal ([`crate::htp::imitation::label`]). So `ghosts:<planner>`
+//! DAgger give the HTP for that goal (both use [`nearest_ghost`]). So `ghosts:<planner>`
 //! measures what choosing among ghost nodes costs a planner, and what a student imitating it
 //! perfectly could reach at best. A diagnostic, not a baseline: it is not in
 //! [`PLANNER_NAMES`](super::PLANNER_NAMES).
 
 use super::{GlobalPlanner, PlanContext};
 use crate::grid::Cell;
+use crate::htp::imitation::nearest_ghost;
 use crate::sim::Env;
 use crate::topo::TopoMap;
 
@@ -33,13 +34,9 @@ impl OnGhosts {
     }
 }
 
-/// The ghost nearest to `goal`; `goal` itself when there is none.
+/// The ghost nearest to `goal` (the HTP's label for it); `goal` itself when there is none.
 fn project(ghosts_m: &[(f64, f64)], goal: Cell) -> Cell {
-    let (gx, gy) = goal.centre_m();
-    ghosts_m
-        .iter()
-        .min_by(|a, b| (a.0 - gx).hypot(a.1 - gy).total_cmp(&(b.0 - gx).hypot(b.1 - gy)))
-        .map_or(goal, |&(x, y)| Cell::from_metres(x, y))
+    nearest_ghost(ghosts_m, goal).map_or(goal, |j| Cell::from_metres(ghosts_m[j].0, ghosts_m[j].1))
 }
 
 impl GlobalPlanner for OnGhosts {

@@ -111,7 +111,6 @@ pub struct Shared {
     stopping: AtomicBool,
     actors: Mutex<HashMap<String, ActorEntry>>,
     incarnation: u64,
-    session_base: u64,
     next_session: AtomicU64,
     /// Counters.
     pub counters: Counters,
@@ -125,7 +124,6 @@ impl Shared {
         // Sessions and versions from an earlier run of the learner must not match: this run is
         // named by its start time.
         let incarnation = unix_micros().max(1);
-        let session_base = incarnation << 8;
         Self {
             ingest,
             checkpoint_dir,
@@ -135,7 +133,6 @@ impl Shared {
             stopping: AtomicBool::new(false),
             actors: Mutex::new(HashMap::new()),
             incarnation,
-            session_base,
             next_session: AtomicU64::new(1),
             counters: Counters::default(),
             updates: AtomicU64::new(0),
@@ -184,7 +181,7 @@ impl Shared {
 
     /// Registers (or re-registers) an actor: a new session, and the next sequence it owes.
     pub fn register(&self, actor_id: &str) -> (u64, u64) {
-        let session = self.session_base + self.next_session.fetch_add(1, Ordering::Relaxed);
+        let session = (self.incarnation << 8) + self.next_session.fetch_add(1, Ordering::Relaxed);
         let mut actors = self.lock();
         let entry = actors.entry(actor_id.to_string()).or_insert_with(|| ActorEntry {
             session,

@@ -8,8 +8,9 @@ use mantm_common::grid::{CELL_SIZE_M, Cell};
 use mantm_common::mapping::OccupancyMap;
 use mantm_common::sim::noise::{NoiseConfig, OdometryNoise};
 use mantm_common::sim::{Action, Env, EnvConfig, PlanSpace};
-use mantm_common::topo::TopoMap;
-use mantm_common::topo::graph::{GHOST_NEAR_MAIN_M, GHOSTS_PER_NODE};
+use mantm_common::planners::frontier::is_frontier;
+use mantm_common::topo::graph::{FRONTIER_GHOST_SPACING_M, GHOST_NEAR_MAIN_M, GHOSTS_PER_NODE};
+use mantm_common::topo::{GhostKind, TopoMap};
 use std::sync::Arc;
 
 fn two_rooms() -> FloorPlan {
@@ -107,6 +108,70 @@ fn pruning_keeps_only_ghosts_in_unexplored_reachable_directions() {
     for (_, g) in topo.ghosts() {
         assert!(ghost_ok(env.maps().merged(), main.pos_m, g.pos_m), "ghost {:?} behind a sealed wall", g.pos_m);
     }
+}
+
+/// A 30 m square hall: one agent spins where it spawned (the topo map's only main node), walks
+/// 2 m and spins again, so the seen area reaches well past the node's ring of ghosts.
+fn spun_twice_in_a_hall() -> (Env, TopoMap) {
+    let row = format!("#{}#", ".".repeat(58));
+    let wall = "#".repeat(60);
+    let mut rows = vec![wall.as_str()];
+    rows.extend(std::iter::repeat_n(row.as_str(), 58));
+    rows.push(wall.as_str());
+    let plan = FloorPlan::from_ascii("hall", &rows, 10).expect("plan");
+    let space = Arc::new(PlanSpace::new(plan).expect("space"));
+    let cfg = EnvConfig { n_agents: 1, horizon: 200, noise: exact(), ..EnvConfig::default() };
+    let mut env = (0..200)
+        .map(|seed| Env::new(space.clone(), cfg, seed).expect("env"))
+        .find(|env| {
+            let p = env.agents()[0].true_pose;
+            (8.0..22.0).contains(&p.x_m) && (8.0..22.0).contains(&p.y_m)
+        })
+        .expect("a spawn away from the walls within 200 seeds");
+    let spin = |env: &mut Env| {
+        for _ in 0..36 {
+            env.step(&[Action::TurnLeft]).expect("step");
+        }
+    };
+    spin(&mut env);
+    let mut topo = TopoMap::new(1);
+    let a = env.agents()[0];
+    topo.observe(0, a.estimated_pose, a.true_pose, env.space().plan().free());
+    for _ in 0..8 {
+        env.step(&[Action::Forward]).expect("step");
+    }
+    spin(&mut env);
+    (env, topo)
+}
+
+#[test]
+fn frontier_ghosts_are_spaced_frontier_cells_rederived_at_each_pruning() {
+    let (env, mut topo) = spun_twice_in_a_hall();
+    let merged = env.maps().merged();
+    topo.prune_ghosts(merged);
+    let frontier: Vec<(f64, f64)> = topo.ghosts().filter(|(_, g)| g.kind == GhostKind::Frontier).map(|(_, g)| g.pos_m).collect();
+    assert!(frontier.len() >= 3, "the second disc's far edge lies beyond the ring: {} frontier ghosts", frontier.len());
+    let (main, _) = topo.main_nodes().next().expect("main");
+    for (i, (_, g)) in topo.ghosts().enumerate() {
+        if g.kind == GhostKind::Frontier {
+            assert!(is_frontier(merged, Cell::from_metres(g.pos_m.0, g.pos_m.1)), "{:?} is not a frontier cell", g.pos_m);
+            assert_eq!(g.parent, main, "the only main node is every ghost's parent");
+        }
+        for (_, o) in topo.ghosts().skip(i + 1) {
+            let d = (g.pos_m.0 - o.pos_m.0).hypot(g.pos_m.1 - o.pos_m.1);
+            if g.kind == GhostKind::Frontier || o.kind == GhostKind::Frontier {
+                assert!(d >= FRONTIER_GHOST_SPACING_M, "{:?} and {:?} are {d} m apart", g.pos_m, o.pos_m);
+            }
+        }
+    }
+    // The same map prunes to the same frontier ghosts: they are replaced, not piled up.
+    topo.prune_ghosts(merged);
+    let mut again: Vec<(f64, f64)> = topo.ghosts().filter(|(_, g)| g.kind == GhostKind::Frontier).map(|(_, g)| g.pos_m).collect();
+    let mut frontier = frontier;
+    for v in [&mut frontier, &mut again] {
+        v.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    }
+    assert_eq!(again, frontier);
 }
 
 #[test]

@@ -16,6 +16,10 @@
 //!   with no path round it within twice the straight line (an FMM test) is removed (P); ghosts
 //!   within 2 m of another main node are removed and ghosts within 0.5 m of each other merged
 //!   (M, where P is vague).
+//! - Frontier ghosts, ours (neither P nor M): at each pruning the merged map's frontier cells
+//!   1.5 m from any other ghost join the ring ghosts as candidates. Ring slots 3 m out miss
+//!   frontiers between slots or further away; restricted to ring ghosts even the privileged
+//!   oracle fell behind CoScan (`models/README.md`).
 //! - Edges between main nodes carry FMM geodesic distances on the merged map (P); links whose
 //!   geodesic is more than twice their straight line, or unreachable, are deleted (P: "delete
 //!   the connection of main nodes with far-distant FMM distance").
@@ -51,6 +55,10 @@ pub const GHOST_NEAR_MAIN_M: f64 = 2.0;
 pub const GHOST_DUPLICATE_M: f64 = 0.5;
 /// A ghost whose disc of this radius is all explored free space is explored, metres.
 pub const GHOST_EXPLORED_RADIUS_M: f64 = 0.5;
+/// Frontier ghosts are frontier cells at least this far from every other ghost, metres: the ring
+/// alone cannot stand for a frontier that lies between its slots or beyond 3 m (see
+/// [`TopoMap::prune_ghosts`]).
+pub const FRONTIER_GHOST_SPACING_M: f64 = 1.5;
 /// A main-node link longer than this factor times its straight line is spurious.
 pub const EDGE_DETOUR_FACTOR: f32 = 2.0;
 
@@ -65,6 +73,16 @@ pub struct MainNode {
     pub creator: usize,
 }
 
+/// Where a ghost node comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GhostKind {
+    /// One of the ring of [`GHOSTS_PER_NODE`] around its main node (paper); reaching it makes a
+    /// main node.
+    Ring,
+    /// A frontier cell of the merged map, re-derived at every pruning (see [`FRONTIER_GHOST_SPACING_M`]).
+    Frontier,
+}
+
 /// An unexplored direction next to a main node.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GhostNode {
@@ -72,6 +90,8 @@ pub struct GhostNode {
     pub pos_m: (f64, f64),
     /// The main node it belongs to.
     pub parent: NodeIndex,
+    /// Ring or frontier ghost.
+    pub kind: GhostKind,
 }
 
 /// A node of the topological map.
@@ -184,7 +204,7 @@ impl TopoMap {
             if self.main_nodes().any(|(i, m)| i != node && dist(m.pos_m, g) < GHOST_NEAR_MAIN_M) {
                 continue;
             }
-            let ghost = self.graph.add_node(TopoNode::Ghost(GhostNode { pos_m: g, parent: node }));
+            let ghost = self.graph.add_node(TopoNode::Ghost(GhostNode { pos_m: g, parent: node, kind: GhostKind::Ring }));
             self.graph.add_edge(node, ghost, GHOST_DISTANCE_M as f32);
         }
         self.localise(agent, node);
@@ -208,7 +228,7 @@ impl TopoMap {
         let here = (estimated.x_m, estimated.y_m);
         let reached = self
             .ghosts()
-            .find(|(_, g)| dist(g.pos_m, here) <= GHOST_REACHED_M)
+            .find(|(_, g)| g.kind == GhostKind::Ring && dist(g.pos_m, here) <= GHOST_REACHED_M)
             .map(|(i, _)| i);
         if let Some(ghost) = reached {
             self.graph.remove_node(ghost);
@@ -260,7 +280,10 @@ impl TopoMap {
         }
     }
 
-    /// Removes ghosts the merged map rules out (see the module rules) and returns how many.
+    /// Removes ring ghosts the merged map rules out (see the module rules) and returns how many,
+    /// then replaces the frontier ghosts with the merged map's frontier cells that lie at least
+    /// [`FRONTIER_GHOST_SPACING_M`] from every kept ghost and from each other, each a child of
+    /// its nearest main node.
     pub fn prune_ghosts(&mut self, merged: &OccupancyMap) -> usize {
         self.prune_ghosts_with(merged, &mut FmmSolver::new())
     }
@@ -273,6 +296,10 @@ impl TopoMap {
         let mut kept: Vec<(f64, f64)> = Vec::new();
         let ghosts: Vec<(NodeIndex, GhostNode)> = self.ghosts().map(|(i, g)| (i, *g)).collect();
         for (i, g) in ghosts {
+            if g.kind == GhostKind::Frontier {
+                self.graph.remove_node(i);
+                continue;
+            }
             let cell = cell_of(g.pos_m);
             let parent = self.main_pos(g.parent);
             let off_map = !merged.explored().contains(cell);
@@ -303,7 +330,36 @@ impl TopoMap {
         for &i in &remove {
             self.graph.remove_node(i);
         }
+        self.add_frontier_ghosts(merged, &mains, kept);
         remove.len()
+    }
+
+    /// Adds frontier ghosts (see [`TopoMap::prune_ghosts`]) given the kept ring ghosts.
+    fn add_frontier_ghosts(&mut self, merged: &OccupancyMap, mains: &[(NodeIndex, (f64, f64))], kept: Vec<(f64, f64)>) {
+        if mains.is_empty() {
+            return;
+        }
+        let bin_of = |p: (f64, f64)| ((p.0 / FRONTIER_GHOST_SPACING_M).floor() as i64, (p.1 / FRONTIER_GHOST_SPACING_M).floor() as i64);
+        let mut bins: std::collections::HashMap<(i64, i64), Vec<(f64, f64)>> = std::collections::HashMap::new();
+        for p in kept {
+            bins.entry(bin_of(p)).or_default().push(p);
+        }
+        for cluster in crate::planners::frontier::clusters(merged) {
+            for cell in cluster.cells {
+                let p = cell.centre_m();
+                let (bx, by) = bin_of(p);
+                let crowded = (bx - 1..=bx + 1)
+                    .flat_map(|x| (by - 1..=by + 1).map(move |y| (x, y)))
+                    .any(|b| bins.get(&b).is_some_and(|v| v.iter().any(|&q| dist(p, q) < FRONTIER_GHOST_SPACING_M)));
+                if crowded {
+                    continue;
+                }
+                bins.entry((bx, by)).or_default().push(p);
+                let Some(&(parent, at)) = mains.iter().min_by(|a, b| dist(a.1, p).total_cmp(&dist(b.1, p))) else { continue };
+                let ghost = self.graph.add_node(TopoNode::Ghost(GhostNode { pos_m: p, parent, kind: GhostKind::Frontier }));
+                self.graph.add_edge(parent, ghost, dist(at, p) as f32);
+            }
+        }
     }
 
     /// Sets every main-node link to its FMM geodesic length on the merged map (metres) and

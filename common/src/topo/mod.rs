@@ -4,4 +4,4 @@
 pub mod descriptor;
 pub mod graph;
 
-pub use graph::{GhostNode, MainNode, TopoMap, TopoNode};
+pub use graph::{GhostKind, GhostNode, MainNode, TopoMap, TopoNode};

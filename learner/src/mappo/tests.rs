@@ -119,9 +119,10 @@ fn a_short_run_on_a_small_plan_improves_mean_reward() {
 }
 
 /// Behaviour cloning (sharded over two threads) fits a teacher's labels: its loss falls and
-/// its accuracy rises with more passes. Not to zero: on 24-ghost rings neighbouring ghosts lie
-/// under 1 m apart, so labels between them are barely separable by position (2.47 → 2.02 nats
-/// here; it was below 0.8× with 12-ghost rings).
+/// its accuracy rises with more passes. Not to zero: on 24-ghost rings plus frontier ghosts
+/// neighbouring candidates lie 0.8–1.5 m apart, so labels between them are barely separable by
+/// position; 30 passes (2.78 → 1.67 nats, accuracy 52 → 57 %) because after 12 the online
+/// accuracy was still below the first pass's.
 #[test]
 fn imitation_fits_the_teachers_labels() {
     let space = tiny_space();
@@ -137,7 +138,7 @@ fn imitation_fits_the_teachers_labels() {
     config.ppo.actor_lr = 3e-3;
     let mut trainer = Trainer::new(config, 9).expect("trainer");
     let (first_loss, first_accuracy) = trainer.imitate(&decisions, 1, 4).expect("one pass");
-    let (loss, accuracy) = trainer.imitate(&decisions, 12, 4).expect("more passes");
+    let (loss, accuracy) = trainer.imitate(&decisions, 30, 4).expect("more passes");
     assert!(loss < 0.85 * first_loss, "loss {first_loss:.3} → {loss:.3} on {} decisions", decisions.len());
-    assert!(accuracy > first_accuracy, "accuracy {first_accuracy:.3} → {accuracy:.3}");
+    assert!(accuracy > first_accuracy, "accuracy {first_accuracy:.3} → {accuracy:.3}, loss {first_loss:.3} → {loss:.3}");
 }

@@ -8,7 +8,7 @@ use mantm_common::grid::{CELL_SIZE_M, Cell};
 use mantm_common::mapping::OccupancyMap;
 use mantm_common::sim::noise::{NoiseConfig, OdometryNoise};
 use mantm_common::sim::{Action, Env, EnvConfig, PlanSpace};
-use mantm_common::planners::frontier::is_frontier;
+use mantm_common::planners::frontier::{clusters, is_frontier};
 use mantm_common::topo::graph::{FRONTIER_GHOST_SPACING_M, GHOST_NEAR_MAIN_M, GHOSTS_PER_NODE};
 use mantm_common::topo::{GhostKind, TopoMap};
 use std::sync::Arc;
@@ -85,7 +85,7 @@ fn pruning_keeps_only_ghosts_in_unexplored_reachable_directions() {
     let (env, mut topo) = spun_in_room_a(two_rooms());
     assert_eq!(topo.main_nodes().count(), 1);
     assert_eq!(topo.ghosts().count(), GHOSTS_PER_NODE);
-    let removed = topo.prune_ghosts(env.maps().merged());
+    let removed = topo.prune_ghosts(env.maps().merged(), &clusters(env.maps().merged()));
     assert!(removed >= GHOSTS_PER_NODE / 2, "room A is small: most ghosts fall in it or outside the house ({removed})");
     assert!(topo.ghosts().count() >= 1, "the door leads on: a ghost in room B stays");
     let (_, main) = topo.main_nodes().next().expect("main");
@@ -103,7 +103,7 @@ fn pruning_keeps_only_ghosts_in_unexplored_reachable_directions() {
     }
     // With room A sealed, nothing behind its walls survives.
     let (env, mut topo) = spun_in_room_a(sealed_rooms());
-    topo.prune_ghosts(env.maps().merged());
+    topo.prune_ghosts(env.maps().merged(), &clusters(env.maps().merged()));
     let (_, main) = topo.main_nodes().next().expect("main");
     for (_, g) in topo.ghosts() {
         assert!(ghost_ok(env.maps().merged(), main.pos_m, g.pos_m), "ghost {:?} behind a sealed wall", g.pos_m);
@@ -148,8 +148,8 @@ fn spun_twice_in_a_hall() -> (Env, TopoMap) {
 fn frontier_ghosts_are_spaced_frontier_cells_rederived_at_each_pruning() {
     let (env, mut topo) = spun_twice_in_a_hall();
     let merged = env.maps().merged();
-    topo.prune_ghosts(merged);
-    let frontier: Vec<(f64, f64)> = topo.ghosts().filter(|(_, g)| g.kind == GhostKind::Frontier).map(|(_, g)| g.pos_m).collect();
+    topo.prune_ghosts(merged, &clusters(merged));
+    let mut frontier: Vec<(f64, f64)> = topo.ghosts().filter(|(_, g)| g.kind == GhostKind::Frontier).map(|(_, g)| g.pos_m).collect();
     assert!(frontier.len() >= 3, "the second disc's far edge lies beyond the ring: {} frontier ghosts", frontier.len());
     let (main, _) = topo.main_nodes().next().expect("main");
     for (i, (_, g)) in topo.ghosts().enumerate() {
@@ -165,9 +165,8 @@ fn frontier_ghosts_are_spaced_frontier_cells_rederived_at_each_pruning() {
         }
     }
     // The same map prunes to the same frontier ghosts: they are replaced, not piled up.
-    topo.prune_ghosts(merged);
+    topo.prune_ghosts(merged, &clusters(merged));
     let mut again: Vec<(f64, f64)> = topo.ghosts().filter(|(_, g)| g.kind == GhostKind::Frontier).map(|(_, g)| g.pos_m).collect();
-    let mut frontier = frontier;
     for v in [&mut frontier, &mut again] {
         v.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
     }

@@ -90,7 +90,8 @@ impl EpisodeView {
     /// the first step or when no ghost is left.
     pub fn observe(&mut self, ctx: &mut PlanContext<'_>) -> Option<(HtpObservation, Candidates)> {
         let topo = self.topo.as_mut()?;
-        topo.prune_ghosts(ctx.maps.merged());
+        let maps = ctx.maps;
+        topo.prune_ghosts(maps.merged(), ctx.frontiers());
         observe(topo, &self.history, ctx, self.episode?)
     }
 

@@ -27,9 +27,10 @@ impl OnGhosts {
     }
 
     /// Prunes the ghosts on the merged map and returns their positions.
-    fn ghosts(&mut self, ctx: &PlanContext<'_>) -> Vec<(f64, f64)> {
+    fn ghosts(&mut self, ctx: &mut PlanContext<'_>) -> Vec<(f64, f64)> {
         let Some(topo) = self.topo.as_mut() else { return Vec::new() };
-        topo.prune_ghosts(ctx.maps.merged());
+        let maps = ctx.maps;
+        topo.prune_ghosts(maps.merged(), ctx.frontiers());
         topo.ghosts().map(|(_, g)| g.pos_m).collect()
     }
 }

@@ -47,7 +47,8 @@ impl GlobalPlanner for TopologicalFrontier {
         let Some(topo) = self.topo.as_mut() else {
             return (0..ctx.n_agents()).map(|a| fallback_goal(ctx, a)).collect();
         };
-        topo.prune_ghosts(ctx.maps.merged());
+        let maps = ctx.maps;
+        topo.prune_ghosts(maps.merged(), ctx.frontiers());
         let ghosts: Vec<Cell> = topo.ghosts().map(|(_, g)| Cell::from_metres(g.pos_m.0, g.pos_m.1)).collect();
         let mut taken: Vec<Cell> = Vec::new();
         let claim_cells = CLAIM_RADIUS_M / crate::grid::CELL_SIZE_M;

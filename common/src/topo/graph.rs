@@ -29,6 +29,7 @@ use crate::fmm::{FmmSolver, Stop, Window};
 use crate::geometry::Pose2;
 use crate::grid::{CELL_SIZE_M, Cell, Grid, disc_offsets};
 use crate::mapping::OccupancyMap;
+use crate::planners::frontier::FrontierCluster;
 use crate::raycast::traverse;
 use petgraph::Undirected;
 use petgraph::stable_graph::{NodeIndex, StableGraph};
@@ -281,15 +282,16 @@ impl TopoMap {
     }
 
     /// Removes ring ghosts the merged map rules out (see the module rules) and returns how many,
-    /// then replaces the frontier ghosts with the merged map's frontier cells that lie at least
-    /// [`FRONTIER_GHOST_SPACING_M`] from every kept ghost and from each other, each a child of
-    /// its nearest main node.
-    pub fn prune_ghosts(&mut self, merged: &OccupancyMap) -> usize {
-        self.prune_ghosts_with(merged, &mut FmmSolver::new())
+    /// then replaces the frontier ghosts with the cells of `frontiers` (the merged map's
+    /// clusters, as a [`PlanContext`](crate::planners::PlanContext) already holds them) that lie
+    /// at least [`FRONTIER_GHOST_SPACING_M`] from every kept ghost and from each other, each a
+    /// child of its nearest main node.
+    pub fn prune_ghosts(&mut self, merged: &OccupancyMap, frontiers: &[FrontierCluster]) -> usize {
+        self.prune_ghosts_with(merged, frontiers, &mut FmmSolver::new())
     }
 
     /// [`TopoMap::prune_ghosts`] with a caller's FMM buffers.
-    pub fn prune_ghosts_with(&mut self, merged: &OccupancyMap, solver: &mut FmmSolver) -> usize {
+    pub fn prune_ghosts_with(&mut self, merged: &OccupancyMap, frontiers: &[FrontierCluster], solver: &mut FmmSolver) -> usize {
         let explored_disc = disc_offsets(GHOST_EXPLORED_RADIUS_M / CELL_SIZE_M);
         let mains: Vec<(NodeIndex, (f64, f64))> = self.main_nodes().map(|(i, m)| (i, m.pos_m)).collect();
         let mut remove = Vec::new();
@@ -330,12 +332,12 @@ impl TopoMap {
         for &i in &remove {
             self.graph.remove_node(i);
         }
-        self.add_frontier_ghosts(merged, &mains, kept);
+        self.add_frontier_ghosts(frontiers, &mains, kept);
         remove.len()
     }
 
     /// Adds frontier ghosts (see [`TopoMap::prune_ghosts`]) given the kept ring ghosts.
-    fn add_frontier_ghosts(&mut self, merged: &OccupancyMap, mains: &[(NodeIndex, (f64, f64))], kept: Vec<(f64, f64)>) {
+    fn add_frontier_ghosts(&mut self, frontiers: &[FrontierCluster], mains: &[(NodeIndex, (f64, f64))], kept: Vec<(f64, f64)>) {
         if mains.is_empty() {
             return;
         }
@@ -344,8 +346,8 @@ impl TopoMap {
         for p in kept {
             bins.entry(bin_of(p)).or_default().push(p);
         }
-        for cluster in crate::planners::frontier::clusters(merged) {
-            for cell in cluster.cells {
+        for cluster in frontiers {
+            for &cell in &cluster.cells {
                 let p = cell.centre_m();
                 let (bx, by) = bin_of(p);
                 let crowded = (bx - 1..=bx + 1)

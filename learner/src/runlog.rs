@@ -16,7 +16,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 /// One CSV row.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Row {
     pub update: u64,
     pub env_steps: u64,
@@ -39,8 +39,9 @@ pub struct Row {
     pub entropy: f64,
     pub approx_kl: f64,
     pub clip_fraction: f64,
-    /// Mean horizon of the evaluation episodes (for the chart's Steps ÷ horizon; not a column).
-    #[serde(skip)]
+    /// Mean horizon of the evaluation episodes (for the chart's Steps ÷ horizon); absent from
+    /// files written before it was a column, whose charts fall back on `horizon`.
+    #[serde(default)]
     pub eval_horizon: Option<f64>,
 }
 
@@ -141,25 +142,63 @@ pub fn evaluate(trainer: &Trainer, spaces: &[Arc<PlanSpace>], episodes: u64, hor
 }
 
 impl CsvLog {
-    /// Opens (appending) `path`; a header is written before the first row when `fresh`.
-    pub fn open(path: &Path, fresh: bool) -> anyhow::Result<Self> {
-        let file = std::fs::OpenOptions::new().create(true).append(true).open(path).with_context(|| format!("opening {}", path.display()))?;
-        Ok(Self { file, header: fresh })
+    /// Opens `path` for a run that has made `updates` updates, returning the rows it already
+    /// holds so curves and report cover the whole run. At 0 the file starts afresh; otherwise
+    /// rows after `updates` (written after the last checkpoint, so the resumed run redoes them)
+    /// are dropped. A row that does not parse is an error and leaves the file as it was.
+    pub fn resume(path: &Path, updates: u64) -> anyhow::Result<(Self, Vec<Row>)> {
+        let text = match std::fs::read_to_string(path) {
+            Ok(text) if updates > 0 => text,
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e).with_context(|| format!("reading {}", path.display())),
+            _ => String::new(),
+        };
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().map(|h| h.split(',').collect()).unwrap_or_default();
+        let mut rows = Vec::new();
+        for (i, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+            let cells: Vec<&str> = line.split(',').collect();
+            anyhow::ensure!(cells.len() == header.len(), "{} line {}: {} cells under {} columns", path.display(), i + 2, cells.len(), header.len());
+            let mut object = serde_json::Map::new();
+            for (key, cell) in header.iter().zip(cells) {
+                let value = if cell.is_empty() { serde_json::Value::Null } else { serde_json::from_str(cell).with_context(|| format!("{} line {}: `{key}` = `{cell}`", path.display(), i + 2))? };
+                object.insert((*key).to_string(), value);
+            }
+            let row: Row = serde_json::from_value(serde_json::Value::Object(object)).with_context(|| format!("{} line {}", path.display(), i + 2))?;
+            if row.update <= updates {
+                rows.push(row);
+            }
+        }
+        let mut kept = String::new();
+        for (i, row) in rows.iter().enumerate() {
+            kept.push_str(&row_text(row, i == 0)?);
+        }
+        mantm_common::htp::checkpoint::write_atomic(path, kept.as_bytes())?;
+        let file = std::fs::OpenOptions::new().append(true).open(path).with_context(|| format!("opening {}", path.display()))?;
+        Ok((Self { file, header: rows.is_empty() }, rows))
     }
 
     /// Appends one row.
     pub fn write(&mut self, row: &Row) -> anyhow::Result<()> {
-        let (csv, header) = (&mut self.file, &mut self.header);
+        self.file.write_all(row_text(row, self.header)?.as_bytes())?;
+        self.header = false;
+        Ok(self.file.flush()?)
+    }
+}
+
+/// `row` as a CSV line (columns in the order of its serialised keys), after the header line when
+/// `header`.
+fn row_text(row: &Row, header: bool) -> anyhow::Result<String> {
     let value = serde_json::to_value(row)?;
     let map = value.as_object().ok_or_else(|| anyhow::anyhow!("row is an object"))?;
-    if *header {
-        writeln!(csv, "{}", map.keys().cloned().collect::<Vec<_>>().join(","))?;
-        *header = false;
+    let mut text = String::new();
+    if header {
+        text.push_str(&map.keys().cloned().collect::<Vec<_>>().join(","));
+        text.push('\n');
     }
     let cells: Vec<String> = map.values().map(|v| if v.is_null() { String::new() } else { v.to_string() }).collect();
-    writeln!(csv, "{}", cells.join(","))?;
-    Ok(csv.flush()?)
-    }
+    text.push_str(&cells.join(","));
+    text.push('\n');
+    Ok(text)
 }
 
 /// Four panels: reward terms, evaluation Steps and Coverage, losses, entropy.
@@ -174,7 +213,7 @@ pub fn draw_curves(rows: &[Row], path: &Path) -> anyhow::Result<()> {
             ("proximity", |r| Some(r.r_proximity)),
         ]),
         ("evaluation (greedy, N = 3): Steps ÷ horizon and Coverage", vec![
-            ("Steps/horizon", |r| r.eval_steps.zip(r.eval_horizon).map(|(s, h)| s / h.max(1.0))),
+            ("Steps/horizon", |r| r.eval_steps.zip(r.eval_horizon.or(r.horizon.map(f64::from))).map(|(s, h)| s / h.max(1.0))),
             ("Coverage", |r| r.eval_coverage),
             ("train Coverage", |r| Some(r.train_coverage)),
         ]),
@@ -288,4 +327,63 @@ pub fn write_report(dir: &Path, rows: &[Row], info: &RunInfo, env_steps: u64, wa
     md.push_str("Files: `metrics.csv` (one row per update), `htp.safetensors` (weights), `config.json`.\n");
     std::fs::write(dir.join("report.md"), md)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{CsvLog, Row};
+
+    fn row(update: u64, wall_s: f64, eval_steps: Option<f64>) -> Row {
+        Row {
+            update,
+            env_steps: update * 100,
+            wall_s,
+            agents: 2,
+            samples: 10,
+            reward: 1.5,
+            r_individual: 0.5,
+            r_team: 1.0,
+            r_bonus: 0.25,
+            r_time: -0.25,
+            r_proximity: 0.0,
+            train_coverage: 0.9,
+            train_steps: 120.0,
+            eval_coverage: eval_steps.map(|_| 0.95),
+            eval_steps,
+            horizon: Some(300),
+            policy_loss: -0.01,
+            value_loss: 0.1,
+            entropy: 1.2,
+            approx_kl: 0.01,
+            clip_fraction: 0.1,
+            eval_horizon: eval_steps.map(|_| 300.0),
+        }
+    }
+
+    /// A resumed run gets back the rows up to its checkpoint, drops the ones after it, and
+    /// appends below them; a row that does not parse leaves the file untouched.
+    #[test]
+    fn resuming_keeps_the_rows_up_to_the_checkpoint_and_refuses_broken_files() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("metrics.csv");
+        let (mut log, rows) = CsvLog::resume(&path, 0).expect("fresh");
+        assert!(rows.is_empty());
+        for (u, eval) in [(1, None), (2, Some(180.0)), (3, None)] {
+            log.write(&row(u, u as f64 * 10.0, eval)).expect("row");
+        }
+        drop(log);
+        let (mut log, rows) = CsvLog::resume(&path, 2).expect("resumed");
+        assert_eq!(rows.iter().map(|r| r.update).collect::<Vec<_>>(), [1, 2], "update 3 came after the checkpoint");
+        assert_eq!((rows[1].eval_steps, rows[1].eval_horizon, rows[0].eval_steps), (Some(180.0), Some(300.0), None));
+        log.write(&row(3, 35.0, None)).expect("row");
+        drop(log);
+        let text = std::fs::read_to_string(&path).expect("csv");
+        assert_eq!(text.lines().count(), 4, "one header, three rows:\n{text}");
+        assert_eq!(text.lines().filter(|l| l.starts_with("agents")).count(), 1, "one header:\n{text}");
+        let broken = format!("{text}2,oops\n");
+        std::fs::write(&path, &broken).expect("write");
+        let err = CsvLog::resume(&path, 3).err().expect("a broken row is refused");
+        assert!(err.to_string().contains("line 5"), "{err}");
+        assert_eq!(std::fs::read_to_string(&path).expect("csv"), broken, "the file is left as it was");
+    }
 }

@@ -144,13 +144,13 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             None => Trainer::new(config.clone(), args.seed)?,
         },
     };
-    let mut csv = CsvLog::open(&dir.join("metrics.csv"), update == 0)?;
+    let (mut csv, mut rows) = CsvLog::resume(&dir.join("metrics.csv"), update)?;
+    let earlier_s = rows.last().map_or(0.0, |r| r.wall_s);
     let start = Instant::now();
     let budget = std::time::Duration::from_secs_f64(args.minutes * 60.0);
     let bar = ProgressBar::new(budget.as_secs()).with_style(
         ProgressStyle::with_template("{bar:30} {elapsed}/{len}s {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let mut rows: Vec<Row> = Vec::new();
     if let Some(teacher) = args.teacher.as_deref().filter(|_| update == 0) {
         env_steps += super::warm_start::run(&mut trainer, &args, teacher, &spaces, &dir)?;
     }
@@ -176,7 +176,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         } else {
             None
         };
-        let row = Row::new(update, env_steps, start.elapsed().as_secs_f64(), agents, &rollouts, &stats, eval, args.horizon);
+        let row = Row::new(update, env_steps, earlier_s + start.elapsed().as_secs_f64(), agents, &rollouts, &stats, eval, args.horizon);
         csv.write(&row)?;
         tracing::info!(update, env_steps, reward = row.reward, entropy = row.entropy, value_loss = row.value_loss, "update");
         bar.set_position(start.elapsed().as_secs().min(budget.as_secs()));
@@ -198,7 +198,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         horizon: args.horizon,
         episodes_per_update: args.episodes_per_update,
     };
-    write_report(&dir, &rows, &info, env_steps, start.elapsed().as_secs_f64())?;
+    write_report(&dir, &rows, &info, env_steps, earlier_s + start.elapsed().as_secs_f64())?;
     println!("trained {update} updates, {env_steps} env steps in {:.0} s → {}", start.elapsed().as_secs_f64(), dir.display());
     Ok(())
 }

@@ -60,15 +60,16 @@ pub fn run(
 ) -> anyhow::Result<()> {
     let start = Instant::now();
     let checkpoints = shared.checkpoint_dir.clone();
-    let mut csv = match &settings.run_dir {
+    let (mut csv, mut rows) = match &settings.run_dir {
         Some(dir) => {
             std::fs::create_dir_all(dir)?;
             std::fs::write(dir.join("config.json"), serde_json::to_string_pretty(&trainer.config)?)?;
-            Some(CsvLog::open(&dir.join("metrics.csv"), trainer.updates == 0 || !dir.join("metrics.csv").exists())?)
+            let (csv, rows) = CsvLog::resume(&dir.join("metrics.csv"), trainer.updates)?;
+            (Some(csv), rows)
         }
-        None => None,
+        None => (None, Vec::new()),
     };
-    let mut rows = Vec::new();
+    let earlier_s = rows.last().map_or(0.0, |r| r.wall_s);
     let mut pending: BTreeMap<usize, Vec<Rollout>> = BTreeMap::new();
     let mut seen_maps: BTreeMap<String, u64> = BTreeMap::new();
     let mut last_checkpoint = trainer.updates;
@@ -113,7 +114,7 @@ pub fn run(
         } else {
             None
         };
-        let row = Row::new(trainer.updates, env_steps, start.elapsed().as_secs_f64(), agents, &batch, &stats, eval, settings.info.horizon);
+        let row = Row::new(trainer.updates, env_steps, earlier_s + start.elapsed().as_secs_f64(), agents, &batch, &stats, eval, settings.info.horizon);
         if let Some(csv) = csv.as_mut() {
             csv.write(&row)?;
         }
@@ -133,7 +134,7 @@ pub fn run(
         let mut info = settings.info.clone();
         info.plans = seen_maps.iter().map(|(m, n)| format!("{m} ({n} episodes)")).collect::<Vec<_>>().join(", ");
         info.agents = pending.keys().copied().chain(rows.iter().map(|r| r.agents)).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
-        write_report(dir, &rows, &info, env_steps, start.elapsed().as_secs_f64())?;
+        write_report(dir, &rows, &info, env_steps, earlier_s + start.elapsed().as_secs_f64())?;
     }
     weights.send_replace(publish(&trainer, true)?);
     tracing::info!(version = trainer.updates, env_steps, "training stopped");

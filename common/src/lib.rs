@@ -14,6 +14,7 @@
 //! | [`fmm`] | Fast Marching geodesic distance fields |
 //! | [`sim`] | the multi-agent simulator: noise, motion, depth, spawn, episodes |
 //! | [`mapping`] | per-agent and merged occupancy maps |
+//! | [`frontier`] | frontier cells and clusters of a map (for planners and ghost pruning) |
 //! | [`metrics`] | Steps, Coverage, Mutual Overlap |
 //! | [`planners`] | frontier baselines, the FMM local planner, `Explorer` |
 //! | [`policy`] | action policies that need no map reasoning (random, scripted walker) |
@@ -29,6 +30,7 @@
 pub mod batch;
 pub mod floorplan;
 pub mod fmm;
+pub mod frontier;
 pub mod geometry;
 pub mod grid;
 pub mod hash;

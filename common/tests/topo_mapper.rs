@@ -8,7 +8,7 @@ use mantm_common::grid::{CELL_SIZE_M, Cell};
 use mantm_common::mapping::OccupancyMap;
 use mantm_common::sim::noise::{NoiseConfig, OdometryNoise};
 use mantm_common::sim::{Action, Env, EnvConfig, PlanSpace};
-use mantm_common::planners::frontier::{clusters, is_frontier};
+use mantm_common::frontier::{clusters, is_frontier};
 use mantm_common::topo::graph::{FRONTIER_GHOST_SPACING_M, GHOST_NEAR_MAIN_M, GHOSTS_PER_NODE};
 use mantm_common::topo::{GhostKind, TopoMap};
 use std::sync::Arc;

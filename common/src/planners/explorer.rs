@@ -1,7 +1,7 @@
 //! [`Explorer`]: a global planner plus one local planner per agent, as an action policy.
 
 use super::GlobalPlanner;
-use super::frontier::{FrontierCluster, clusters};
+use crate::frontier::{FrontierCluster, clusters};
 use super::local::{GOAL_REACHED_CELLS, LocalPlanner};
 use crate::fmm::{DistanceField, FmmSolver, Stop, Window};
 use crate::geometry::Pose2;

@@ -18,7 +18,6 @@
 
 pub mod coscan;
 mod explorer;
-pub mod frontier;
 pub mod hungarian;
 pub mod local;
 pub mod nearest;

@@ -3,7 +3,7 @@
 //! utility − cost, where utility is the unknown area within 1.5 m of the cluster (minus what
 //! earlier agents' goals already claim) and cost the geodesic distance, both in cells.
 
-use super::frontier::unknown_near;
+use crate::frontier::unknown_near;
 use super::nearest::fallback_goal;
 use super::{GlobalPlanner, PlanContext};
 use crate::grid::{Cell, disc_offsets};

@@ -5,7 +5,7 @@
 //! distance over the largest candidate distance. An agent owning no cluster falls back to its
 //! nearest frontier.
 
-use super::frontier::unknown_near;
+use crate::frontier::unknown_near;
 use super::nearest::{fallback_goal, nearest_goal};
 use super::utility::UTILITY_RADIUS_CELLS;
 use super::{GlobalPlanner, PlanContext};

@@ -12,7 +12,9 @@
 //!   it localises there and links to it, which is the paper's "merge nodes from different maps
 //!   closer than 3 m and redirect edges" done at insertion time.
 //! - Ghost pruning on the merged metric map, each global step: a ghost off the map, on a known
-//!   obstacle, already explored (its 0.5 m disc all explored and free), or behind a known wall
+//!   obstacle, already explored (no unknown cell of its 0.5 m disc in its line of sight: the
+//!   paper's explored-area test, where an unknown cell behind a known wall cannot be seen from
+//!   the ghost, so a ghost against an outer wall is explored once its side is), or behind a known wall
 //!   with no path round it within twice the straight line (an FMM test) is removed (P); ghosts
 //!   within 2 m of another main node are removed and ghosts within 0.5 m of each other merged
 //!   (M, where P is vague).
@@ -26,10 +28,10 @@
 
 use super::descriptor::{PlaceEncoder, RangeRingEncoder, cosine};
 use crate::fmm::{FmmSolver, Stop, Window};
+use crate::frontier::FrontierCluster;
 use crate::geometry::Pose2;
 use crate::grid::{CELL_SIZE_M, Cell, Grid, disc_offsets};
 use crate::mapping::OccupancyMap;
-use crate::planners::frontier::FrontierCluster;
 use crate::raycast::traverse;
 use petgraph::Undirected;
 use petgraph::stable_graph::{NodeIndex, StableGraph};
@@ -54,7 +56,7 @@ pub const MIN_NODE_SPACING_M: f64 = 1.0;
 pub const GHOST_NEAR_MAIN_M: f64 = 2.0;
 /// Ghosts this close to each other are merged, metres (official 0.5 m).
 pub const GHOST_DUPLICATE_M: f64 = 0.5;
-/// A ghost whose disc of this radius is all explored free space is explored, metres.
+/// A ghost with no unknown cell in its line of sight within this radius is explored, metres.
 pub const GHOST_EXPLORED_RADIUS_M: f64 = 0.5;
 /// Frontier ghosts are frontier cells at least this far from every other ghost, metres: the ring
 /// alone cannot stand for a frontier that lies between its slots or beyond 3 m (see
@@ -137,6 +139,28 @@ fn reachable_around(merged: &OccupancyMap, solver: &mut FmmSolver, from: (f64, f
     let window = Window::around([a, b], (straight * EDGE_DETOUR_FACTOR / 2.0) as i32 + 10, w, h).unwrap_or(Window::full(w, h));
     let field = solver.solve_window_with(w, h, |i| merged.is_traversable_index(i), &[a], window, Stop::After { cell: b, extra: 0.0 });
     field.get(b).is_some_and(|d| d <= EDGE_DETOUR_FACTOR * straight)
+}
+
+/// True when no cell of `disc` around `cell` is left to see from it: each is explored (free or
+/// obstacle), off the map, or unknown with a known obstacle on the straight line to it.
+fn nothing_to_see(merged: &OccupancyMap, cell: Cell, disc: &[(i32, i32)]) -> bool {
+    let (explored, obstacle) = (merged.explored(), merged.obstacle());
+    let origin = (f64::from(cell.col) + 0.5, f64::from(cell.row) + 0.5);
+    disc.iter().all(|&(dr, dc)| {
+        let target = cell.offset(dr, dc);
+        if explored.get(target).is_none_or(|e| *e) {
+            return true;
+        }
+        let len = f64::from(dr).hypot(f64::from(dc));
+        let mut hidden = false;
+        if len > 0.0 {
+            traverse(origin, (f64::from(dc) / len, f64::from(dr) / len), len, |c, _| {
+                hidden = c != target && obstacle.is_set(c);
+                !hidden && c != target
+            });
+        }
+        hidden
+    })
 }
 
 impl TopoMap {
@@ -306,7 +330,7 @@ impl TopoMap {
             let parent = self.main_pos(g.parent);
             let off_map = !merged.explored().contains(cell);
             let on_obstacle = merged.obstacle().is_set(cell);
-            let explored = explored_disc.iter().all(|&(dr, dc)| merged.is_free_explored(cell.offset(dr, dc)));
+            let explored = nothing_to_see(merged, cell, &explored_disc);
             let behind_wall = parent.is_some_and(|p| {
                 let from = (p.0 / CELL_SIZE_M, p.1 / CELL_SIZE_M);
                 let (dx, dy) = (g.pos_m.0 - p.0, g.pos_m.1 - p.1);
@@ -387,5 +411,50 @@ impl TopoMap {
             }
         }
         deleted
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::Grid;
+    use crate::mapping::TeamMaps;
+    use crate::sim::sensor::{DepthScan, Fan, SensorConfig, cast};
+
+    /// A 10 m open square with a wall 2.5 m east of an agent that looked all round once.
+    fn looked_round_by_a_wall() -> TeamMaps {
+        let mut free = Grid::filled(200, 200, true);
+        for row in 0..200 {
+            for col in 150..153 {
+                *free.get_mut(Cell::new(row, col)).expect("in grid") = false;
+            }
+        }
+        let cfg = SensorConfig::default();
+        let fan = Fan::new(&cfg);
+        let clearance = crate::space::clearance_cells(&free);
+        let mut maps = TeamMaps::new(1, 200, 200);
+        for quarter in 0..4 {
+            let pose = Pose2::new(100.5 * CELL_SIZE_M, 100.5 * CELL_SIZE_M, f64::from(quarter) * std::f64::consts::FRAC_PI_2);
+            let mut scan = DepthScan::default();
+            cast(&free, &clearance, pose, &cfg, &fan, &mut scan, |_| {});
+            maps.integrate_scan(0, pose, &scan, &cfg, &fan);
+        }
+        maps
+    }
+
+    #[test]
+    fn a_ghost_against_a_seen_wall_has_nothing_left_to_see() {
+        let maps = looked_round_by_a_wall();
+        let merged = maps.merged();
+        let disc = disc_offsets(GHOST_EXPLORED_RADIUS_M / CELL_SIZE_M);
+        // 0.25 m from the wall: the unknown cells of its disc are all behind the wall.
+        let by_wall = Cell::new(100, 145);
+        assert!(disc.iter().any(|&(dr, dc)| !merged.explored().get(by_wall.offset(dr, dc)).is_none_or(|e| *e)), "unknown cells lie within the disc, behind the wall");
+        assert!(!disc.iter().all(|&(dr, dc)| merged.is_free_explored(by_wall.offset(dr, dc))), "the disc is not all free: a free-only test keeps this ghost");
+        assert!(nothing_to_see(merged, by_wall, &disc));
+        // 3 m west, at the edge of the 3.2 m vision range: unknown open space is in sight.
+        assert!(!nothing_to_see(merged, Cell::new(100, 40), &disc));
+        // Deep in the seen area, with no wall near: explored.
+        assert!(nothing_to_see(merged, Cell::new(100, 100), &disc));
     }
 }

@@ -212,7 +212,7 @@ fn mapper(args: &BenchArgs) -> anyhow::Result<()> {
             agent_steps += env.agents().len() as u64;
             if env.tracker().step() % mantm_common::planners::GLOBAL_STEP_ENV_STEPS == 0 {
                 let t = Instant::now();
-                let frontiers = mantm_common::planners::frontier::clusters(env.maps().merged());
+                let frontiers = mantm_common::frontier::clusters(env.maps().merged());
                 topo.prune_ghosts_with(env.maps().merged(), &frontiers, &mut solver);
                 topo.refresh_edges(env.maps().merged(), &mut solver);
                 prune += t.elapsed();

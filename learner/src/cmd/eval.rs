@@ -1,6 +1,6 @@
 //! `mantm eval`: runs planners on the same seeded episodes (same spawns) in parallel and prints
 //! the paper's table (mean and 95 % CI of Steps, Coverage, Mutual Overlap); `--json` writes every
-//! episode, `--planner all` compares every planner and draws a bar chart.
+//! episode, `--planner all` compares every baseline and the shipped HTP and draws a bar chart.
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -13,8 +13,9 @@ use std::path::{Path, PathBuf};
 /// Arguments of `mantm eval`.
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
-    /// Planner: nearest, utility, coscan, voronoi, tf, random, htp:PATH (HTP weights), htp:fresh
-    /// (untrained HTP), walker, random-actions, or `all` (every baseline).
+    /// Planner: nearest, utility, coscan, voronoi, tf, random, htp (the shipped weights), htp:PATH
+    /// (HTP weights), htp:fresh (untrained HTP), walker, random-actions, or `all` (every baseline
+    /// and `htp`).
     #[arg(long, default_value = "all")]
     planner: String,
     #[command(flatten)]
@@ -29,6 +30,9 @@ pub struct EvalArgs {
     #[arg(long)]
     chart: Option<PathBuf>,
 }
+
+/// The learned planner `--planner all` compares with the baselines: the shipped weights.
+const SHIPPED_HTP: &str = "htp";
 
 /// One planner's results.
 struct PlannerResult {
@@ -60,7 +64,7 @@ impl PlannerResult {
 /// Runs the evaluation and reports it.
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let names: Vec<String> = if args.planner == "all" {
-        PLANNER_NAMES.iter().map(|s| s.to_string()).collect()
+        PLANNER_NAMES.iter().chain(&[SHIPPED_HTP]).map(|s| s.to_string()).collect()
     } else {
         vec![args.planner.clone()]
     };
@@ -129,7 +133,7 @@ type ChartPanel = (&'static str, fn(&Summary) -> (f64, f64), f64);
 
 fn draw_chart(results: &[PlannerResult], path: &Path) -> anyhow::Result<()> {
     use plotters::prelude::*;
-    super::save_chart(path, (1000, 420), |root| {
+    super::save_chart(path, (1200, 420), |root| {
         let panels = root.split_evenly((1, 3));
         let metrics: [ChartPanel; 3] = [
             ("Steps (lower is better)", |s| (s.steps.mean, s.steps.ci95), 0.0),

@@ -121,12 +121,13 @@ fn a_short_run_on_a_small_plan_improves_mean_reward() {
 /// Behaviour cloning (sharded over two threads) fits a teacher's labels: its loss falls and
 /// its accuracy rises with more passes. Not to zero: on 24-ghost rings plus frontier ghosts
 /// neighbouring candidates lie 0.8–1.5 m apart, so labels between them are barely separable by
-/// position; 30 passes (2.78 → 1.67 nats, accuracy 52 → 57 %) because after 12 the online
-/// accuracy was still below the first pass's.
+/// position; 30 passes because after 12 the online accuracy was still below the first pass's,
+/// and 8 teacher episodes (37 decisions: 2.65 → 0.74 nats, accuracy 54 → 66 %) because on 4
+/// the accuracy moved by a decision either way.
 #[test]
 fn imitation_fits_the_teachers_labels() {
     let space = tiny_space();
-    let decisions: Vec<_> = (0..4)
+    let decisions: Vec<_> = (0..8)
         .flat_map(|seed| {
             let cfg = EnvConfig { n_agents: 2, horizon: 60, ..EnvConfig::default() };
             let teacher = mantm_common::planners::by_name("nearest", seed).expect("planner");

@@ -97,20 +97,12 @@ mod tests {
     use super::*;
     use crate::geometry::Pose2;
     use crate::grid::{CELL_SIZE_M, Grid};
-    use crate::mapping::TeamMaps;
-    use crate::sim::sensor::{DepthScan, Fan, SensorConfig, cast};
+    use crate::mapping::seen_from;
 
     #[test]
     fn frontier_lies_at_the_edge_of_the_seen_fan() {
         let free = Grid::filled(200, 200, true);
-        let cfg = SensorConfig::default();
-        let fan = Fan::new(&cfg);
-        let clearance = crate::space::clearance_cells(&free);
-        let pose = Pose2::new(100.5 * CELL_SIZE_M, 100.5 * CELL_SIZE_M, 0.0);
-        let mut scan = DepthScan::default();
-        cast(&free, &clearance, pose, &cfg, &fan, &mut scan, |_| {});
-        let mut maps = TeamMaps::new(1, 200, 200);
-        maps.integrate_scan(0, pose, &scan, &cfg, &fan);
+        let maps = seen_from(&free, &[Pose2::new(100.5 * CELL_SIZE_M, 100.5 * CELL_SIZE_M, 0.0)]);
         let found = clusters(maps.merged());
         // One fan, one connected frontier (its arc and its two edges).
         assert_eq!(found.len(), 1, "{}", found.len());

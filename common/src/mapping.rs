@@ -270,10 +270,25 @@ impl TeamMaps {
     }
 }
 
+/// The maps of one agent that looked at the plan `free` from each of `poses` in turn (default
+/// sensor, true poses): maps built by real casts, for tests of what reads them.
+#[cfg(test)]
+pub(crate) fn seen_from(free: &Grid<bool>, poses: &[Pose2]) -> TeamMaps {
+    let cfg = SensorConfig::default();
+    let fan = Fan::new(&cfg);
+    let clearance = crate::space::clearance_cells(free);
+    let mut maps = TeamMaps::new(1, free.width(), free.height());
+    for &pose in poses {
+        let mut scan = DepthScan::default();
+        crate::sim::sensor::cast(free, &clearance, pose, &cfg, &fan, &mut scan, |_| {});
+        maps.integrate_scan(0, pose, &scan, &cfg, &fan);
+    }
+    maps
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::sensor::cast;
 
     fn open_room() -> Grid<bool> {
         let mut free = Grid::filled(200, 200, false);
@@ -288,14 +303,8 @@ mod tests {
     #[test]
     fn fan_within_vision_range_has_no_gaps() {
         let free = open_room();
-        let cfg = SensorConfig::default();
-        let fan = Fan::new(&cfg);
-        let clearance = crate::space::clearance_cells(&free);
         let pose = Pose2::new(100.5 * CELL_SIZE_M, 100.5 * CELL_SIZE_M, 0.4);
-        let mut scan = DepthScan::default();
-        cast(&free, &clearance, pose, &cfg, &fan, &mut scan, |_| {});
-        let mut maps = TeamMaps::new(1, 200, 200);
-        maps.integrate_scan(0, pose, &scan, &cfg, &fan);
+        let maps = seen_from(&free, &[pose]);
         // Every cell whose centre lies inside the fan, 0.2–3.1 m out, is explored.
         let mut missing = 0;
         for r in 0..200 {
@@ -317,15 +326,8 @@ mod tests {
     #[test]
     fn wall_cells_become_obstacles() {
         let free = open_room();
-        let cfg = SensorConfig::default();
-        let fan = Fan::new(&cfg);
-        let clearance = crate::space::clearance_cells(&free);
         // 1 m from the left wall (col 10), facing it.
-        let pose = Pose2::new(30.5 * CELL_SIZE_M, 100.5 * CELL_SIZE_M, std::f64::consts::PI);
-        let mut scan = DepthScan::default();
-        cast(&free, &clearance, pose, &cfg, &fan, &mut scan, |_| {});
-        let mut maps = TeamMaps::new(1, 200, 200);
-        maps.integrate_scan(0, pose, &scan, &cfg, &fan);
+        let maps = seen_from(&free, &[Pose2::new(30.5 * CELL_SIZE_M, 100.5 * CELL_SIZE_M, std::f64::consts::PI)]);
         let obstacles = maps.agent(0).obstacle();
         assert!(obstacles.count_true() > 30);
         for (cell, &o) in obstacles.iter_cells() {

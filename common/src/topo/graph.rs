@@ -141,25 +141,29 @@ fn reachable_around(merged: &OccupancyMap, solver: &mut FmmSolver, from: (f64, f
     field.get(b).is_some_and(|d| d <= EDGE_DETOUR_FACTOR * straight)
 }
 
+/// True when a known obstacle of `merged` lies on the straight line from `from` to `to` (cell
+/// units: x = continuous column, y = continuous row), the cell holding `to` left out.
+fn obstacle_before(merged: &OccupancyMap, from: (f64, f64), to: (f64, f64)) -> bool {
+    let (dx, dy) = (to.0 - from.0, to.1 - from.1);
+    let len = dx.hypot(dy);
+    let end = Cell::new(to.1.floor() as i32, to.0.floor() as i32);
+    let mut blocked = false;
+    if len > 0.0 {
+        traverse(from, (dx / len, dy / len), len, |c, _| {
+            blocked = c != end && merged.obstacle().is_set(c);
+            !blocked && c != end
+        });
+    }
+    blocked
+}
+
 /// True when no cell of `disc` around `cell` is left to see from it: each is explored (free or
 /// obstacle), off the map, or unknown with a known obstacle on the straight line to it.
 fn nothing_to_see(merged: &OccupancyMap, cell: Cell, disc: &[(i32, i32)]) -> bool {
-    let (explored, obstacle) = (merged.explored(), merged.obstacle());
-    let origin = (f64::from(cell.col) + 0.5, f64::from(cell.row) + 0.5);
+    let centre = |c: Cell| (f64::from(c.col) + 0.5, f64::from(c.row) + 0.5);
     disc.iter().all(|&(dr, dc)| {
         let target = cell.offset(dr, dc);
-        if explored.get(target).is_none_or(|e| *e) {
-            return true;
-        }
-        let len = f64::from(dr).hypot(f64::from(dc));
-        let mut hidden = false;
-        if len > 0.0 {
-            traverse(origin, (f64::from(dc) / len, f64::from(dr) / len), len, |c, _| {
-                hidden = c != target && obstacle.is_set(c);
-                !hidden && c != target
-            });
-        }
-        hidden
+        merged.explored().get(target).is_none_or(|e| *e) || obstacle_before(merged, centre(cell), centre(target))
     })
 }
 
@@ -327,27 +331,23 @@ impl TopoMap {
                 continue;
             }
             let cell = cell_of(g.pos_m);
-            let parent = self.main_pos(g.parent);
-            let off_map = !merged.explored().contains(cell);
-            let on_obstacle = merged.obstacle().is_set(cell);
-            let explored = nothing_to_see(merged, cell, &explored_disc);
-            let behind_wall = parent.is_some_and(|p| {
-                let from = (p.0 / CELL_SIZE_M, p.1 / CELL_SIZE_M);
-                let (dx, dy) = (g.pos_m.0 - p.0, g.pos_m.1 - p.1);
-                let len = dx.hypot(dy);
-                let mut blocked = false;
-                traverse(from, (dx / len, dy / len), len / CELL_SIZE_M, |c, _| {
-                    blocked = merged.obstacle().is_set(c);
-                    !blocked
-                });
-                blocked
-            });
+            let off_map = || !merged.explored().contains(cell);
+            let on_obstacle = || merged.obstacle().is_set(cell);
+            let near_main = || mains.iter().any(|&(m, p)| m != g.parent && dist(p, g.pos_m) < GHOST_NEAR_MAIN_M);
+            let duplicate = || kept.iter().any(|&k| dist(k, g.pos_m) < GHOST_DUPLICATE_M);
+            let explored = || nothing_to_see(merged, cell, &explored_disc);
             // A wall in the way is fine if a path goes round it (through a door): the paper's
-            // FMM test between a main node and its ghost.
-            let behind_wall = behind_wall && parent.is_some_and(|p| !reachable_around(merged, solver, p, g.pos_m));
-            let near_main = mains.iter().any(|&(m, p)| m != g.parent && dist(p, g.pos_m) < GHOST_NEAR_MAIN_M);
-            let duplicate = kept.iter().any(|&k| dist(k, g.pos_m) < GHOST_DUPLICATE_M);
-            if off_map || on_obstacle || explored || behind_wall || near_main || duplicate {
+            // FMM test between a main node and its ghost. (The ghost's own cell is left out of
+            // the line: a ghost on an obstacle goes by `on_obstacle`.)
+            let mut behind_wall = || {
+                self.main_pos(g.parent).is_some_and(|p| {
+                    obstacle_before(merged, (p.0 / CELL_SIZE_M, p.1 / CELL_SIZE_M), (g.pos_m.0 / CELL_SIZE_M, g.pos_m.1 / CELL_SIZE_M))
+                        && !reachable_around(merged, solver, p, g.pos_m)
+                })
+            };
+            // Cheapest rules first: the line-of-sight and FMM tests run only for ghosts the
+            // others keep.
+            if off_map() || on_obstacle() || near_main() || duplicate() || explored() || behind_wall() {
                 remove.push(i);
             } else {
                 kept.push(g.pos_m);
@@ -418,8 +418,7 @@ impl TopoMap {
 mod tests {
     use super::*;
     use crate::grid::Grid;
-    use crate::mapping::TeamMaps;
-    use crate::sim::sensor::{DepthScan, Fan, SensorConfig, cast};
+    use crate::mapping::{TeamMaps, seen_from};
 
     /// A 10 m open square with a wall 2.5 m east of an agent that looked all round once.
     fn looked_round_by_a_wall() -> TeamMaps {
@@ -429,17 +428,8 @@ mod tests {
                 *free.get_mut(Cell::new(row, col)).expect("in grid") = false;
             }
         }
-        let cfg = SensorConfig::default();
-        let fan = Fan::new(&cfg);
-        let clearance = crate::space::clearance_cells(&free);
-        let mut maps = TeamMaps::new(1, 200, 200);
-        for quarter in 0..4 {
-            let pose = Pose2::new(100.5 * CELL_SIZE_M, 100.5 * CELL_SIZE_M, f64::from(quarter) * std::f64::consts::FRAC_PI_2);
-            let mut scan = DepthScan::default();
-            cast(&free, &clearance, pose, &cfg, &fan, &mut scan, |_| {});
-            maps.integrate_scan(0, pose, &scan, &cfg, &fan);
-        }
-        maps
+        let turns: Vec<Pose2> = (0..4).map(|quarter| Pose2::new(100.5 * CELL_SIZE_M, 100.5 * CELL_SIZE_M, f64::from(quarter) * std::f64::consts::FRAC_PI_2)).collect();
+        seen_from(&free, &turns)
     }
 
     #[test]

@@ -56,6 +56,10 @@ pub trait GlobalPlanner: Send {
     }
 }
 
+/// The planner name that loads the shipped HTP weights (the learned planner `eval --planner all`
+/// sets beside the baselines, and the default of `render`).
+pub const SHIPPED_HTP: &str = "htp";
+
 /// Baseline names [`by_name`] accepts, in table order (`htp:PATH` and `htp:fresh` also work).
 pub const PLANNER_NAMES: &[&str] = &["nearest", "utility", "coscan", "voronoi", "tf", "random"];
 
@@ -80,7 +84,7 @@ pub enum PlannerError {
 /// safetensors file, greedy), `htp:fresh` (HTP with the fixed untrained weights of
 /// [`crate::htp::planner::fresh_model`]) or `ghosts:<name>` (that planner on ghost nodes).
 pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, PlannerError> {
-    if name == "htp" {
+    if name == SHIPPED_HTP {
         let path = crate::htp::planner::shipped_weights();
         return crate::htp::HtpPlanner::from_file(&path)
             .map(|p| Box::new(p) as Box<dyn GlobalPlanner>)

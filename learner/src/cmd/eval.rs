@@ -5,7 +5,7 @@
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use mantm_common::batch::{EpisodeOutcome, Summary, run_batch};
-use mantm_common::planners::PLANNER_NAMES;
+use mantm_common::planners::{PLANNER_NAMES, SHIPPED_HTP};
 use mantm_common::sim::EnvConfig;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -30,9 +30,6 @@ pub struct EvalArgs {
     #[arg(long)]
     chart: Option<PathBuf>,
 }
-
-/// The learned planner `--planner all` compares with the baselines: the shipped weights.
-const SHIPPED_HTP: &str = "htp";
 
 /// One planner's results.
 struct PlannerResult {

@@ -30,7 +30,7 @@ pub struct RenderArgs {
     steps: u32,
     /// Planner (`htp`: the shipped weights, `htp:PATH`, `htp:fresh`, `nearest`, `utility`,
     /// `coscan`, `voronoi`, `tf`, `random`) or map-free policy (`walker`, `random-actions`).
-    #[arg(long, alias = "planner", default_value = "htp")]
+    #[arg(long, alias = "planner", default_value = planners::SHIPPED_HTP)]
     policy: String,
     /// Output PNG.
     #[arg(long, default_value = "map.png")]

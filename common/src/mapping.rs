@@ -9,7 +9,7 @@
 
 use crate::geometry::Pose2;
 use crate::grid::{CELL_SIZE_M, Cell, Grid};
-use crate::raycast::{rotate, traverse_indexed};
+use crate::raycast::{rotate, traverse, traverse_indexed};
 use crate::sim::sensor::{DepthScan, Fan, SensorConfig};
 
 /// Offsets of the cells within the robot's radius (2 cells) of a cell's centre.
@@ -143,6 +143,29 @@ impl OccupancyMap {
     /// Number of explored cells.
     pub fn explored_count(&self) -> usize {
         self.explored.count_true()
+    }
+
+    /// True when a known obstacle lies on the straight line from `from` to `to` (cell units:
+    /// x = continuous column, y = continuous row), the cell holding `to` left out.
+    pub fn obstacle_between(&self, from: (f64, f64), to: (f64, f64)) -> bool {
+        let (dx, dy) = (to.0 - from.0, to.1 - from.1);
+        let len = dx.hypot(dy);
+        let end = Cell::new(to.1.floor() as i32, to.0.floor() as i32);
+        let mut blocked = false;
+        if len > 0.0 {
+            traverse(from, (dx / len, dy / len), len, |c, _| {
+                blocked = c != end && self.obstacle.is_set(c);
+                !blocked && c != end
+            });
+        }
+        blocked
+    }
+
+    /// True when `target` is unknown and no known obstacle hides it from `viewpoint` (the line
+    /// between cell centres): a cell still to be seen from there. Off-map cells are not.
+    pub fn unseen_in_sight(&self, viewpoint: Cell, target: Cell) -> bool {
+        let centre = |c: Cell| (f64::from(c.col) + 0.5, f64::from(c.row) + 0.5);
+        self.explored.get(target).is_some_and(|e| !*e) && !self.obstacle_between(centre(viewpoint), centre(target))
     }
 
     fn set(grid: &mut Grid<bool>, cell: Cell) {
@@ -298,6 +321,27 @@ mod tests {
             }
         }
         free
+    }
+
+    #[test]
+    fn unknown_cells_behind_a_seen_wall_are_not_in_sight() {
+        // A 3-cell wall at columns 120..123, seen from 0.9 m west of it, facing it.
+        let mut free = open_room();
+        for r in 10..190 {
+            for c in 120..123 {
+                *free.get_mut(Cell::new(r, c)).expect("on grid") = false;
+            }
+        }
+        let maps = seen_from(&free, &[Pose2::new(102.5 * CELL_SIZE_M, 100.5 * CELL_SIZE_M, 0.0)]);
+        let merged = maps.merged();
+        let (viewpoint, behind, open) = (Cell::new(100, 110), Cell::new(100, 130), Cell::new(100, 40));
+        assert!(merged.obstacle().is_set(Cell::new(100, 120)), "the wall's face is mapped");
+        assert!(!merged.explored().is_set(behind) && !merged.explored().is_set(open), "both targets are unknown");
+        assert!(merged.obstacle_between((110.5, 100.5), (130.5, 100.5)));
+        assert!(!merged.unseen_in_sight(viewpoint, behind), "hidden by the wall");
+        assert!(merged.unseen_in_sight(viewpoint, open), "behind the agent, in the open");
+        assert!(!merged.unseen_in_sight(viewpoint, Cell::new(100, 105)), "explored cells are seen");
+        assert!(!merged.unseen_in_sight(viewpoint, Cell::new(100, 400)), "off the map");
     }
 
     #[test]

@@ -119,11 +119,11 @@ impl EpisodeView {
     }
 }
 
-/// Unexplored fraction of the merged map around a point.
+/// Fraction of the disc around a point that is unknown on the merged map and in the point's
+/// line of sight (what a visit there could still reveal).
 fn unknown_fraction(merged: &OccupancyMap, disc: &[(i32, i32)], at_m: (f64, f64)) -> f32 {
     let c = Cell::from_metres(at_m.0, at_m.1);
-    let explored = merged.explored();
-    let unknown = disc.iter().filter(|&&(dr, dc)| explored.get(c.offset(dr, dc)).is_none_or(|e| !*e)).count();
+    let unknown = disc.iter().filter(|&&(dr, dc)| merged.unseen_in_sight(c, c.offset(dr, dc))).count();
     unknown as f32 / disc.len().max(1) as f32
 }
 

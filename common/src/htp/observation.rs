@@ -3,11 +3,14 @@
 //!
 //! Every node is [`NODE_FEATURES`] numbers: position relative to the team's centroid divided by
 //! [`POSITION_SCALE_M`], the paper's two-bit semantic label ((0, 1) current, (1, 0) history), and
-//! the unexplored fraction of the merged map within [`UNKNOWN_RADIUS_M`] of the node. The paper
-//! uses absolute grid positions in [0, map size]; positions relative to the team generalise
-//! across plans of any size and origin, so we use those. The unexplored fraction is our addition:
-//! the paper's nodes carry no sign of how much is left to see near them, which our depth-only
-//! agents cannot learn from images.
+//! the unexplored fraction of the merged map within [`UNKNOWN_RADIUS_M`] of the node, counting
+//! only unknown cells in the node's line of sight. The paper uses absolute grid positions in
+//! [0, map size]; positions relative to the team generalise across plans of any size and origin,
+//! so we use those. The unexplored fraction is our addition: the paper's nodes carry no sign of
+//! how much is left to see near them, which our depth-only agents cannot learn from images. It
+//! leaves out unknown cells behind known obstacles (the inside of a wall, a desk, the outside of
+//! the building), which no visit would reveal: counted, they made cluttered real buildings look
+//! unexplored for good (`models/README.md`).
 
 use serde::{Deserialize, Serialize};
 
@@ -21,7 +24,7 @@ pub const POSITION_SCALE_M: f64 = 20.0;
 pub const DISTANCE_SCALE_M: f64 = 15.0;
 /// Normalised distance given to targets the FMM cannot reach.
 pub const UNREACHABLE_DISTANCE: f32 = 3.0;
-/// Radius of the unexplored-fraction feature, metres.
+/// Radius of the unexplored-fraction feature (unknown cells in line of sight), metres.
 pub const UNKNOWN_RADIUS_M: f64 = 1.5;
 /// Past global steps kept in the history graphs (official 20 per agent).
 pub const HISTORY_STEPS: usize = 20;

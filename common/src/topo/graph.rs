@@ -32,7 +32,6 @@ use crate::frontier::FrontierCluster;
 use crate::geometry::Pose2;
 use crate::grid::{CELL_SIZE_M, Cell, Grid, disc_offsets};
 use crate::mapping::OccupancyMap;
-use crate::raycast::traverse;
 use petgraph::Undirected;
 use petgraph::stable_graph::{NodeIndex, StableGraph};
 use petgraph::visit::{EdgeRef, IntoEdgeReferences};
@@ -141,30 +140,10 @@ fn reachable_around(merged: &OccupancyMap, solver: &mut FmmSolver, from: (f64, f
     field.get(b).is_some_and(|d| d <= EDGE_DETOUR_FACTOR * straight)
 }
 
-/// True when a known obstacle of `merged` lies on the straight line from `from` to `to` (cell
-/// units: x = continuous column, y = continuous row), the cell holding `to` left out.
-fn obstacle_before(merged: &OccupancyMap, from: (f64, f64), to: (f64, f64)) -> bool {
-    let (dx, dy) = (to.0 - from.0, to.1 - from.1);
-    let len = dx.hypot(dy);
-    let end = Cell::new(to.1.floor() as i32, to.0.floor() as i32);
-    let mut blocked = false;
-    if len > 0.0 {
-        traverse(from, (dx / len, dy / len), len, |c, _| {
-            blocked = c != end && merged.obstacle().is_set(c);
-            !blocked && c != end
-        });
-    }
-    blocked
-}
-
 /// True when no cell of `disc` around `cell` is left to see from it: each is explored (free or
 /// obstacle), off the map, or unknown with a known obstacle on the straight line to it.
 fn nothing_to_see(merged: &OccupancyMap, cell: Cell, disc: &[(i32, i32)]) -> bool {
-    let centre = |c: Cell| (f64::from(c.col) + 0.5, f64::from(c.row) + 0.5);
-    disc.iter().all(|&(dr, dc)| {
-        let target = cell.offset(dr, dc);
-        merged.explored().get(target).is_none_or(|e| *e) || obstacle_before(merged, centre(cell), centre(target))
-    })
+    disc.iter().all(|&(dr, dc)| !merged.unseen_in_sight(cell, cell.offset(dr, dc)))
 }
 
 impl TopoMap {
@@ -341,7 +320,7 @@ impl TopoMap {
             // the line: a ghost on an obstacle goes by `on_obstacle`.)
             let mut behind_wall = || {
                 self.main_pos(g.parent).is_some_and(|p| {
-                    obstacle_before(merged, (p.0 / CELL_SIZE_M, p.1 / CELL_SIZE_M), (g.pos_m.0 / CELL_SIZE_M, g.pos_m.1 / CELL_SIZE_M))
+                    merged.obstacle_between((p.0 / CELL_SIZE_M, p.1 / CELL_SIZE_M), (g.pos_m.0 / CELL_SIZE_M, g.pos_m.1 / CELL_SIZE_M))
                         && !reachable_around(merged, solver, p, g.pos_m)
                 })
             };

@@ -1,7 +1,8 @@
 //! [`HtpPlanner`]: the HTP as a [`GlobalPlanner`]. It keeps the team's topological map up to
 //! date every env step; at each decision it prunes ghosts, builds an [`HtpObservation`], runs
 //! the actor once for all agents and sends each deciding agent to its chosen ghost (for
-//! evaluation the most likely assignment of distinct ghosts, for training a sample per agent).
+//! evaluation the most likely assignment of agents to distinct regions of ghosts, for training
+//! a sample per agent).
 //! Decisions can be recorded for training.
 
 use super::HtpBatch;
@@ -12,6 +13,7 @@ use super::features::EpisodeView;
 use super::network::{Htp, HtpModel};
 use super::observation::HtpObservation;
 use crate::grid::Cell;
+use crate::planners::coscan::kmeans;
 use crate::planners::hungarian::assign;
 use crate::planners::nearest::{fallback_goal, nearest_goal};
 use crate::planners::{GlobalPlanner, PlanContext};
@@ -25,12 +27,17 @@ use std::path::Path;
 /// How an agent's ghost is picked from its distribution.
 #[derive(Debug, Clone)]
 pub enum ActionMode {
-    /// The most likely *joint* choice with distinct ghosts: when several agents decide at once,
-    /// the assignment of different ghosts maximising the sum of their log-probabilities
-    /// (Hungarian algorithm on −log p), never a ghost that an agent not deciding now already
-    /// heads to. The official code couples agents inside the network (Sinkhorn over agents);
-    /// the paper's network scores agents independently, so two agents can pick one ghost; this
-    /// decodes the same distributions without that collision.
+    /// The most likely *joint* choice with the agents in different regions: the ghosts are
+    /// split into N regions (k-means of their positions, N = team size: CoScan's partition of
+    /// the frontier, applied to ghost nodes); the deciding agents take distinct regions that
+    /// hold no ghost another agent already heads to, by the assignment maximising the sum of
+    /// each agent's best log-probability in its region (Hungarian algorithm on −log p), and each
+    /// takes its most likely ghost there ([`region_choice`]). With fewer free regions than
+    /// deciding agents, distinct ghosts instead ([`joint_choice`]). The official code couples
+    /// agents inside the network (Sinkhorn over agents); the paper's network scores agents
+    /// independently, so agents pick neighbouring ghosts and overlap; this decodes the same
+    /// distributions apart. Distinct ghosts alone, on the paired training set (N = 3 / 4 Steps):
+    /// 158.2 / 142.6; regions 161.1 / 130.3 (`models/README.md`).
     Assign,
     /// A sample (training), from a seeded generator.
     Sample(Box<ChaCha8Rng>),
@@ -170,7 +177,10 @@ impl HtpPlanner {
                 // Ghosts that an agent not deciding now is already heading to are taken too.
                 let busy: Vec<Cell> = (0..acting.len()).filter(|&a| !acting[a]).filter_map(|a| ctx.previous_goals.get(a).copied().flatten()).collect();
                 let taken: Vec<bool> = candidates.ghosts_m.iter().map(|&(x, y)| busy.contains(&Cell::from_metres(x, y))).collect();
-                joint_choice(&deciding.iter().map(|&a| row(a)).collect::<Vec<_>>(), &taken)
+                let rows: Vec<&[f32]> = deciding.iter().map(|&a| row(a)).collect();
+                let ghosts: Vec<Cell> = candidates.ghosts_m.iter().map(|&(x, y)| Cell::from_metres(x, y)).collect();
+                let regions = kmeans(&ghosts, acting.len().min(ghosts.len()), &mut ChaCha8Rng::seed_from_u64(u64::from(self.view.step())));
+                region_choice(&rows, &taken, &regions).or_else(|| joint_choice(&rows, &taken))
             }
             _ => None,
         };
@@ -238,6 +248,25 @@ pub fn joint_choice(rows: &[&[f32]], taken: &[bool]) -> Option<Vec<usize>> {
     assign(&cost)
 }
 
+/// [`ActionMode::Assign`]'s choice with regions: for the deciding agents' log-probability
+/// `rows`, one ghost each from distinct regions (`region[g]` of ghost g, 0..k) that hold no
+/// `taken` ghost, maximising the sum of log-probabilities; `None` when fewer such regions than
+/// rows remain.
+pub fn region_choice(rows: &[&[f32]], taken: &[bool], region: &[usize]) -> Option<Vec<usize>> {
+    let k = region.iter().max().map_or(0, |&r| r + 1);
+    let busy: Vec<bool> = (0..k).map(|r| region.iter().zip(taken).any(|(&g, &t)| g == r && t)).collect();
+    if busy.iter().filter(|b| !**b).count() < rows.len() {
+        return None;
+    }
+    let best = |row: &[f32], r: usize| (0..region.len()).filter(|&g| region[g] == r).max_by(|&a, &b| row[a].total_cmp(&row[b]));
+    let cost: Vec<Vec<f64>> = rows
+        .iter()
+        .map(|row| (0..k).map(|r| if busy[r] { TAKEN_COST } else { best(row, r).map_or(TAKEN_COST, |g| -f64::from(row[g])) }).collect())
+        .collect();
+    let chosen = assign(&cost)?;
+    rows.iter().zip(chosen).map(|(row, r)| best(row, r)).collect()
+}
+
 /// Index of the chosen entry of a log-probability row.
 fn pick(row: &[f32], mode: &mut ActionMode) -> usize {
     match mode {
@@ -292,7 +321,24 @@ impl GlobalPlanner for HtpPlanner {
 
 #[cfg(test)]
 mod tests {
-    use super::joint_choice;
+    use super::{joint_choice, region_choice};
+
+    #[test]
+    fn region_choice_puts_agents_in_different_regions_with_the_best_total() {
+        let ln = |p: [f32; 4]| p.map(f32::ln);
+        // Ghosts 0, 1 form region 0, ghosts 2, 3 region 1. Both agents like region 0 best;
+        // distinct ghosts give them 1 and 0, side by side. The best split: a takes its best of
+        // region 1 (ghost 2, ln .1) and b region 0 (ghost 0, ln .6), since
+        // ln .1 + ln .6 > ln .5 + ln .1 (b in region 1).
+        let (a, b) = (ln([0.5, 0.4, 0.1, 0.0001]), ln([0.6, 0.3, 0.0001, 0.1]));
+        let region = [0, 0, 1, 1];
+        assert_eq!(joint_choice(&[&a, &b], &[false; 4]), Some(vec![1, 0]), "distinct ghosts alone stay in region 0");
+        assert_eq!(region_choice(&[&a, &b], &[false; 4], &region), Some(vec![2, 0]));
+        // A region holding a ghost another agent heads to is left to that agent.
+        assert_eq!(region_choice(&[&b], &[false, false, false, true], &region), Some(vec![0]));
+        assert_eq!(region_choice(&[&a], &[true, false, false, false], &region), Some(vec![2]));
+        assert_eq!(region_choice(&[&a, &b], &[true, false, false, false], &region), None, "one free region for two agents");
+    }
 
     #[test]
     fn joint_choice_gives_distinct_ghosts_with_the_best_total() {

@@ -254,14 +254,15 @@ pub fn joint_choice(rows: &[&[f32]], taken: &[bool]) -> Option<Vec<usize>> {
 /// rows remain.
 pub fn region_choice(rows: &[&[f32]], taken: &[bool], region: &[usize]) -> Option<Vec<usize>> {
     let k = region.iter().max().map_or(0, |&r| r + 1);
-    let busy: Vec<bool> = (0..k).map(|r| region.iter().zip(taken).any(|(&g, &t)| g == r && t)).collect();
-    if busy.iter().filter(|b| !**b).count() < rows.len() {
+    // A region is closed when another agent heads to one of its ghosts, or when it has none.
+    let closed: Vec<bool> = (0..k).map(|r| region.iter().zip(taken).any(|(&g, &t)| g == r && t) || !region.contains(&r)).collect();
+    if closed.iter().filter(|c| !**c).count() < rows.len() {
         return None;
     }
     let best = |row: &[f32], r: usize| (0..region.len()).filter(|&g| region[g] == r).max_by(|&a, &b| row[a].total_cmp(&row[b]));
     let cost: Vec<Vec<f64>> = rows
         .iter()
-        .map(|row| (0..k).map(|r| if busy[r] { TAKEN_COST } else { best(row, r).map_or(TAKEN_COST, |g| -f64::from(row[g])) }).collect())
+        .map(|row| (0..k).map(|r| if closed[r] { TAKEN_COST } else { best(row, r).map_or(TAKEN_COST, |g| -f64::from(row[g])) }).collect())
         .collect();
     let chosen = assign(&cost)?;
     rows.iter().zip(chosen).map(|(row, r)| best(row, r)).collect()
@@ -338,6 +339,9 @@ mod tests {
         assert_eq!(region_choice(&[&b], &[false, false, false, true], &region), Some(vec![0]));
         assert_eq!(region_choice(&[&a], &[true, false, false, false], &region), Some(vec![2]));
         assert_eq!(region_choice(&[&a, &b], &[true, false, false, false], &region), None, "one free region for two agents");
+        // k-means may leave a region empty: it is not a place to send anyone.
+        assert_eq!(region_choice(&[&a, &b], &[false; 4], &[0, 0, 2, 2]), Some(vec![2, 0]));
+        assert_eq!(region_choice(&[&a, &b, &a], &[false; 4], &[0, 0, 2, 2]), None, "two non-empty regions for three agents");
     }
 
     #[test]

@@ -36,8 +36,8 @@ pub enum ActionMode {
     /// deciding agents, distinct ghosts instead ([`joint_choice`]). The official code couples
     /// agents inside the network (Sinkhorn over agents); the paper's network scores agents
     /// independently, so agents pick neighbouring ghosts and overlap; this decodes the same
-    /// distributions apart. Distinct ghosts alone, on the paired training set (N = 3 / 4 Steps):
-    /// 158.2 / 142.6; regions 161.1 / 130.3 (`models/README.md`).
+    /// distributions apart. Distinct ghosts alone, on the paired training set with the stage 6
+    /// weights (N = 3 / 4 Steps): 158.2 / 142.6; regions 161.1 / 130.3 (`models/README.md`).
     Assign,
     /// A sample (training), from a seeded generator.
     Sample(Box<ChaCha8Rng>),

@@ -176,9 +176,9 @@ impl HtpPlanner {
             ActionMode::Assign => {
                 // Ghosts that an agent not deciding now is already heading to are taken too.
                 let busy: Vec<Cell> = (0..acting.len()).filter(|&a| !acting[a]).filter_map(|a| ctx.previous_goals.get(a).copied().flatten()).collect();
-                let taken: Vec<bool> = candidates.ghosts_m.iter().map(|&(x, y)| busy.contains(&Cell::from_metres(x, y))).collect();
-                let rows: Vec<&[f32]> = deciding.iter().map(|&a| row(a)).collect();
                 let ghosts: Vec<Cell> = candidates.ghosts_m.iter().map(|&(x, y)| Cell::from_metres(x, y)).collect();
+                let taken: Vec<bool> = ghosts.iter().map(|g| busy.contains(g)).collect();
+                let rows: Vec<&[f32]> = deciding.iter().map(|&a| row(a)).collect();
                 let regions = kmeans(&ghosts, acting.len().min(ghosts.len()), &mut ChaCha8Rng::seed_from_u64(u64::from(self.view.step())));
                 region_choice(&rows, &taken, &regions).or_else(|| joint_choice(&rows, &taken))
             }

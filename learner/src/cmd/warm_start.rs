@@ -27,6 +27,15 @@ const TEACHER_SEED: u64 = 2_000_000;
 const DAGGER_SEED: u64 = 3_000_000;
 /// Seeds set aside per DAgger round.
 const DAGGER_ROUND_SEEDS: u64 = 10_000;
+/// Bit at which the run's `--seed` enters the warm start's episode seeds, so runs with
+/// different seeds clone on different episodes and their ranges never meet.
+const RUN_SEED_SHIFT: u32 = 32;
+
+/// Seed of warm-start episode `offset` past `base` in a run with seed `run_seed` (wrapping):
+/// `--seed 0` keeps the seeds the shipped weights were cloned with.
+fn episode_seed(base: u64, run_seed: u64, offset: u64) -> u64 {
+    base.wrapping_add(run_seed.wrapping_shl(RUN_SEED_SHIFT)).wrapping_add(offset)
+}
 
 /// One labelled episode: decisions, metrics, env steps.
 type Labelled = (Vec<Decision>, EpisodeMetrics, u64);
@@ -102,7 +111,8 @@ fn teacher_episodes(args: &TrainArgs, teacher: &str, spaces: &[Arc<PlanSpace>]) 
         .map(|i| {
             let space = spaces[i as usize % spaces.len()].clone();
             let cfg = episode_config(&space, args.agents[i as usize % args.agents.len()], args.horizon);
-            Ok(teacher_episode(space, cfg, TEACHER_SEED + i, by_name(teacher, i)?)?)
+            let planner = by_name(teacher, episode_seed(0, args.seed, i))?;
+            Ok(teacher_episode(space, cfg, episode_seed(TEACHER_SEED, args.seed, i), planner)?)
         })
         .collect()
 }
@@ -117,8 +127,22 @@ fn student_episodes(trainer: &Trainer, args: &TrainArgs, teacher: &str, spaces: 
             let space = spaces[k as usize % spaces.len()].clone();
             let cfg = episode_config(&space, args.agents[k as usize % args.agents.len()], args.horizon);
             let student = (actor.clone(), Device::flex(), ActionMode::EVALUATION);
-            let seed = DAGGER_SEED + round * DAGGER_ROUND_SEEDS + i;
+            let seed = episode_seed(DAGGER_SEED, args.seed, round * DAGGER_ROUND_SEEDS + i);
             Ok(student_episode(space, cfg, seed, student, by_name(teacher, seed)?)?)
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{DAGGER_ROUND_SEEDS, DAGGER_SEED, TEACHER_SEED, episode_seed};
+
+    #[test]
+    fn the_run_seed_moves_the_warm_start_episodes() {
+        assert_eq!(episode_seed(TEACHER_SEED, 0, 7), TEACHER_SEED + 7, "--seed 0 keeps the seeds of the shipped warm start");
+        assert_ne!(episode_seed(TEACHER_SEED, 1, 7), episode_seed(TEACHER_SEED, 0, 7));
+        // Seed 1's teacher episodes lie past every DAgger seed of seed 0 (rounds 0..100).
+        assert!(episode_seed(TEACHER_SEED, 1, 0) > episode_seed(DAGGER_SEED, 0, 100 * DAGGER_ROUND_SEEDS));
+        assert_eq!(episode_seed(TEACHER_SEED, u64::MAX, 0), TEACHER_SEED.wrapping_add(u64::MAX << 32), "wraps, never panics");
+    }
 }

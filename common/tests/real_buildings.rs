@@ -12,15 +12,21 @@ use std::sync::Arc;
 
 const STEPS: u32 = 150;
 
-/// Area the team saw in [`STEPS`] steps (m²) and how far each agent ended from its start (m).
+/// Area the team saw in [`STEPS`] steps (m²) and how far each agent got from its start at any
+/// step (m): an agent that explores a wing and comes back is not stuck.
 fn explore(space: &Arc<PlanSpace>, planner: &str) -> (f64, Vec<f64>) {
     let mut env = Env::new(space.clone(), EnvConfig { n_agents: 4, horizon: STEPS, ..EnvConfig::default() }, 0).expect("env");
     let start: Vec<(f64, f64)> = env.agents().iter().map(|a| (a.true_pose.x_m, a.true_pose.y_m)).collect();
     let mut explorer = Explorer::new(by_name(planner, 0).expect("planner"));
-    let metrics = run_to_horizon(&mut env, &mut explorer, |_| {}).expect("episode");
+    let mut farthest = vec![0.0f64; start.len()];
+    let metrics = run_to_horizon(&mut env, &mut explorer, |env| {
+        for ((far, a), s) in farthest.iter_mut().zip(env.agents()).zip(&start) {
+            *far = far.max((a.true_pose.x_m - s.0).hypot(a.true_pose.y_m - s.1));
+        }
+    })
+    .expect("episode");
     let seen_m2 = metrics.coverage * env.tracker().explorable_count() as f64 * CELL_SIZE_M * CELL_SIZE_M;
-    let travelled = env.agents().iter().zip(&start).map(|(a, s)| (a.true_pose.x_m - s.0).hypot(a.true_pose.y_m - s.1)).collect();
-    (seen_m2, travelled)
+    (seen_m2, farthest)
 }
 
 #[test]
@@ -36,6 +42,6 @@ fn the_shipped_htp_explores_every_bundled_real_building_better_than_random_goals
         let (htp_m2, travelled) = explore(&space, SHIPPED_HTP);
         let (random_m2, _) = explore(&space, "random");
         assert!(htp_m2 > 1.15 * random_m2, "{name}: htp saw {htp_m2:.0} m², random goals {random_m2:.0} m² in {STEPS} steps");
-        assert!(travelled.iter().all(|&d| d > 3.0), "{name}: agents ended {travelled:.1?} m from their starts");
+        assert!(travelled.iter().all(|&d| d > 3.0), "{name}: agents got at most {travelled:.1?} m from their starts");
     }
 }

@@ -3,7 +3,8 @@
 # only (never `test/`), in about 46 minutes on 2 cores: behaviour cloning of CoScan with 2 DAgger
 # rounds, one round of DAgger with the privileged oracle as teacher, then 107 MAPPO updates of 16
 # episodes each. Usage: deploy/local/train-htp.sh [RUN_PREFIX] (default `htp`); the weights end
-# in runs/<prefix>-mappo/htp.safetensors. A stage whose output exists is not run again.
+# in runs/<prefix>-mappo/htp.safetensors. A cloning stage whose output exists is not run again;
+# the MAPPO stage resumes from its checkpoint.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 prefix="${1:-htp}"

@@ -1,5 +1,6 @@
-# One image, both binaries (`mantm`: CLI and learner server; `mantm-actor`), the shipped
-# weights in /usr/share/mantm/models. Build from the repository root:
+# One image, both binaries (`mantm`: CLI and learner server; `mantm-actor`); the shipped
+# weights and the bundled plans are compiled into them (mount other weights and set
+# MANTM_MODELS to override). Build from the repository root:
 #   docker build -f deploy/Dockerfile -t mantm:latest .
 FROM rust:1.95-bookworm AS build
 WORKDIR /src
@@ -13,9 +14,7 @@ FROM debian:bookworm-slim
 RUN useradd --system --uid 10001 --create-home mantm
 COPY --from=build /usr/local/bin/mantm /usr/local/bin/mantm
 COPY --from=build /usr/local/bin/mantm-actor /usr/local/bin/mantm-actor
-COPY models /usr/share/mantm/models
-ENV MANTM_MODELS=/usr/share/mantm/models \
-    MANTM_LOG_JSON=true
+ENV MANTM_LOG_JSON=true
 USER mantm
 WORKDIR /home/mantm
 EXPOSE 50051 9090

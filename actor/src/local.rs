@@ -1,8 +1,9 @@
 //! Local mode: a fixed batch of seeded episodes of one named policy, metrics printed as JSON.
 
-use crate::Args;
+use crate::args::Args;
 use anyhow::Context;
-use mantm_common::batch::{EpisodeSpec, Summary, run_batch};
+use mantm_common::episodes::{EpisodeSpec, Summary};
+use mantm_htp::registry::run_named;
 use mantm_common::floorplan::LoadOptions;
 use mantm_common::floorplan::catalog::resolve_all;
 use mantm_common::sim::{EnvConfig, PlanSpace};
@@ -19,7 +20,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let base = EnvConfig { n_agents: agents, ..EnvConfig::default() };
     let start = Instant::now();
     let outcomes = pool.install(|| {
-        run_batch(&spaces, &specs, &args.policy, base, args.horizon, &|o| {
+        run_named(&spaces, &specs, &args.policy, base, args.horizon, &|o| {
             tracing::info!(map = %o.map, seed = o.seed, steps = o.metrics.steps, coverage = o.metrics.coverage, mutual_overlap = o.metrics.mutual_overlap, "episode done");
         })
     })?;

@@ -11,14 +11,14 @@
 
 use crate::link::{Backoff, Client, LinkError, Target};
 use crate::weights::{Policy, WatchEnd, follow};
-use crate::Args;
+use crate::args::Args;
 use anyhow::Context;
 use burn::tensor::Device;
 use mantm_common::floorplan::LoadOptions;
 use mantm_common::floorplan::catalog::resolve_all;
-use mantm_common::rl::reward::RewardConfig;
-use mantm_common::htp::batcher::Batcher;
-use mantm_common::rl::rollout::{Rollout, rollout, rollout_batched};
+use mantm_htp::rl::reward::RewardConfig;
+use mantm_htp::batcher::Batcher;
+use mantm_htp::rl::rollout::{Rollout, rollout, rollout_batched};
 use mantm_common::sim::{EnvConfig, PlanSpace, default_horizon};
 use mantm_proto::trajectory::{ChunkHeader, chunk_from_rollout};
 use mantm_proto::v1;
@@ -27,33 +27,14 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
-use tonic::Code;
+use mantm_proto::refusal::{Remedy, remedy};
 
 /// How long to wait for the first weights after registering.
 const FIRST_WEIGHTS_TIMEOUT: Duration = Duration::from_secs(60);
 
-/// What to do after a refused or failed push.
-enum Outcome {
-    /// Refused for good: drop the chunk.
-    Drop,
-    /// Wait and try the same chunk again on this connection.
-    Retry,
-    /// The connection or the session is gone: reconnect, then resend.
-    Reconnect,
-}
-
-fn classify(status: &tonic::Status) -> Outcome {
-    match status.code() {
-        Code::ResourceExhausted => Outcome::Retry,
-        Code::FailedPrecondition if status.message().contains("not registered") => Outcome::Reconnect,
-        Code::FailedPrecondition | Code::InvalidArgument | Code::OutOfRange => Outcome::Drop,
-        _ => Outcome::Reconnect,
-    }
-}
-
 /// Everything that survives reconnects.
 struct Place {
-    /// Episodes started so far (episode k has seed `seed · 1 000 003 + k`).
+    /// Episodes started so far (episode k has seed `training_episode_seed(seed, k)`).
     episodes: u64,
     /// Next chunk sequence number.
     sequence: u64,
@@ -119,7 +100,11 @@ async fn train(args: &Args, url: &str) -> anyhow::Result<()> {
         // sequence number, so its next seeds are new too.
         place.sequence = place.sequence.max(reg.next_sequence);
         place.episodes = place.episodes.max(reg.next_sequence);
-        let rewards: RewardConfig = serde_json::from_str(&reg.reward_config_json).context("the learner's reward config")?;
+        let rewards: RewardConfig = match &reg.reward_config {
+            Some(c) => RewardConfig::try_from(c).context("the learner's reward config")?,
+            #[allow(deprecated)]
+            None => serde_json::from_str(&reg.reward_config_json).context("the learner's reward config (JSON)")?,
+        };
         tracing::info!(actor = actor_id, session = reg.session, version = reg.policy_version, next_sequence = place.sequence, "registered with the learner");
         let watcher = tokio::spawn(follow(client.clone(), latest_tx.clone()));
         let got_weights = matches!(
@@ -190,17 +175,17 @@ async fn session(
                     place.unsent.pop_front();
                     backoff.reset();
                 }
-                Err(status) => match classify(&status) {
-                    Outcome::Drop => {
+                Err(status) => match remedy(&status) {
+                    Remedy::Drop => {
                         tracing::warn!(sequence = chunk.sequence, code = ?status.code(), reason = status.message(), "chunk refused; dropped");
                         place.unsent.pop_front();
                     }
-                    Outcome::Retry => {
+                    Remedy::Retry => {
                         let wait = backoff.next_delay();
-                        tracing::debug!(wait_ms = wait.as_millis() as u64, "learner queue full; retrying");
+                        tracing::debug!(wait_ms = wait.as_millis() as u64, reason = status.message(), "learner busy; retrying");
                         tokio::time::sleep(wait).await;
                     }
-                    Outcome::Reconnect => return SessionEnd::Lost(format!("{:?}: {}", status.code(), status.message())),
+                    Remedy::Reconnect => return SessionEnd::Lost(format!("{:?}: {}", status.code(), status.message())),
                 },
             }
         }
@@ -212,12 +197,12 @@ async fn session(
         let first = place.episodes;
         let k = args.envs as u64;
         let started = Instant::now();
-        let batch = run_batch(args, spaces, pool, rewards, &policy, agents, first, k).await;
+        let batch = run_envs(args, spaces, pool, rewards, &policy, agents, first, k).await;
         place.episodes += k;
         place.batches += 1;
         match batch {
             Ok(rollouts) => {
-                let env_steps: u64 = rollouts.iter().map(|(r, _, _)| r.env_steps).sum();
+                let env_steps: u64 = rollouts.iter().map(|(r, _, _)| r.env_steps()).sum();
                 tracing::info!(version = policy.version, agents, episodes = rollouts.len(), env_steps_per_s = env_steps as f64 / started.elapsed().as_secs_f64(), "batch done");
                 for (r, map, seed) in rollouts {
                     let header = ChunkHeader {
@@ -238,7 +223,7 @@ async fn session(
 
 /// Runs `k` episodes from episode number `first` in parallel on the env pool.
 #[allow(clippy::too_many_arguments)]
-async fn run_batch(
+async fn run_envs(
     args: &Args,
     spaces: &[Arc<PlanSpace>],
     pool: &Arc<rayon::ThreadPool>,
@@ -253,7 +238,7 @@ async fn run_batch(
             let space = spaces[(e % spaces.len() as u64) as usize].clone();
             let horizon = args.horizon.unwrap_or_else(|| default_horizon(space.plan()));
             let cfg = EnvConfig { n_agents: agents, horizon, ..EnvConfig::default() };
-            (space, cfg, args.seed.wrapping_mul(1_000_003).wrapping_add(e))
+            (space, cfg, mantm_htp::rl::rollout::training_episode_seed(args.seed, e))
         })
         .collect();
     let (pool, rewards, policy) = (pool.clone(), rewards.clone(), policy.clone());

@@ -8,7 +8,11 @@
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use mantm_common::fmm::FmmSolver;
 use mantm_common::floorplan::{LoadOptions, bundled};
-use mantm_common::planners::{Explorer, PLANNER_NAMES, PlanContext, by_name};
+use mantm_common::planners::{Explorer, PLANNER_NAMES, PlanContext, baseline};
+
+fn by_name(name: &str, seed: u64) -> Option<Box<dyn mantm_common::planners::GlobalPlanner>> {
+    baseline(name, seed)
+}
 use mantm_common::policy::{ActionPolicy, run_to_horizon};
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
 use std::sync::Arc;

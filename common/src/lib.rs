@@ -1,47 +1,58 @@
-//! `mantm-common`: everything the actor and the learner share.
+//! `mantm-common`: everything the actor, the learner and the HTP share, with no deep-learning
+//! framework and no wire format.
 //!
-//! Data flows `floorplan` → `sim` (which uses `space`, `raycast`, `mapping`, `metrics`) →
-//! `policy` → back to `sim`; `render` draws an episode. Nothing here does network IO or knows a
-//! wire format; only the loaders and `render` touch files.
+//! Layers, each module importing only from layers before it (checked by
+//! `tests/tests/module_layers.rs`):
+//!
+//! 1. `grid`, `geometry`, `hash`, `hungarian`, `kmeans` (leaves)
+//! 2. `floorplan`, `space`, `raycast`
+//! 3. `sensor` → `mapping`, `fmm`, `metrics`
+//! 4. `sim` (uses `mapping` for the team's maps) → `frontier`
+//! 5. `topo` → `policy` → `planners` → `episodes`, `render`
+//!
+//! Nothing here does network IO; only the `floorplan` loaders and `render` touch files.
 //!
 //! | module | holds |
 //! |---|---|
 //! | [`grid`] | the 5 cm grid, cells and metres |
 //! | [`geometry`] | planar poses and relative motions |
+//! | [`hash`] | stable episode fingerprints |
+//! | [`hungarian`] | minimum-cost assignment (Hungarian algorithm) |
+//! | [`kmeans`] | k-means with k-means++ seeding on cells |
 //! | [`floorplan`] | plan loading (HouseExpo PNG/JSON, ROS), bundled and procedural plans |
 //! | [`space`] | robot configuration space and explorable area |
 //! | [`raycast`] | exact grid ray traversal |
-//! | [`fmm`] | Fast Marching geodesic distance fields |
-//! | [`sim`] | the multi-agent simulator: noise, motion, depth, spawn, episodes |
+//! | [`sensor`] | the depth fan and its ray casting |
 //! | [`mapping`] | per-agent and merged occupancy maps |
-//! | [`frontier`] | frontier cells and clusters of a map (for planners and ghost pruning) |
+//! | [`fmm`] | Fast Marching geodesic distance fields |
 //! | [`metrics`] | Steps, Coverage, Mutual Overlap |
-//! | [`planners`] | frontier baselines, the FMM local planner, `Explorer` |
-//! | [`policy`] | action policies that need no map reasoning (random, scripted walker) |
-//! | [`batch`] | parallel batches of episodes and their summaries |
+//! | [`sim`] | the multi-agent simulator: noise, motion, spawn, episodes |
+//! | [`frontier`] | frontier cells and clusters of a map (for planners and ghost pruning) |
 //! | [`topo`] | the topological map: main nodes, ghost nodes, place descriptors |
-//! | [`rl`] | rewards, advantages and HTP rollouts for training |
-//! | [`render`] | PNG pictures of episodes |
-//! | [`hash`] | stable episode fingerprints |
-//! | [`htp`] | the Hierarchical Topological Planner network (burn) and its planner |
+//! | [`policy`] | the action-policy trait and map-free policies (random, scripted walker) |
+//! | [`planners`] | the global-planner trait, frontier baselines, the FMM local planner, `Explorer` |
+//! | [`episodes`] | seeded episodes run in parallel, and their summaries |
+//! | [`render`] | PNG pictures of episodes (feature `render`) |
 
 #![warn(missing_docs)]
 
-pub mod batch;
+pub mod episodes;
 pub mod floorplan;
 pub mod fmm;
 pub mod frontier;
 pub mod geometry;
 pub mod grid;
 pub mod hash;
-pub mod htp;
+pub mod hungarian;
+pub mod kmeans;
 pub mod mapping;
 pub mod metrics;
 pub mod planners;
 pub mod policy;
 pub mod raycast;
+#[cfg(feature = "render")]
 pub mod render;
-pub mod rl;
+pub mod sensor;
 pub mod sim;
 pub mod space;
 pub mod topo;

@@ -10,7 +10,7 @@
 use crate::geometry::Pose2;
 use crate::grid::{CELL_SIZE_M, Cell, Grid};
 use crate::raycast::{rotate, traverse, traverse_indexed};
-use crate::sim::sensor::{DepthScan, Fan, SensorConfig};
+use crate::sensor::{DepthScan, Fan, SensorConfig};
 
 /// Offsets of the cells within the robot's radius (2 cells) of a cell's centre.
 static BLOCK_DISC: std::sync::LazyLock<Vec<(i32, i32)>> =
@@ -303,7 +303,7 @@ pub(crate) fn seen_from(free: &Grid<bool>, poses: &[Pose2]) -> TeamMaps {
     let mut maps = TeamMaps::new(1, free.width(), free.height());
     for &pose in poses {
         let mut scan = DepthScan::default();
-        crate::sim::sensor::cast(free, &clearance, pose, &cfg, &fan, &mut scan, |_| {});
+        crate::sensor::cast(free, &clearance, pose, &cfg, &fan, &mut scan, |_| {});
         maps.integrate_scan(0, pose, &scan, &cfg, &fan);
     }
     maps

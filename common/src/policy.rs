@@ -92,28 +92,3 @@ pub fn run_to_horizon(
     }
     Ok(env.metrics())
 }
-
-/// A policy that cannot be built.
-#[derive(Debug, thiserror::Error)]
-pub enum PolicyError {
-    /// The name is not known.
-    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, htp, htp:PATH, htp:fresh, walker, random-actions")]
-    Unknown(String),
-    /// A known planner failed to load (HTP weights).
-    #[error(transparent)]
-    Planner(crate::planners::PlannerError),
-}
-
-/// Builds a policy from its name, seeded.
-pub fn by_name(name: &str, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, PolicyError> {
-    match name {
-        "walker" => Ok(Box::new(BounceWalker::new(seed))),
-        "random-actions" => Ok(Box::new(RandomActions::new(seed))),
-        other => crate::planners::by_name(other, seed)
-            .map(|p| Box::new(crate::planners::Explorer::new(p)) as Box<dyn ActionPolicy + Send>)
-            .map_err(|e| match e {
-                crate::planners::PlannerError::Unknown(n) => PolicyError::Unknown(n),
-                e => PolicyError::Planner(e),
-            }),
-    }
-}

@@ -4,7 +4,12 @@
 use mantm_common::floorplan::{FloorPlan, LoadOptions, bundled};
 use mantm_common::grid::{CELL_SIZE_M, Cell};
 use mantm_common::planners::local::LocalPlanner;
-use mantm_common::planners::{Explorer, PLANNER_NAMES, by_name};
+use mantm_common::planners::on_ghosts::OnGhosts;
+use mantm_common::planners::{Explorer, GlobalPlanner, PLANNER_NAMES, baseline};
+
+fn by_name(name: &str, seed: u64) -> Option<Box<dyn GlobalPlanner>> {
+    baseline(name, seed)
+}
 use mantm_common::policy::run_to_horizon;
 use mantm_common::sim::noise::{NoiseConfig, OdometryNoise};
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
@@ -143,7 +148,7 @@ fn a_planner_on_ghosts_only_sends_agents_to_ghost_nodes() {
     let space = Arc::new(PlanSpace::new(plan).expect("space"));
     let cfg = EnvConfig { n_agents: 2, horizon: 300, ..EnvConfig::default() };
     let mut env = Env::new(space, cfg, 3).expect("env");
-    let mut explorer = Explorer::new(by_name("ghosts:coscan", 3).expect("planner"));
+    let mut explorer = Explorer::new(Box::new(OnGhosts::new(by_name("coscan", 3).expect("planner"))));
     let mut checked = 0;
     while !env.is_done() {
         let before = explorer.goals().to_vec();
@@ -164,5 +169,4 @@ fn a_planner_on_ghosts_only_sends_agents_to_ghost_nodes() {
     }
     assert!(checked >= 20, "{checked} goals checked");
     assert!(env.metrics().coverage >= 0.85, "coverage {:.3}", env.metrics().coverage);
-    assert!(matches!(by_name("ghosts:nope", 0), Err(mantm_common::planners::PlannerError::Unknown(n)) if n == "nope"));
 }

@@ -2,12 +2,8 @@
 //! processes, or `--local`), `serve` (the learner server), `health`, `loadtest`, `eval`, `report`, `render`,
 //! `plans`, `fmm`, `export`, `bench`.
 
-mod cmd;
-mod mappo;
-mod runlog;
-mod serve;
-
 use clap::{Parser, Subcommand};
+use mantm_learner::{cmd, serve};
 
 /// Multi-agent exploration with topological maps (MANTM), on a laptop-class machine.
 #[derive(Debug, Parser)]
@@ -38,7 +34,7 @@ enum Command {
     /// Write a plan as a ROS map_server map (`.yaml` + `.pgm`).
     Export(cmd::export::ExportArgs),
     /// Train the HTP with MAPPO (`--local`: in this process) and write a run report.
-    Train(cmd::train::TrainArgs),
+    Train(cmd::train_args::TrainArgs),
     /// Run the learner server: trajectory ingest, MAPPO updates, weights, evaluations, metrics.
     Serve(serve::ServeArgs),
     /// Ask a learner's gRPC health service whether it serves (exit status 0 if so).

@@ -1,43 +1,65 @@
-//! A training run's folder, shared by `mantm train --local` and the learner server: one CSV row
-//! per update, the greedy evaluation on a fixed set, the curves PNG and the Markdown report.
+//! A training run's folder, shared by `mantm train --local` and the learner server:
+//! `config.json`, `metrics.csv` (one row per update, through the `csv` crate, columns in
+//! [`Row`]'s order), `htp.safetensors`, `curves.png` and `report.md`.
+//!
+//! The folder is a record, not the training: a failed write (disk full, read-only folder) is
+//! logged and counted in `mantm_run_folder_failures_total`, and training goes on (the rows stay
+//! in memory, so the next successful report still covers them).
 
+use crate::chart::draw_panels;
+use crate::greedy::Evaluation;
+use crate::mappo::config::TrainConfig;
 use crate::mappo::trainer::{Trainer, UpdateStats};
 use anyhow::Context;
-use burn::tensor::Device;
-use mantm_common::htp::{ActionMode, HtpPlanner};
-use mantm_common::planners::Explorer;
-use mantm_common::policy::run_to_horizon;
-use mantm_common::rl::reward::RewardTerms;
-use mantm_common::rl::rollout::Rollout;
-use mantm_common::sim::{Env, EnvConfig, PlanSpace};
-use rayon::prelude::*;
-use std::io::Write;
-use std::path::Path;
-use std::sync::Arc;
+use mantm_htp::checkpoint;
+use mantm_htp::rl::reward::RewardTerms;
+use mantm_htp::rl::rollout::Rollout;
+use std::path::{Path, PathBuf};
 
 /// One CSV row.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Row {
+    /// Update number (the trainer's count after this update).
     pub update: u64,
+    /// Env steps of the run so far.
     pub env_steps: u64,
+    /// Wall time of the run so far, seconds.
     pub wall_s: f64,
+    /// Team size of the update's episodes.
     pub agents: usize,
+    /// Agent decisions trained on.
     pub samples: usize,
+    /// Mean reward per agent-episode.
     pub reward: f64,
+    /// Its individual coverage term.
     pub r_individual: f64,
+    /// Its team coverage term.
     pub r_team: f64,
+    /// Its coverage bonuses.
     pub r_bonus: f64,
+    /// Its time penalty.
     pub r_time: f64,
+    /// Its goal-proximity penalty.
     pub r_proximity: f64,
+    /// Mean Coverage of the update's episodes.
     pub train_coverage: f64,
+    /// Mean Steps of the update's episodes.
     pub train_steps: f64,
+    /// Greedy evaluation Coverage, on updates that ran it.
     pub eval_coverage: Option<f64>,
+    /// Greedy evaluation Steps, on updates that ran it.
     pub eval_steps: Option<f64>,
+    /// Training episode length (none: each plan's own).
     pub horizon: Option<u32>,
+    /// Clipped surrogate loss.
     pub policy_loss: f64,
+    /// Value loss.
     pub value_loss: f64,
+    /// Mean policy entropy.
     pub entropy: f64,
+    /// k3 estimate of the KL to the acting policy.
     pub approx_kl: f64,
+    /// Share of samples whose ratio was clipped.
     pub clip_fraction: f64,
     /// Mean horizon of the evaluation episodes (for the chart's Steps ÷ horizon); absent from
     /// files written before it was a column, whose charts fall back on `horizon`.
@@ -64,8 +86,8 @@ impl Row {
             r_bonus: terms.bonus,
             r_time: terms.time,
             r_proximity: terms.proximity,
-            train_coverage: rollouts.iter().map(|r| r.metrics.coverage).sum::<f64>() / n,
-            train_steps: rollouts.iter().map(|r| f64::from(r.metrics.steps)).sum::<f64>() / n,
+            train_coverage: rollouts.iter().map(|r| r.metrics().coverage).sum::<f64>() / n,
+            train_steps: rollouts.iter().map(|r| f64::from(r.metrics().steps)).sum::<f64>() / n,
             eval_coverage: eval.map(|e| e.coverage),
             eval_steps: eval.map(|e| e.steps),
             horizon: (horizon > 0).then_some(horizon),
@@ -79,32 +101,16 @@ impl Row {
     }
 }
 
-/// Means over the greedy evaluation set.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Evaluation {
-    /// Steps to 90 % coverage (the horizon when not reached).
-    pub steps: f64,
-    /// Coverage at the horizon.
-    pub coverage: f64,
-    /// Episode horizon (plans may have their own).
-    pub horizon: f64,
-}
-
-/// `metrics.csv` of a run, appended to row by row.
-pub struct CsvLog {
-    file: std::fs::File,
-    header: bool,
-}
 
 /// Mean reward terms per agent over rollouts.
 pub fn mean_terms(rollouts: &[Rollout]) -> RewardTerms {
     let mut total = RewardTerms::default();
     let mut agents = 0usize;
     for r in rollouts {
-        for s in &r.samples {
+        for s in r.samples() {
             total.add(&s.terms);
         }
-        agents += r.decisions.first().map_or(0, |d| d.acting.len());
+        agents += r.decisions().first().map_or(0, |d| d.acting.len());
     }
     let k = agents.max(1) as f64;
     RewardTerms {
@@ -116,89 +122,136 @@ pub fn mean_terms(rollouts: &[Rollout]) -> RewardTerms {
     }
 }
 
-/// `agents` on `space` for `horizon` env steps, or the plan's default horizon when it is 0.
-pub fn episode_config(space: &PlanSpace, agents: usize, horizon: u32) -> EnvConfig {
-    let horizon = if horizon == 0 { mantm_common::sim::default_horizon(space.plan()) } else { horizon };
-    EnvConfig { n_agents: agents, horizon, ..EnvConfig::default() }
-}
-
-/// Greedy episodes of the current actor on the fixed evaluation set, averaged.
-pub fn evaluate(trainer: &Trainer, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32, agents: usize) -> anyhow::Result<Evaluation> {
-    let actor = trainer.inference_model().actor;
-    let results: Vec<Evaluation> = (0..episodes)
-        .into_par_iter()
-        .map(|i| -> anyhow::Result<Evaluation> {
-            let space = spaces[i as usize % spaces.len()].clone();
-            let cfg = episode_config(&space, agents, horizon);
-            let mut env = Env::new(space, cfg, 1_000_000 + i)?;
-            let mut explorer = Explorer::new(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::EVALUATION)));
-            let m = run_to_horizon(&mut env, &mut explorer, |_| {})?;
-            Ok(Evaluation { steps: f64::from(m.steps), coverage: m.coverage, horizon: f64::from(cfg.horizon) })
-        })
-        .collect::<anyhow::Result<_>>()?;
-    let n = results.len().max(1) as f64;
-    let mean = |f: fn(&Evaluation) -> f64| results.iter().map(f).sum::<f64>() / n;
-    Ok(Evaluation { steps: mean(|e| e.steps), coverage: mean(|e| e.coverage), horizon: mean(|e| e.horizon) })
+/// `metrics.csv` of a run, appended to row by row.
+pub struct CsvLog {
+    writer: csv::Writer<std::fs::File>,
 }
 
 impl CsvLog {
-    /// Opens `path` for a run that has made `updates` updates, returning the rows it already
-    /// holds so curves and report cover the whole run. At 0 the file starts afresh; otherwise
-    /// rows after `updates` (written after the last checkpoint, so the resumed run redoes them)
-    /// are dropped. A row that does not parse is an error and leaves the file as it was.
-    pub fn resume(path: &Path, updates: u64) -> anyhow::Result<(Self, Vec<Row>)> {
-        let text = match std::fs::read_to_string(path) {
+    /// The rows of `path` up to update `updates`, for a run resumed there (none at 0 or when
+    /// there is no file): rows after it were written after the last checkpoint, so the resumed
+    /// run redoes them. Columns are read by name, so files of any column order resume. A row
+    /// that does not parse is an error naming its line.
+    pub fn read_rows(path: &Path, updates: u64) -> anyhow::Result<Vec<Row>> {
+        let text = match std::fs::read(path) {
             Ok(text) if updates > 0 => text,
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e).with_context(|| format!("reading {}", path.display())),
-            _ => String::new(),
+            _ => return Ok(Vec::new()),
         };
-        let mut lines = text.lines();
-        let header: Vec<&str> = lines.next().map(|h| h.split(',').collect()).unwrap_or_default();
         let mut rows = Vec::new();
-        for (i, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-            let cells: Vec<&str> = line.split(',').collect();
-            anyhow::ensure!(cells.len() == header.len(), "{} line {}: {} cells under {} columns", path.display(), i + 2, cells.len(), header.len());
-            let mut object = serde_json::Map::new();
-            for (key, cell) in header.iter().zip(cells) {
-                let value = if cell.is_empty() { serde_json::Value::Null } else { serde_json::from_str(cell).with_context(|| format!("{} line {}: `{key}` = `{cell}`", path.display(), i + 2))? };
-                object.insert((*key).to_string(), value);
-            }
-            let row: Row = serde_json::from_value(serde_json::Value::Object(object)).with_context(|| format!("{} line {}", path.display(), i + 2))?;
+        for record in csv::Reader::from_reader(text.as_slice()).deserialize::<Row>() {
+            let row = record.map_err(|e| {
+                let line = e.position().map_or(0, |p| p.line());
+                anyhow::anyhow!("{} line {line}: {e}", path.display())
+            })?;
             if row.update <= updates {
                 rows.push(row);
             }
         }
-        let mut kept = String::new();
-        for (i, row) in rows.iter().enumerate() {
-            kept.push_str(&row_text(row, i == 0)?);
-        }
-        mantm_common::htp::checkpoint::write_atomic(path, kept.as_bytes())?;
-        let file = std::fs::OpenOptions::new().append(true).open(path).with_context(|| format!("opening {}", path.display()))?;
-        Ok((Self { file, header: rows.is_empty() }, rows))
+        Ok(rows)
     }
 
-    /// Appends one row.
+    /// Rewrites `path` (atomically) with `rows` and opens it for appending.
+    pub fn create(path: &Path, rows: &[Row]) -> anyhow::Result<Self> {
+        let mut kept = csv::Writer::from_writer(Vec::new());
+        for row in rows {
+            kept.serialize(row)?;
+        }
+        let kept = kept.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
+        checkpoint::write_atomic(path, &kept)?;
+        let file = std::fs::OpenOptions::new().append(true).open(path).with_context(|| format!("opening {}", path.display()))?;
+        Ok(Self { writer: csv::WriterBuilder::new().has_headers(rows.is_empty()).from_writer(file) })
+    }
+
+    /// [`Self::read_rows`] then [`Self::create`]: a broken file is refused and left as it was.
+    pub fn resume(path: &Path, updates: u64) -> anyhow::Result<(Self, Vec<Row>)> {
+        let rows = Self::read_rows(path, updates)?;
+        Ok((Self::create(path, &rows)?, rows))
+    }
+
+    /// Appends one row (the header first when the file is new).
     pub fn write(&mut self, row: &Row) -> anyhow::Result<()> {
-        self.file.write_all(row_text(row, self.header)?.as_bytes())?;
-        self.header = false;
-        Ok(self.file.flush()?)
+        self.writer.serialize(row)?;
+        Ok(self.writer.flush()?)
     }
 }
 
-/// `row` as a CSV line (columns in the order of its serialised keys), after the header line when
-/// `header`.
-fn row_text(row: &Row, header: bool) -> anyhow::Result<String> {
-    let value = serde_json::to_value(row)?;
-    let map = value.as_object().ok_or_else(|| anyhow::anyhow!("row is an object"))?;
-    let mut text = String::new();
-    if header {
-        text.push_str(&map.keys().cloned().collect::<Vec<_>>().join(","));
-        text.push('\n');
+/// A run's folder while it trains: its CSV and the rows so far.
+pub struct RunFolder {
+    dir: PathBuf,
+    csv: Option<CsvLog>,
+    rows: Vec<Row>,
+}
+
+/// Logs and counts a failed run-folder write; training goes on.
+fn failed(what: &str, dir: &Path, e: &anyhow::Error) {
+    metrics::counter!("mantm_run_folder_failures_total").increment(1);
+    tracing::error!(dir = %dir.display(), error = format!("{e:#}"), "{what} not written; training goes on");
+}
+
+impl RunFolder {
+    /// Opens (creating it) the folder of a run that has made `updates` updates with `config`:
+    /// writes `config.json` and resumes `metrics.csv`. A CSV that does not parse is an error
+    /// (nothing was trained yet, and the file is left as it was); a failed write is not (the run
+    /// then trains without a CSV).
+    pub fn open(dir: &Path, config: &TrainConfig, updates: u64) -> anyhow::Result<Self> {
+        if let Err(e) = std::fs::create_dir_all(dir) {
+            failed("the run folder", dir, &e.into());
+        }
+        let config_json = serde_json::to_string_pretty(config)?;
+        if let Err(e) = std::fs::write(dir.join("config.json"), config_json) {
+            failed("config.json", dir, &e.into());
+        }
+        let path = dir.join("metrics.csv");
+        let rows = CsvLog::read_rows(&path, updates)?;
+        let csv = CsvLog::create(&path, &rows).map_err(|e| failed("metrics.csv", dir, &e)).ok();
+        Ok(Self { dir: dir.to_path_buf(), csv, rows })
     }
-    let cells: Vec<String> = map.values().map(|v| if v.is_null() { String::new() } else { v.to_string() }).collect();
-    text.push_str(&cells.join(","));
-    text.push('\n');
-    Ok(text)
+
+    /// The folder.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Every row of the run so far (resumed ones included).
+    pub fn rows(&self) -> &[Row] {
+        &self.rows
+    }
+
+    /// Wall time of the rows before this process started, seconds (a resumed run continues it).
+    pub fn earlier_s(&self) -> f64 {
+        self.rows.last().map_or(0.0, |r| r.wall_s)
+    }
+
+    /// Appends an update's row.
+    pub fn record(&mut self, row: Row) {
+        if let Some(csv) = self.csv.as_mut()
+            && let Err(e) = csv.write(&row)
+        {
+            failed("metrics.csv row", &self.dir, &e);
+        }
+        self.rows.push(row);
+    }
+
+    /// Writes the current weights as `htp.safetensors`.
+    pub fn save_weights(&self, trainer: &Trainer) {
+        if let Err(e) = checkpoint::save(&self.dir.join("htp.safetensors"), &trainer.inference_model(), &trainer.config.network) {
+            failed("htp.safetensors", &self.dir, &e.into());
+        }
+    }
+
+    /// Writes the weights, `curves.png` (when there are rows) and `report.md`.
+    pub fn finish(&self, trainer: &Trainer, info: &RunInfo, env_steps: u64, wall_s: f64) {
+        self.save_weights(trainer);
+        if !self.rows.is_empty()
+            && let Err(e) = draw_curves(&self.rows, &self.dir.join("curves.png"))
+        {
+            failed("curves.png", &self.dir, &e);
+        }
+        if let Err(e) = write_report(&self.dir, &self.rows, info, env_steps, wall_s) {
+            failed("report.md", &self.dir, &e);
+        }
+    }
 }
 
 /// Four panels: reward terms, evaluation Steps and Coverage, losses, entropy.
@@ -220,52 +273,6 @@ pub fn draw_curves(rows: &[Row], path: &Path) -> anyhow::Result<()> {
         ("losses", vec![("policy", |r| Some(r.policy_loss)), ("value", |r| Some(r.value_loss))]),
         ("entropy and KL", vec![("entropy", |r| Some(r.entropy)), ("approx KL × 100", |r| Some(r.approx_kl * 100.0))]),
     ])
-}
-
-/// One line of a chart panel: its legend and its value for a row (`None` where it has none).
-pub type Series<R> = (&'static str, fn(&R) -> Option<f64>);
-
-/// Draws `panels` (title and lines) as a `layout` = (rows, columns) grid of line charts of
-/// `rows` against `x` (axis name and value) into a PNG, 400 px per panel row.
-pub fn draw_panels<R>(path: &Path, rows: &[R], x: (&str, fn(&R) -> f64), layout: (usize, usize), panels: Vec<(&str, Vec<Series<R>>)>) -> anyhow::Result<()> {
-    use plotters::prelude::*;
-    let (x_desc, x_of) = x;
-    crate::cmd::save_chart(path, (1200, 400 * layout.0 as u32), |root| {
-        for (area, (title, series)) in root.split_evenly(layout).iter().zip(panels) {
-            let points: Vec<Vec<(f64, f64)>> = series
-                .iter()
-                .map(|(_, f)| rows.iter().filter_map(|r| f(r).filter(|v| v.is_finite()).map(|v| (x_of(r), v))).collect())
-                .collect();
-            let all = points.iter().flatten();
-            let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
-            let (lo, hi) = if lo.is_finite() { (lo.min(0.0), if hi > lo { hi } else { lo + 1.0 }) } else { (0.0, 1.0) };
-            let x_max = rows.last().map_or(1.0, x_of).max(1.0);
-            let mut chart = ChartBuilder::on(area)
-                .caption(title, ("sans-serif", 16))
-                .margin(10)
-                .x_label_area_size(30)
-                .y_label_area_size(50)
-                .build_cartesian_2d(0f64..x_max, lo..hi + (hi - lo) * 0.05)
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            chart.configure_mesh().x_desc(x_desc).label_style(("sans-serif", 12)).draw().map_err(|e| anyhow::anyhow!("{e}"))?;
-            for (i, ((name, _), pts)) in series.iter().zip(points).enumerate() {
-                let colour = mantm_common::render::AGENT_COLOURS[i % 8];
-                chart
-                    .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
-                    .map_err(|e| anyhow::anyhow!("{e}"))?
-                    .label(*name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
-            }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 12))
-                .draw()
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-        }
-        Ok(())
-    })
 }
 
 /// What a run report says about how the run was set up.
@@ -379,7 +386,7 @@ mod tests {
         drop(log);
         let text = std::fs::read_to_string(&path).expect("csv");
         assert_eq!(text.lines().count(), 4, "one header, three rows:\n{text}");
-        assert_eq!(text.lines().filter(|l| l.starts_with("agents")).count(), 1, "one header:\n{text}");
+        assert_eq!(text.lines().filter(|l| l.starts_with("update,env_steps,wall_s,agents")).count(), 1, "one header:\n{text}");
         let broken = format!("{text}2,oops\n");
         std::fs::write(&path, &broken).expect("write");
         let err = CsvLog::resume(&path, 3).err().expect("a broken row is refused");

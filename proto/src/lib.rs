@@ -17,6 +17,7 @@ pub mod v1 {
 pub use prost::bytes::Bytes;
 
 pub mod auth;
+pub mod refusal;
 pub mod trajectory;
 
 /// Encoded `FileDescriptorSet` of every `mantm.v1` file, for gRPC server reflection.

@@ -3,14 +3,12 @@
 //! in time order on decisions where it acted), so an accepted chunk can never fail an update.
 
 use crate::{ConversionError, EpisodeRecord, v1};
-use mantm_common::htp::observation::{GLOBAL_FEATURES, NODE_FEATURES, NodeFeatures};
-use mantm_common::htp::{Decision, HtpObservation};
-use mantm_common::rl::reward::RewardTerms;
-use mantm_common::rl::rollout::{Rollout, Sample};
+use mantm_htp::observation::{GLOBAL_FEATURES, NODE_FEATURES, NodeFeatures};
+use mantm_htp::{Decision, HtpObservation};
+use mantm_htp::rl::reward::{RewardConfig, RewardTerms};
+use mantm_htp::rl::rollout::{Rollout, RolloutError, Sample};
 
-/// Most decisions in one chunk (an episode of 600 steps with every agent replanning each step
-/// stays below it).
-pub const MAX_DECISIONS: usize = 4096;
+pub use mantm_htp::rl::rollout::MAX_DECISIONS;
 
 /// Where a chunk comes from: identity, ordering and the acting policy.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -109,19 +107,58 @@ impl TryFrom<&v1::Decision> for Decision {
 
     fn try_from(d: &v1::Decision) -> Result<Self, Self::Error> {
         let observation = HtpObservation::try_from(d.observation.as_ref().ok_or_else(|| err("Decision", "observation", "missing"))?)?;
-        let (a, g) = (observation.n_agents(), observation.n_ghosts());
-        for (field, len) in [("acting", d.acting.len()), ("actions", d.actions.len()), ("log_probs", d.log_probs.len())] {
-            if len != a {
-                return Err(err("Decision", field, format!("{len} entries for {a} agents")));
-            }
+        let decision = Decision { step: d.step, observation, acting: d.acting.clone(), actions: d.actions.clone(), log_probs: d.log_probs.clone() };
+        decision.check().map_err(rollout_error)?;
+        Ok(decision)
+    }
+}
+
+impl From<&RewardConfig> for v1::RewardConfig {
+    fn from(c: &RewardConfig) -> Self {
+        Self {
+            coverage_per_m2: c.coverage_per_m2,
+            individual_weight: c.individual_weight,
+            bonus_90: c.bonus_90,
+            bonus_95: c.bonus_95,
+            time_below_90: c.time_below_90,
+            time_below_95: c.time_below_95,
+            time_below_97: c.time_below_97,
+            goal_proximity: c.goal_proximity,
         }
-        if let Some((agent, action)) = d.actions.iter().enumerate().find(|(i, x)| d.acting[*i] && **x as usize >= g) {
-            return Err(err("Decision", "actions", format!("agent {agent} chose ghost {action} of {g}")));
+    }
+}
+
+impl TryFrom<&v1::RewardConfig> for RewardConfig {
+    type Error = ConversionError;
+
+    fn try_from(c: &v1::RewardConfig) -> Result<Self, Self::Error> {
+        let config = RewardConfig {
+            coverage_per_m2: c.coverage_per_m2,
+            individual_weight: c.individual_weight,
+            bonus_90: c.bonus_90,
+            bonus_95: c.bonus_95,
+            time_below_90: c.time_below_90,
+            time_below_95: c.time_below_95,
+            time_below_97: c.time_below_97,
+            goal_proximity: c.goal_proximity,
+        };
+        let fields = [
+            ("coverage_per_m2", c.coverage_per_m2),
+            ("individual_weight", c.individual_weight),
+            ("bonus_90", c.bonus_90),
+            ("bonus_95", c.bonus_95),
+            ("time_below_90", c.time_below_90),
+            ("time_below_95", c.time_below_95),
+            ("time_below_97", c.time_below_97),
+            ("goal_proximity", c.goal_proximity),
+        ];
+        if let Some((field, v)) = fields.into_iter().find(|(_, v)| !v.is_finite() || v.abs() > MAX_REWARD) {
+            return Err(err("RewardConfig", field, format!("{v} is not a finite setting of at most {MAX_REWARD} in size")));
         }
-        if let Some(agent) = d.log_probs.iter().enumerate().position(|(i, p)| d.acting[i] && !(p.is_finite() && *p <= 0.0)) {
-            return Err(err("Decision", "log_probs", format!("agent {agent}: a log-probability must be finite and ≤ 0")));
+        if !(0.0..=1.0).contains(&c.individual_weight) {
+            return Err(err("RewardConfig", "individual_weight", format!("{} is not in [0, 1]", c.individual_weight)));
         }
-        Ok(Decision { step: d.step, observation, acting: d.acting.clone(), actions: d.actions.clone(), log_probs: d.log_probs.clone() })
+        Ok(config)
     }
 }
 
@@ -156,9 +193,9 @@ pub fn chunk_from_rollout(rollout: &Rollout, header: &ChunkHeader, map: &str, se
         sequence: header.sequence,
         policy_version: header.policy_version,
         policy_incarnation: header.policy_incarnation,
-        decisions: rollout.decisions.iter().map(Into::into).collect(),
+        decisions: rollout.decisions().iter().map(Into::into).collect(),
         samples: rollout
-            .samples
+            .samples()
             .iter()
             .map(|s| v1::Sample {
                 decision: s.decision as u32,
@@ -169,12 +206,13 @@ pub fn chunk_from_rollout(rollout: &Rollout, header: &ChunkHeader, map: &str, se
                 done: s.done,
             })
             .collect(),
-        metrics: Some((&EpisodeRecord { map: map.to_string(), seed, metrics: rollout.metrics }).into()),
-        env_steps: rollout.env_steps,
+        metrics: Some((&EpisodeRecord { map: map.to_string(), seed, metrics: rollout.metrics() }).into()),
+        env_steps: rollout.env_steps(),
     }
 }
 
-/// A chunk's header and the episode it carries, after every check.
+/// A chunk's header and the episode it carries, after every check: the wire conversions here
+/// (identity, reward terms' bounds, metrics), then [`Rollout::try_new`]'s.
 pub fn rollout_from_chunk(chunk: &v1::TrajectoryChunk) -> Result<(ChunkHeader, EpisodeRecord, Rollout), ConversionError> {
     const M: &str = "TrajectoryChunk";
     if chunk.actor_id.is_empty() || chunk.actor_id.len() > 128 {
@@ -184,40 +222,16 @@ pub fn rollout_from_chunk(chunk: &v1::TrajectoryChunk) -> Result<(ChunkHeader, E
         return Err(err(M, "decisions", format!("{} decisions (1..={MAX_DECISIONS} allowed)", chunk.decisions.len())));
     }
     let decisions: Vec<Decision> = chunk.decisions.iter().map(Decision::try_from).collect::<Result<_, _>>()?;
-    let agents = decisions[0].acting.len();
-    if decisions.iter().any(|d| d.acting.len() != agents) {
-        return Err(err(M, "decisions", "every decision must have the same agent count"));
-    }
-    if decisions.windows(2).any(|w| w[1].step < w[0].step) {
-        return Err(err(M, "decisions", "steps must not decrease"));
-    }
-    let mut samples = Vec::with_capacity(chunk.samples.len());
-    let mut last_decision: Vec<Option<usize>> = vec![None; agents];
-    let mut last_agent = 0usize;
-    for (i, s) in chunk.samples.iter().enumerate() {
-        let (decision, agent) = (s.decision as usize, s.agent as usize);
-        let d = decisions.get(decision).ok_or_else(|| err("Sample", "decision", format!("sample {i}: decision {decision} of {}", decisions.len())))?;
-        if agent >= agents || !d.acting[agent] {
-            return Err(err("Sample", "agent", format!("sample {i}: agent {agent} did not act at decision {decision}")));
-        }
-        if agent < last_agent || last_decision[agent].is_some_and(|prev| prev >= decision) {
-            return Err(err("Sample", "decision", format!("sample {i}: samples must be grouped by agent and in time order")));
-        }
-        if s.action != d.actions[agent] || s.log_prob.to_bits() != d.log_probs[agent].to_bits() {
-            return Err(err("Sample", "action", format!("sample {i}: action or log-probability differs from its decision")));
-        }
-        let terms = RewardTerms::try_from(s.terms.as_ref().ok_or_else(|| err("Sample", "terms", format!("sample {i}: missing")))?)?;
-        last_decision[agent] = Some(decision);
-        last_agent = agent;
-        samples.push(Sample { decision, agent, action: s.action, log_prob: s.log_prob, terms, done: s.done });
-    }
-    if samples.is_empty() {
-        return Err(err(M, "samples", "a chunk needs at least one sample"));
-    }
+    let samples = chunk
+        .samples
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let terms = RewardTerms::try_from(s.terms.as_ref().ok_or_else(|| err("Sample", "terms", format!("sample {i}: missing")))?)?;
+            Ok(Sample { decision: s.decision as usize, agent: s.agent as usize, action: s.action, log_prob: s.log_prob, terms, done: s.done })
+        })
+        .collect::<Result<Vec<_>, ConversionError>>()?;
     let record = EpisodeRecord::try_from(chunk.metrics.as_ref().ok_or_else(|| err(M, "metrics", "missing"))?)?;
-    if chunk.env_steps == 0 || chunk.env_steps > u64::from(mantm_common::sim::MAX_HORIZON_STEPS) {
-        return Err(err(M, "env_steps", format!("{} env steps (1..={} allowed)", chunk.env_steps, mantm_common::sim::MAX_HORIZON_STEPS)));
-    }
     let header = ChunkHeader {
         actor_id: chunk.actor_id.clone(),
         session: chunk.session,
@@ -225,14 +239,23 @@ pub fn rollout_from_chunk(chunk: &v1::TrajectoryChunk) -> Result<(ChunkHeader, E
         policy_version: chunk.policy_version,
         policy_incarnation: chunk.policy_incarnation,
     };
-    let rollout = Rollout { decisions, samples, metrics: record.metrics, env_steps: chunk.env_steps };
+    let rollout = Rollout::try_new(decisions, samples, record.metrics, chunk.env_steps).map_err(rollout_error)?;
     Ok((header, record, rollout))
+}
+
+/// A rollout's fault as a conversion error of the message that carried it.
+fn rollout_error(e: RolloutError) -> ConversionError {
+    let message = match e.item {
+        "Rollout" => "TrajectoryChunk",
+        other => other,
+    };
+    ConversionError { message, field: e.field, reason: e.reason }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mantm_common::htp::observation::SyntheticSizes;
+    use mantm_htp::observation::SyntheticSizes;
     use mantm_common::metrics::EpisodeMetrics;
     use prost::Message;
 
@@ -255,7 +278,7 @@ mod tests {
             }
         }
         let metrics = EpisodeMetrics { steps: 40, coverage: 0.5, mutual_overlap: 0.1, reached_target: false };
-        Rollout { decisions, samples, metrics, env_steps: 40 }
+        Rollout::try_new(decisions, samples, metrics, 40).expect("a valid rollout")
     }
 
     fn header() -> ChunkHeader {
@@ -270,9 +293,20 @@ mod tests {
         let (h, record, back) = rollout_from_chunk(&decoded).expect("valid");
         assert_eq!(h, header());
         assert_eq!((record.map.as_str(), record.seed), ("06bc4317", 5));
-        assert_eq!(back.decisions, r.decisions);
-        assert_eq!(back.samples, r.samples);
-        assert_eq!(back.env_steps, 40);
+        assert_eq!(back.decisions(), r.decisions());
+        assert_eq!(back.samples(), r.samples());
+        assert_eq!(back.env_steps(), 40);
+    }
+
+    #[test]
+    fn the_reward_config_round_trips_and_bad_settings_are_refused() {
+        let config = RewardConfig { goal_proximity: 0.25, ..RewardConfig::default() };
+        let wire = v1::RewardConfig::from(&config);
+        assert_eq!(RewardConfig::try_from(&wire).expect("valid"), config);
+        let e = RewardConfig::try_from(&v1::RewardConfig { bonus_95: f64::NAN, ..wire.clone() }).expect_err("NaN");
+        assert_eq!(e.field, "bonus_95");
+        let e = RewardConfig::try_from(&v1::RewardConfig { individual_weight: 1.5, ..wire }).expect_err("weight");
+        assert_eq!(e.field, "individual_weight");
     }
 
     #[test]
@@ -302,14 +336,14 @@ mod tests {
 #[cfg(test)]
 mod properties {
     use super::*;
-    use mantm_common::htp::observation::SyntheticSizes;
+    use mantm_htp::observation::SyntheticSizes;
     use prost::Message;
     use proptest::prelude::*;
 
     fn good() -> v1::TrajectoryChunk {
         let sizes = SyntheticSizes { agents: 2, main: 3, ghosts_per_main: 2, history_steps: 1 };
         let header = ChunkHeader { actor_id: "p".into(), session: 1, sequence: 0, policy_version: 0, policy_incarnation: 1 };
-        chunk_from_rollout(&Rollout::synthetic(sizes, 3, 1), &header, "m", 0)
+        chunk_from_rollout(&Rollout::synthetic(sizes, 3, 1).expect("synthetic"), &header, "m", 0)
     }
 
     /// One edit of a chunk: which field, and the number written there.

@@ -2,9 +2,9 @@
 //! file on disk gives exactly the episodes of the same weights built in memory, rendering
 //! draws its graph, and a bad weight file fails clearly.
 
-use mantm_common::htp::checkpoint;
-use mantm_common::htp::planner::fresh_model;
-use mantm_common::htp::HtpConfig;
+use mantm_htp::checkpoint;
+use mantm_htp::planner::fresh_model;
+use mantm_htp::HtpConfig;
 use mantm_tests::{run, stderr};
 
 fn eval_json(planner: &str, dir: &std::path::Path, name: &str) -> serde_json::Value {

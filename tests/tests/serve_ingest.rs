@@ -5,8 +5,8 @@
 
 use burn::tensor::Device;
 use mantm_common::floorplan::{LoadOptions, catalog};
-use mantm_common::rl::reward::RewardConfig;
-use mantm_common::rl::rollout::{Rollout, rollout};
+use mantm_htp::rl::reward::RewardConfig;
+use mantm_htp::rl::rollout::{Rollout, rollout};
 use mantm_common::sim::{EnvConfig, PlanSpace};
 use mantm_proto::trajectory::{ChunkHeader, chunk_from_rollout};
 use mantm_proto::v1;
@@ -20,7 +20,7 @@ fn episode(seed: u64) -> Rollout {
     let plan = catalog::resolve_one("61b1d655", &LoadOptions::default()).expect("bundled plan");
     let space = Arc::new(PlanSpace::new(plan).expect("space"));
     let cfg = EnvConfig { n_agents: 2, horizon: 40, ..EnvConfig::default() };
-    let actor = mantm_common::htp::planner::fresh_model().actor.clone();
+    let actor = mantm_htp::planner::fresh_model().actor.clone();
     rollout(space, cfg, seed, actor, Device::flex(), &RewardConfig::default()).expect("episode")
 }
 
@@ -43,13 +43,13 @@ async fn chunks_are_checked_counted_and_never_double_counted() {
     let header = |sequence: u64| ChunkHeader { actor_id: "tester".into(), session: reg.session, sequence, policy_version: 0, policy_incarnation: reg.incarnation };
     let good = chunk_from_rollout(&r, &header(0), "61b1d6555f6ba6281deed0bd6fc33571", 5);
     let ack = client.push_chunk(good.clone()).await.expect("a real episode is accepted").into_inner();
-    assert_eq!(ack.accepted_transitions, r.samples.len() as u64);
+    assert_eq!(ack.accepted_transitions, r.samples().len() as u64);
     assert!(!ack.duplicate);
     let resend = client.push_chunk(good.clone()).await.expect("resend").into_inner();
     assert!(resend.duplicate && resend.accepted_transitions == 0, "{resend:?}");
     let status = |s: v1::StatusResponse| (s.accepted_chunks, s.accepted_transitions, s.rejected_chunks, s.duplicate_chunks);
     let before = status(client.status(v1::StatusRequest {}).await.expect("status").into_inner());
-    assert_eq!(before, (1, r.samples.len() as u64, 0, 1));
+    assert_eq!(before, (1, r.samples().len() as u64, 0, 1));
 
     let mut nan = good.clone();
     nan.sequence = 1;
@@ -133,8 +133,8 @@ async fn chunks_are_checked_counted_and_never_double_counted() {
             break;
         }
     }
-    let (model, config) = mantm_common::htp::checkpoint::from_bytes(std::path::Path::new("wire"), bytes, &Device::flex()).expect("loadable weights");
-    assert_eq!(config, mantm_common::htp::HtpConfig::default());
+    let (model, config) = mantm_htp::checkpoint::from_bytes(std::path::Path::new("wire"), bytes, &Device::flex()).expect("loadable weights");
+    assert_eq!(config, mantm_htp::HtpConfig::default());
     drop(model);
     let e = client.get_weights(v1::GetWeightsRequest { version: Some(42) }).await.expect_err("not kept");
     assert_eq!(e.code(), Code::NotFound);

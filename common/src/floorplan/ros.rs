@@ -4,7 +4,8 @@
 
 use super::houseexpo::decode_free_raster;
 use super::resample;
-use super::{FloorPlan, FloorPlanError, LoadOptions, read};
+use super::plan::read;
+use super::{FloorPlan, FloorPlanError, LoadOptions};
 use crate::grid::{CELL_SIZE_M, Grid};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -105,7 +106,7 @@ fn parse_yaml(path: &Path) -> Result<RosMapYaml, FloorPlanError> {
         reason,
     };
     let text = std::str::from_utf8(&bytes).map_err(|_| yaml_err("not UTF-8 text".into()))?;
-    let parsed: RosMapYaml = serde_yaml::from_str(text).map_err(|e| yaml_err(e.to_string()))?;
+    let parsed: RosMapYaml = serde_yaml_ng::from_str(text).map_err(|e| yaml_err(e.to_string()))?;
     parsed.validate().map_err(yaml_err)?;
     Ok(parsed)
 }

@@ -3,7 +3,7 @@
 //! coordination. Clusters closer than 1 m are passed over while farther ones exist, so an agent
 //! does not dither at the frontier it is already revealing.
 
-use super::{GlobalPlanner, PlanContext};
+use super::global::{GlobalPlanner, PlanContext};
 use crate::grid::Cell;
 
 /// Clusters nearer than this (cells) are skipped when others exist.

@@ -5,9 +5,9 @@
 //! perfectly could reach at best. A diagnostic, not a baseline: it is not in
 //! [`PLANNER_NAMES`](super::PLANNER_NAMES).
 
-use super::{GlobalPlanner, PlanContext};
+use super::global::{GlobalPlanner, PlanContext};
 use crate::grid::Cell;
-use crate::htp::imitation::nearest_ghost;
+use crate::topo::nearest_ghost;
 use crate::sim::Env;
 use crate::topo::TopoMap;
 

@@ -7,8 +7,9 @@
 //! closet; the HTP learns from these labels (DAgger, "learning by cheating") on its own
 //! observations only.
 
-use super::coscan::{CoScan, allocate, kmeans};
-use super::{GlobalPlanner, PlanContext};
+use super::coscan::{CoScan, allocate};
+use crate::kmeans::kmeans;
+use super::global::{GlobalPlanner, PlanContext};
 use crate::fmm::FmmSolver;
 use crate::grid::{Cell, Grid};
 use crate::sim::Env;

@@ -2,7 +2,7 @@
 //! explored area's bounding box (a floor for every other planner).
 
 use super::nearest::fallback_goal;
-use super::{GlobalPlanner, PlanContext};
+use super::global::{GlobalPlanner, PlanContext};
 use crate::grid::Cell;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

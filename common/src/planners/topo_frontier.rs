@@ -7,7 +7,7 @@
 //! given and the official code has no equivalent (reference §9); this is the stated rule.
 
 use super::nearest::{fallback_goal, nearest_goal};
-use super::{GlobalPlanner, PlanContext};
+use super::global::{GlobalPlanner, PlanContext};
 use crate::grid::Cell;
 use crate::sim::Env;
 use crate::topo::TopoMap;

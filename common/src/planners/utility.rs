@@ -5,7 +5,7 @@
 
 use crate::frontier::unknown_near;
 use super::nearest::fallback_goal;
-use super::{GlobalPlanner, PlanContext};
+use super::global::{GlobalPlanner, PlanContext};
 use crate::grid::{Cell, disc_offsets};
 
 /// Radius of the utility disc, cells (the official `utility_radius` 30 = 1.5 m).

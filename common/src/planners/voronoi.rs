@@ -8,7 +8,7 @@
 use crate::frontier::unknown_near;
 use super::nearest::{fallback_goal, nearest_goal};
 use super::utility::UTILITY_RADIUS_CELLS;
-use super::{GlobalPlanner, PlanContext};
+use super::global::{GlobalPlanner, PlanContext};
 use crate::grid::{Cell, disc_offsets};
 
 /// The Voronoi planner.

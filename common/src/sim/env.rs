@@ -3,7 +3,7 @@
 
 use super::motion::{Action, commanded_motion, execute};
 use super::noise::{ActionModels, NoiseConfig, OdometryNoise, actuation_models, sensor_models};
-use super::sensor::{DepthScan, Fan, SensorConfig, cast};
+use crate::sensor::{DepthScan, Fan, SensorConfig, cast};
 use super::spawn::spawn;
 use super::SimError;
 use crate::floorplan::FloorPlan;

@@ -8,7 +8,6 @@
 mod env;
 pub mod motion;
 pub mod noise;
-pub mod sensor;
 pub mod spawn;
 
 pub use env::{

@@ -3,5 +3,7 @@
 
 pub mod descriptor;
 pub mod graph;
+mod nearest;
 
 pub use graph::{GhostKind, GhostNode, MainNode, TopoMap, TopoNode};
+pub use nearest::nearest_ghost;

@@ -1,7 +1,7 @@
 //! `mantm bench`: speed on this machine. `sim`: simulator agent-steps/s, single-threaded and
 //! across all cores. `htp`: the HTP network's forward (batch 1 and 32) and training step
 //! (forward + backward + Adam, batch 32) on burn's CPU backend, then, with `--torch`, the same
-//! network in PyTorch (`common/benches/htp_torch.py`) in the same run. `mapper`: topological
+//! network in PyTorch (`htp/benches/htp_torch.py`) in the same run. `mapper`: topological
 //! mapper update per agent-step, replayed over recorded episodes. `update`: transitions per
 //! second through one MAPPO update (all epochs) on `--episodes` synthetic episodes of
 //! `--decisions` full-team decisions, the chunk shape `mantm loadtest` sends (the in-process
@@ -12,10 +12,11 @@ use crate::mappo::parallel;
 use burn::optim::AdamConfig;
 use burn::tensor::{Int, Tensor, TensorData};
 use mantm_common::floorplan::{LoadOptions, bundled};
-use mantm_common::htp::observation::SyntheticSizes;
-use mantm_common::htp::device::Backend;
-use mantm_common::htp::{HtpBatch, HtpConfig, HtpModel, HtpObservation};
-use mantm_common::policy::{BounceWalker, by_name, run_to_horizon};
+use mantm_htp::observation::SyntheticSizes;
+use mantm_htp::device::Backend;
+use mantm_htp::{HtpBatch, HtpConfig, HtpModel, HtpObservation};
+use mantm_common::policy::{BounceWalker, run_to_horizon};
+use mantm_htp::registry::policy_by_name as by_name;
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
 use mantm_common::topo::TopoMap;
 use rayon::prelude::*;
@@ -62,7 +63,7 @@ pub struct BenchArgs {
     /// burn backend for `htp` (others than flex need the cargo feature of the same name).
     #[arg(long, value_enum, default_value = "flex")]
     backend: Backend,
-    /// Also time the PyTorch reference (`python3 common/benches/htp_torch.py`) in this run.
+    /// Also time the PyTorch reference (`python3 htp/benches/htp_torch.py`) in this run.
     #[arg(long)]
     torch: bool,
     /// Decisions per synthetic episode (`update`).
@@ -121,9 +122,9 @@ fn median_ms(reps: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::
 
 fn update(args: &BenchArgs) -> anyhow::Result<()> {
     let sizes = SyntheticSizes { agents: args.agents, main: args.main, ghosts_per_main: args.ghosts_per_main, history_steps: 20 };
-    let rollouts: Vec<mantm_common::rl::rollout::Rollout> =
-        (0..args.episodes).map(|i| mantm_common::rl::rollout::Rollout::synthetic(sizes, args.decisions, i)).collect();
-    let transitions: usize = rollouts.iter().map(|r| r.samples.len()).sum();
+    let rollouts: Vec<mantm_htp::rl::rollout::Rollout> =
+        (0..args.episodes).map(|i| mantm_htp::rl::rollout::Rollout::synthetic(sizes, args.decisions, i)).collect::<Result<_, _>>()?;
+    let transitions: usize = rollouts.iter().map(|r| r.samples().len()).sum();
     let mut trainer = crate::mappo::trainer::Trainer::new(crate::mappo::config::TrainConfig::default(), 0)?;
     let ms = median_ms(args.reps, || trainer.update(&rollouts).map(|_| ()))?;
     println!(
@@ -184,7 +185,7 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
     })?;
     println!("burn {name} train_step {tag} b32: {ms:.1} ms");
     if args.torch {
-        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../common/benches/htp_torch.py");
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../htp/benches/htp_torch.py");
         let status = std::process::Command::new("python3")
             .arg(script)
             .args(["--main", &args.main.to_string(), "--ghosts-per-main", &args.ghosts_per_main.to_string(), "--reps", &args.reps.to_string()])

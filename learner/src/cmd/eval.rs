@@ -4,8 +4,9 @@
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use mantm_common::batch::{EpisodeOutcome, Summary, run_batch};
-use mantm_common::planners::{PLANNER_NAMES, SHIPPED_HTP};
+use mantm_common::episodes::{EpisodeOutcome, Summary};
+use mantm_common::planners::PLANNER_NAMES;
+use mantm_htp::registry::{SHIPPED_HTP, run_named};
 use mantm_common::sim::EnvConfig;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -66,7 +67,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
         vec![args.planner.clone()]
     };
     for n in &names {
-        mantm_common::policy::by_name(n, 0)?;
+        mantm_htp::registry::policy_by_name(n, 0)?;
     }
     let (spaces, specs) = args.set.prepare()?;
     let base = EnvConfig { n_agents: args.set.agents, ..EnvConfig::default() };
@@ -77,7 +78,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let mut results = Vec::new();
     for name in &names {
         bar.set_message(name.clone());
-        let outcomes = run_batch(&spaces, &specs, name, base, args.horizon, &|_| bar.inc(1))?;
+        let outcomes = run_named(&spaces, &specs, name, base, args.horizon, &|_| bar.inc(1))?;
         results.push(PlannerResult { name: name.clone(), outcomes });
     }
     bar.finish_and_clear();
@@ -130,7 +131,7 @@ type ChartPanel = (&'static str, fn(&Summary) -> (f64, f64), f64);
 
 fn draw_chart(results: &[PlannerResult], path: &Path) -> anyhow::Result<()> {
     use plotters::prelude::*;
-    super::save_chart(path, (1200, 420), |root| {
+    crate::chart::save_chart(path, (1200, 420), |root| {
         let panels = root.split_evenly((1, 3));
         let metrics: [ChartPanel; 3] = [
             ("Steps (lower is better)", |s| (s.steps.mean, s.steps.ci95), 0.0),

@@ -3,7 +3,7 @@
 //! when the time or update budget is spent or on Ctrl-C: SIGTERM to the learner (it finishes
 //! its update, checkpoints and writes `runs/<name>/`), then to the actors.
 
-use super::train::TrainArgs;
+use super::train_args::TrainArgs;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use mantm_proto::auth::BearerToken;

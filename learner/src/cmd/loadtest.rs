@@ -8,8 +8,8 @@
 
 use anyhow::Context;
 use hdrhistogram::Histogram;
-use mantm_common::htp::observation::SyntheticSizes;
-use mantm_common::rl::rollout::Rollout;
+use mantm_htp::observation::SyntheticSizes;
+use mantm_htp::rl::rollout::Rollout;
 use mantm_proto::auth::BearerToken;
 use mantm_proto::trajectory::{ChunkHeader, chunk_from_rollout};
 use mantm_proto::v1;
@@ -184,14 +184,14 @@ async fn actor(i: usize, args: Arc<LoadtestArgs>, token: BearerToken, run: Arc<R
     stats.entry("Register").or_insert_with(RpcStats::new).record(t, reg.as_ref().map(|_| ()));
     let reg = reg.context("Register")?.into_inner();
     let sizes = SyntheticSizes { agents: args.agents, main: args.main_nodes, ghosts_per_main: args.ghosts_per_main, history_steps: 20 };
-    let rollout = Rollout::synthetic(sizes, args.decisions, args.seed.wrapping_add(i as u64));
+    let rollout = Rollout::synthetic(sizes, args.decisions, args.seed.wrapping_add(i as u64))?;
     let header = ChunkHeader { actor_id, session: reg.session, sequence: 0, policy_version: 0, policy_incarnation: reg.incarnation };
     let template = chunk_from_rollout(&rollout, &header, "synthetic", args.seed);
     let spaces = if args.real_envs { Some(Arc::new(super::bench::bundled_spaces()?)) } else { None };
     let (mut sequence, mut version) = (reg.next_sequence, reg.policy_version);
     while run.take() {
         let mut chunk = match &spaces {
-            Some(spaces) => real_chunk(spaces.clone(), &args, &header, i as u64 * 1_000_003 + sequence).await?,
+            Some(spaces) => real_chunk(spaces.clone(), &args, &header, mantm_htp::rl::rollout::training_episode_seed(i as u64, sequence)).await?,
             None => template.clone(),
         };
         chunk.sequence = sequence;
@@ -225,8 +225,8 @@ async fn real_chunk(spaces: Arc<Vec<Arc<mantm_common::sim::PlanSpace>>>, args: &
     tokio::task::spawn_blocking(move || {
         let space = spaces[(seed % spaces.len() as u64) as usize].clone();
         let map = space.plan().name().to_string();
-        let actor = mantm_common::htp::planner::fresh_model().actor.clone();
-        let r = mantm_common::rl::rollout::rollout(space, cfg, seed, actor, burn::tensor::Device::flex(), &Default::default())?;
+        let actor = mantm_htp::planner::fresh_model().actor.clone();
+        let r = mantm_htp::rl::rollout::rollout(space, cfg, seed, actor, burn::tensor::Device::flex(), &Default::default())?;
         Ok(chunk_from_rollout(&r, &header, &map, seed))
     })
     .await?
@@ -423,7 +423,7 @@ fn draw(timeline: &[Sample], path: &std::path::Path) -> anyhow::Result<()> {
     let queue: Vec<(f64, f64)> = timeline.iter().map(|s| (s.t_s, f64::from(s.queue_depth))).collect();
     let rss: Vec<(f64, f64)> = timeline.iter().filter_map(|s| s.rss_bytes.map(|r| (s.t_s, r / 1e6))).collect();
     let t_max = timeline.last().map_or(1.0, |s| s.t_s).max(1.0);
-    super::save_chart(path, (1000, 700), |root| {
+    crate::chart::save_chart(path, (1000, 700), |root| {
         let panels = root.split_evenly((2, 1));
         type Lines<'a> = Vec<(&'a str, &'a Vec<(f64, f64)>)>;
         let series: [(&str, Lines<'_>); 2] =

@@ -1,6 +1,6 @@
 //! One module per `mantm` subcommand: its clap arguments and its `run`.
 
-use mantm_common::batch::EpisodeSpec;
+use mantm_common::episodes::EpisodeSpec;
 use mantm_common::floorplan::LoadOptions;
 use mantm_common::floorplan::catalog::resolve_all;
 use mantm_common::sim::PlanSpace;
@@ -16,8 +16,8 @@ pub mod loadtest;
 pub mod plans;
 pub mod render;
 pub mod train;
+pub mod train_args;
 pub mod report;
-pub mod warm_start;
 
 /// The plans, team size and seeds a batch of episodes runs on (shared by `eval` and `report`).
 #[derive(Debug, clap::Args)]
@@ -50,27 +50,4 @@ impl EpisodeSet {
             .collect();
         Ok((spaces, specs))
     }
-}
-
-/// Draws a `width × height` chart with `draw` on a white canvas (the bundled font registered)
-/// and writes it as a PNG.
-pub fn save_chart(
-    path: &std::path::Path,
-    (width, height): (u32, u32),
-    draw: impl FnOnce(&plotters::drawing::DrawingArea<plotters::prelude::BitMapBackend<'_>, plotters::coord::Shift>) -> anyhow::Result<()>,
-) -> anyhow::Result<()> {
-    use anyhow::Context;
-    use plotters::prelude::*;
-    mantm_common::render::register_fonts();
-    let mut buf = vec![255u8; (width * height * 3) as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (width, height)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
-        draw(&root)?;
-        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
-    }
-    image::RgbImage::from_raw(width, height, buf)
-        .context("chart buffer size")?
-        .save(path)
-        .with_context(|| format!("writing {}", path.display()))
 }

@@ -5,8 +5,9 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use mantm_common::floorplan::LoadOptions;
 use mantm_common::frontier::clusters;
-use mantm_common::planners::{self, Explorer};
-use mantm_common::policy::{ActionPolicy, by_name, run_to_horizon};
+use mantm_common::planners::Explorer;
+use mantm_common::policy::{ActionPolicy, run_to_horizon};
+use mantm_htp::registry::{self, PlannerError, SHIPPED_HTP, policy_by_name as by_name};
 use plotters::style::RGBColor;
 use mantm_common::render::{AGENT_COLOURS, Overlay, render_png};
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
@@ -30,7 +31,7 @@ pub struct RenderArgs {
     steps: u32,
     /// Planner (`htp`: the shipped weights, `htp:PATH`, `htp:fresh`, `nearest`, `utility`,
     /// `coscan`, `voronoi`, `tf`, `random`) or map-free policy (`walker`, `random-actions`).
-    #[arg(long, alias = "planner", default_value = planners::SHIPPED_HTP)]
+    #[arg(long, alias = "planner", default_value = SHIPPED_HTP)]
     policy: String,
     /// Output PNG.
     #[arg(long, default_value = "map.png")]
@@ -49,9 +50,9 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     };
     let mut env = Env::new(space, cfg, args.seed)?;
     // Planners are driven directly so their goals and the frontiers can be drawn.
-    let mut explorer = match planners::by_name(&args.policy, args.seed) {
+    let mut explorer = match registry::planner_by_name(&args.policy, args.seed) {
         Ok(p) => Some(Explorer::new(p)),
-        Err(planners::PlannerError::Unknown(_)) => None,
+        Err(PlannerError::Unknown(_)) => None,
         Err(e) => return Err(e.into()),
     };
     let mut walker = match explorer {

@@ -12,9 +12,9 @@ use anyhow::Context;
 use burn::optim::OptimizerRecord;
 use burn::tensor::{Bytes, Device};
 use burn::store::{BurnpackStore, ModuleSnapshot};
-use mantm_common::htp::HtpModel;
-use mantm_common::htp::checkpoint as weights;
-use mantm_common::rl::advantage::ValueNorm;
+use mantm_htp::HtpModel;
+use mantm_htp::checkpoint as weights;
+use mantm_htp::rl::advantage::ValueNorm;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -144,7 +144,7 @@ pub fn kept_versions(root: &Path) -> Vec<u64> {
 
 /// The inference weights and network config of the checkpoint of `version` under `root`, on
 /// `device`; `None` when it is not kept.
-pub fn load_version(root: &Path, version: u64, device: &Device) -> anyhow::Result<Option<(HtpModel, mantm_common::htp::HtpConfig)>> {
+pub fn load_version(root: &Path, version: u64, device: &Device) -> anyhow::Result<Option<(HtpModel, mantm_htp::HtpConfig)>> {
     let dir = root.join(format!("ckpt-{version:08}"));
     if !dir.is_dir() {
         return Ok(None);

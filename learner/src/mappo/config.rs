@@ -1,8 +1,8 @@
 //! [`TrainConfig`]: every training hyper-parameter in one serde file, defaults from the official
 //! MANTM train script (reference §8) unless a doc comment says otherwise.
 
-use mantm_common::htp::HtpConfig;
-use mantm_common::rl::reward::RewardConfig;
+use mantm_htp::HtpConfig;
+use mantm_htp::rl::reward::RewardConfig;
 use serde::{Deserialize, Serialize};
 
 /// MAPPO settings.
@@ -90,7 +90,7 @@ impl TrainConfig {
         use anyhow::Context;
         let Some(path) = path else { return Ok(Self::default()) };
         let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let config: Self = serde_yaml::from_str(&text).with_context(|| format!("{}: not a training config", path.display()))?;
+        let config: Self = serde_yaml_ng::from_str(&text).with_context(|| format!("{}: not a training config", path.display()))?;
         config.network.validate().with_context(|| path.display().to_string())?;
         Ok(config)
     }

@@ -10,7 +10,7 @@
 use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
-use mantm_common::htp::HtpModel;
+use mantm_htp::HtpModel;
 
 /// The summed gradients of one step, per optimiser (`None` for a module that did not train).
 pub struct StepGradients {
@@ -104,8 +104,8 @@ mod tests {
     use super::*;
     use burn::module::{ModuleVisitor, Param};
     use burn::tensor::{Int, TensorData};
-    use mantm_common::htp::observation::SyntheticSizes;
-    use mantm_common::htp::{HtpBatch, HtpConfig, HtpObservation};
+    use mantm_htp::observation::SyntheticSizes;
+    use mantm_htp::{HtpBatch, HtpConfig, HtpObservation};
 
     /// Every parameter's gradient, flattened, in module order.
     struct Collect<'a>(&'a GradientsParams, Vec<Vec<f32>>);

@@ -6,7 +6,7 @@ use super::trainer::Trainer;
 use burn::store::ModuleSnapshot;
 use burn::tensor::Device;
 use mantm_common::floorplan::procedural::{ProceduralConfig, generate};
-use mantm_common::rl::rollout::{Rollout, rollout};
+use mantm_htp::rl::rollout::{Rollout, rollout};
 use mantm_common::sim::{EnvConfig, PlanSpace};
 use std::sync::Arc;
 
@@ -57,7 +57,7 @@ fn resuming_from_a_checkpoint_gives_the_same_next_update() {
     let stats_a = a.update(&second).expect("update 2");
     let (mut b, env_steps) = Trainer::load_latest(dir.path()).expect("load").expect("a checkpoint");
     assert_eq!((env_steps, b.updates), (120, 1));
-    assert_eq!(rollouts(&b, &space, 1, 2)[0].samples, second[0].samples, "same weights, same episodes");
+    assert_eq!(rollouts(&b, &space, 1, 2)[0].samples(), second[0].samples(), "same weights, same episodes");
     let stats_b = b.update(&second).expect("update 2 after resume");
     assert_eq!(stats_a, stats_b);
     assert_eq!(weights(&a), weights(&b), "weights after the resumed update");
@@ -110,7 +110,7 @@ fn a_short_run_on_a_small_plan_improves_mean_reward() {
                 rollout(space.clone(), cfg, seed, actor.clone(), Device::flex(), &TrainConfig::default().rewards).expect("episode")
             })
             .collect();
-        rewards.push(batch.iter().flat_map(|r| &r.samples).map(|s| s.terms.total()).sum::<f64>() / EPISODES as f64);
+        rewards.push(batch.iter().flat_map(|r| r.samples()).map(|s| s.terms.total()).sum::<f64>() / EPISODES as f64);
         trainer.update(&batch).expect("update");
     }
     let untrained = rewards[..WARMUP_UPDATES].iter().sum::<f64>() / WARMUP_UPDATES as f64;
@@ -130,8 +130,8 @@ fn imitation_fits_the_teachers_labels() {
     let decisions: Vec<_> = (0..8)
         .flat_map(|seed| {
             let cfg = EnvConfig { n_agents: 2, horizon: 60, ..EnvConfig::default() };
-            let teacher = mantm_common::planners::by_name("nearest", seed).expect("planner");
-            mantm_common::rl::rollout::teacher_episode(space.clone(), cfg, seed, teacher).expect("episode").0
+            let teacher = mantm_htp::registry::planner_by_name("nearest", seed).expect("planner");
+            mantm_htp::rl::rollout::teacher_episode(space.clone(), cfg, seed, teacher).expect("episode").0
         })
         .collect();
     assert!(decisions.len() >= 8, "{} decisions", decisions.len());

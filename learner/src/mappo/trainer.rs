@@ -9,9 +9,9 @@ use super::parallel;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
 use burn::tensor::{Device, Int, Tensor, TensorData};
-use mantm_common::htp::{Decision, HtpBatch, HtpModel, HtpObservation};
-use mantm_common::rl::advantage::{ValueNorm, gae};
-use mantm_common::rl::rollout::Rollout;
+use mantm_htp::{Decision, HtpBatch, HtpModel, HtpObservation};
+use mantm_htp::rl::advantage::{ValueNorm, gae};
+use mantm_htp::rl::rollout::Rollout;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -146,16 +146,16 @@ impl Trainer {
         let mut offsets = Vec::new();
         for r in rollouts {
             offsets.push(observations.len());
-            observations.extend(r.decisions.iter().map(|d| &d.observation));
+            observations.extend(r.decisions().iter().map(|d| &d.observation));
         }
         let values = self.old_values(&observations)?;
         let ppo = &self.config.ppo;
         let mut prepared = Vec::new();
         let mut returns_all = Vec::new();
         for (r, &offset) in rollouts.iter().zip(&offsets) {
-            let n = r.decisions.first().map_or(0, |d| d.acting.len());
+            let n = r.decisions().first().map_or(0, |d| d.acting.len());
             for agent in 0..n {
-                let seq: Vec<_> = r.samples.iter().filter(|s| s.agent == agent).collect();
+                let seq: Vec<_> = r.samples().iter().filter(|s| s.agent == agent).collect();
                 let rewards: Vec<f64> = seq.iter().map(|s| s.terms.total()).collect();
                 let raw: Vec<f32> = seq.iter().map(|s| values[offset + s.decision][s.agent]).collect();
                 let denorm: Vec<f64> = raw.iter().map(|&v| self.value_norm.denormalise(f64::from(v))).collect();

@@ -7,10 +7,12 @@
 
 use super::state::Shared;
 use burn::tensor::Device;
-use mantm_common::batch::{EpisodeOutcome, EpisodeSpec, Summary, run_batch_with};
-use mantm_common::htp::{ActionMode, Htp, HtpPlanner, checkpoint};
+use mantm_common::episodes::{EpisodeOutcome, EpisodeSpec, Summary, run_episodes};
+use mantm_htp::registry::SHIPPED_HTP;
+use mantm_htp::{ActionMode, Htp, HtpPlanner, checkpoint};
 use mantm_common::planners::{Explorer, PLANNER_NAMES};
-use mantm_common::policy::{ActionPolicy, PolicyError};
+use mantm_common::episodes::EpisodesError;
+use mantm_common::policy::ActionPolicy;
 use mantm_common::sim::{EnvConfig, PlanSpace};
 use mantm_proto::v1;
 use mantm_proto::v1::evaluation_server::Evaluation;
@@ -44,6 +46,10 @@ impl MapCatalog {
     }
 }
 
+/// The planner name of the learner's current weights. `htp` means the shipped weights here as
+/// on the command line; `htp@<version>` a kept checkpoint.
+pub const LATEST: &str = "htp@latest";
+
 /// Which policy an evaluation runs.
 enum Choice {
     Baseline(String),
@@ -70,8 +76,9 @@ impl EvaluationApi {
             return Ok(Choice::Baseline(name.to_string()));
         }
         let bytes = match name {
-            "htp" => self.shared.weights().bytes.to_vec(),
-            "htp:fresh" => return Ok(Choice::Htp(mantm_common::htp::planner::fresh_model().actor.clone())),
+            LATEST => self.shared.weights().bytes.to_vec(),
+            SHIPPED_HTP => mantm_htp::planner::shipped_weights().map_err(|e| Status::internal(e.to_string()))?,
+            "htp:fresh" => return Ok(Choice::Htp(mantm_htp::planner::fresh_model().actor.clone())),
             other => {
                 let version: u64 = other
                     .strip_prefix("htp@")
@@ -88,9 +95,9 @@ impl EvaluationApi {
     }
 }
 
-fn policy_of(choice: &Choice, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, PolicyError> {
+fn policy_of(choice: &Choice, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, EpisodesError> {
     match choice {
-        Choice::Baseline(name) => mantm_common::policy::by_name(name, seed),
+        Choice::Baseline(name) => mantm_htp::registry::policy_by_name(name, seed).map_err(|e| EpisodesError::Policy(Box::new(e))),
         Choice::Htp(actor) => Ok(Box::new(Explorer::new(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::EVALUATION))))),
     }
 }
@@ -105,7 +112,7 @@ struct Job {
 impl EvaluationApi {
     /// Checks a request and loads what it runs, before anything is spent on it.
     async fn prepare(&self, r: v1::EvaluateRequest) -> Result<Job, Status> {
-        let max_agents = mantm_common::htp::observation::MAX_AGENTS as u32;
+        let max_agents = mantm_htp::observation::MAX_AGENTS as u32;
         if r.agents == 0 || r.agents > max_agents {
             return Err(Status::invalid_argument(format!("agents must be 1..={max_agents}, got {}", r.agents)));
         }
@@ -146,7 +153,7 @@ impl EvaluationApi {
         let base = EnvConfig { n_agents: r.agents as usize, ..EnvConfig::default() };
         let horizon = (r.horizon > 0).then_some(r.horizon);
         let started = std::time::Instant::now();
-        let outcomes = tokio::task::spawn_blocking(move || run_batch_with(&spaces, &specs, &|seed| policy_of(&choice, seed), base, horizon, &on_done))
+        let outcomes = tokio::task::spawn_blocking(move || run_episodes(&spaces, &specs, &|seed| policy_of(&choice, seed), base, horizon, &on_done))
             .await
             .map_err(|e| Status::internal(format!("evaluation task: {e}")))?
             .map_err(|e| Status::internal(format!("evaluation failed: {e}")))?;
@@ -217,7 +224,8 @@ impl Evaluation for EvaluationApi {
 
     async fn list_planners(&self, _request: Request<v1::ListPlannersRequest>) -> Result<Response<v1::ListPlannersResponse>, Status> {
         let mut planners: Vec<String> = PLANNER_NAMES.iter().map(|s| s.to_string()).collect();
-        planners.push("htp".into());
+        planners.push(SHIPPED_HTP.into());
+        planners.push(LATEST.into());
         planners.push("htp:fresh".into());
         planners.extend(crate::mappo::checkpoint::kept_versions(&self.shared.checkpoint_dir).into_iter().map(|v| format!("htp@{v}")));
         Ok(Response::new(v1::ListPlannersResponse { planners }))
@@ -226,5 +234,5 @@ impl Evaluation for EvaluationApi {
 
 /// A bounded label for the planner metric (versions folded into one).
 fn planner_label(name: &str) -> String {
-    if name.starts_with("htp@") { "htp@version".to_string() } else { name.to_string() }
+    if name.starts_with("htp@") && name != LATEST { "htp@version".to_string() } else { name.to_string() }
 }

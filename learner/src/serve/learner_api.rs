@@ -9,7 +9,8 @@
 //! the queue: a full queue makes the call wait up to `push_timeout`, then `RESOURCE_EXHAUSTED`.
 //! Every refusal is counted by reason in `mantm_chunks_rejected_total`.
 
-use super::state::{Accepted, Claim, Shared, Weights, Work};
+use super::state::{Accepted, Claim, SEQUENCE_WINDOW, Shared, Weights, Work};
+use mantm_proto::refusal::Refusal;
 use mantm_proto::trajectory::rollout_from_chunk;
 use mantm_proto::v1;
 use mantm_proto::v1::learner_server::Learner;
@@ -35,10 +36,13 @@ impl LearnerApi {
         Self { shared }
     }
 
-    fn reject(&self, reason: String, status: Status) -> Status {
+    /// Counts and logs a refusal; `label` is its metric label (the reason, or for an invalid
+    /// chunk `invalid_<field>`), `message` the words for people.
+    fn reject(&self, label: String, refusal: Refusal, message: impl Into<String>) -> Status {
+        let status = refusal.status(message);
         self.shared.counters.rejected_chunks.fetch_add(1, Ordering::Relaxed);
-        metrics::counter!("mantm_chunks_rejected_total", "reason" => reason.clone()).increment(1);
-        tracing::warn!(reason, message = status.message(), "chunk refused");
+        metrics::counter!("mantm_chunks_rejected_total", "reason" => label.clone()).increment(1);
+        tracing::warn!(reason = label, message = status.message(), "chunk refused");
         status
     }
 
@@ -46,43 +50,35 @@ impl LearnerApi {
     async fn ingest(&self, chunk: v1::TrajectoryChunk) -> Result<v1::PushChunkResponse, Status> {
         let shared = &self.shared;
         if shared.is_stopping() {
-            return Err(self.reject("stopping".into(), Status::unavailable("the learner is shutting down")));
+            return Err(self.reject("stopping".into(), Refusal::Stopping, "the learner is shutting down"));
         }
-        let (header, record, rollout) = rollout_from_chunk(&chunk).map_err(|e| self.reject(format!("invalid_{}", e.field), Status::invalid_argument(e.to_string())))?;
+        let (header, record, rollout) = rollout_from_chunk(&chunk).map_err(|e| self.reject(format!("invalid_{}", e.field), Refusal::Invalid, e.to_string()))?;
         let current = shared.weights().version;
         if header.policy_incarnation != shared.incarnation() {
-            return Err(self.reject(
-                "other_incarnation".into(),
-                Status::failed_precondition(format!(
+            return Err(self.reject("other_incarnation".into(), Refusal::OtherIncarnation, format!(
                     "policy version {} of learner incarnation {} is not this learner's (incarnation {}): its number may name other weights here",
                     header.policy_version,
                     header.policy_incarnation,
                     shared.incarnation()
-                )),
+                ),
             ));
         }
         if header.policy_version > current {
-            return Err(self.reject(
-                "future_version".into(),
-                Status::failed_precondition(format!("policy version {} is newer than the learner's {current}", header.policy_version)),
+            return Err(self.reject("future_version".into(), Refusal::FutureVersion, format!("policy version {} is newer than the learner's {current}", header.policy_version),
             ));
         }
         if current - header.policy_version > shared.ingest.max_policy_lag {
-            return Err(self.reject(
-                "stale_version".into(),
-                Status::failed_precondition(format!(
+            return Err(self.reject("stale_version".into(), Refusal::StaleVersion, format!(
                     "policy version {} is {} versions behind {current} (max_policy_lag {})",
                     header.policy_version,
                     current - header.policy_version,
                     shared.ingest.max_policy_lag
-                )),
+                ),
             ));
         }
-        match shared.claim(&header.actor_id, header.session, header.sequence) {
+        let reservation = match shared.claim(&header.actor_id, header.session, header.sequence) {
             Claim::UnknownSession => {
-                return Err(self.reject(
-                    "unknown_session".into(),
-                    Status::failed_precondition(format!("actor `{}` session {} is not registered: call Register", header.actor_id, header.session)),
+                return Err(self.reject("unknown_session".into(), Refusal::UnknownSession, format!("actor `{}` session {} is not registered: call Register", header.actor_id, header.session),
                 ));
             }
             Claim::Duplicate => {
@@ -90,15 +86,26 @@ impl LearnerApi {
                 metrics::counter!("mantm_chunks_duplicate_total").increment(1);
                 return Ok(v1::PushChunkResponse { accepted_transitions: 0, duplicate: true, policy_version: current });
             }
-            Claim::New => {}
-        }
-        let transitions = rollout.samples.len() as u64;
-        let env_steps = rollout.env_steps;
+            Claim::InFlight => {
+                return Err(self.reject("in_flight".into(), Refusal::InFlight, format!("sequence {} is being received by another push: retry in a moment", header.sequence),
+                ));
+            }
+            Claim::OutOfWindow { next_sequence } => {
+                return Err(self.reject("sequence_window".into(), Refusal::SequenceWindow, format!(
+                        "sequence {} is not within {SEQUENCE_WINDOW} of the next sequence {next_sequence} this actor owes",
+                        header.sequence
+                    ),
+                ));
+            }
+            Claim::New(reservation) => reservation,
+        };
+        let transitions = rollout.samples().len() as u64;
+        let env_steps = rollout.env_steps();
         let work = Work::Chunk(Box::new(Accepted { rollout, map: record.map.clone(), version: header.policy_version }));
         let sent = shared.queue().send_timeout(work, shared.ingest.push_timeout).await;
-        shared.finish(&header.actor_id, header.sequence, sent.is_ok());
         match sent {
             Ok(()) => {
+                reservation.taken();
                 let c = &shared.counters;
                 c.accepted_chunks.fetch_add(1, Ordering::Relaxed);
                 c.accepted_transitions.fetch_add(transitions, Ordering::Relaxed);
@@ -109,11 +116,9 @@ impl LearnerApi {
                 tracing::debug!(actor = header.actor_id, sequence = header.sequence, map = record.map, transitions, "chunk accepted");
                 Ok(v1::PushChunkResponse { accepted_transitions: transitions, duplicate: false, policy_version: current })
             }
-            Err(tokio::sync::mpsc::error::SendTimeoutError::Timeout(_)) => Err(self.reject(
-                "queue_full".into(),
-                Status::resource_exhausted(format!("the ingest queue is full ({} chunks): retry in a moment", shared.ingest.queue_capacity)),
+            Err(tokio::sync::mpsc::error::SendTimeoutError::Timeout(_)) => Err(self.reject("queue_full".into(), Refusal::QueueFull, format!("the ingest queue is full ({} chunks): retry in a moment", shared.ingest.queue_capacity),
             )),
-            Err(tokio::sync::mpsc::error::SendTimeoutError::Closed(_)) => Err(self.reject("stopping".into(), Status::unavailable("the trainer has stopped"))),
+            Err(tokio::sync::mpsc::error::SendTimeoutError::Closed(_)) => Err(self.reject("stopping".into(), Refusal::Stopping, "the trainer has stopped")),
         }
     }
 }
@@ -163,7 +168,9 @@ impl Learner for LearnerApi {
             session,
             policy_version: self.shared.weights().version,
             max_policy_lag: self.shared.ingest.max_policy_lag.min(u64::from(u32::MAX)) as u32,
+            #[allow(deprecated)]
             reward_config_json: self.shared.reward_json.clone(),
+            reward_config: Some((&self.shared.rewards).into()),
             max_message_bytes: self.shared.ingest.max_message_bytes as u64,
             next_sequence,
             incarnation: self.shared.incarnation(),
@@ -259,7 +266,7 @@ impl Learner for LearnerApi {
 pub fn kept_weights(root: &std::path::Path, version: u64) -> Result<Vec<u8>, Status> {
     let device = burn::tensor::Device::flex();
     match crate::mappo::checkpoint::load_version(root, version, &device) {
-        Ok(Some((model, network))) => mantm_common::htp::checkpoint::to_bytes(&model, &network).map_err(Status::internal),
+        Ok(Some((model, network))) => mantm_htp::checkpoint::to_bytes(&model, &network).map_err(Status::internal),
         Ok(None) => Err(Status::not_found(format!(
             "policy version {version} is not kept; kept: {:?}",
             crate::mappo::checkpoint::kept_versions(root)

@@ -23,7 +23,7 @@ use burn::tensor::Device;
 use evaluation::{EvaluationApi, MapCatalog};
 use learner_api::LearnerApi;
 use mantm_common::floorplan::{LoadOptions, catalog};
-use mantm_common::htp::checkpoint;
+use mantm_htp::checkpoint;
 use mantm_common::sim::PlanSpace;
 use mantm_proto::auth::RequireBearer;
 use mantm_proto::v1::evaluation_server::EvaluationServer;
@@ -144,9 +144,16 @@ fn initial_trainer(args: &ServeArgs, config: TrainConfig) -> anyhow::Result<(Tra
     if args.fresh {
         return Ok((Trainer::new(config, args.seed)?, 0));
     }
-    let path = args.init.clone().unwrap_or_else(mantm_common::htp::planner::shipped_weights);
     let device = Device::flex().autodiff();
-    let (model, network) = checkpoint::load(&path, &device).with_context(|| "initial weights (use --fresh for fresh ones)".to_string())?;
+    let (path, loaded) = match &args.init {
+        Some(path) => (path.clone(), checkpoint::load(path, &device)),
+        None => {
+            let path = mantm_htp::planner::shipped_weights_source();
+            let loaded = mantm_htp::planner::shipped_weights().and_then(|bytes| checkpoint::from_bytes(&path, bytes, &device));
+            (path, loaded)
+        }
+    };
+    let (model, network) = loaded.with_context(|| "initial weights (use --fresh for fresh ones)".to_string())?;
     anyhow::ensure!(network == config.network, "{}: its network config differs from the training config", path.display());
     tracing::info!(weights = %path.display(), "starting from weights");
     Ok((Trainer::with_model(model, config, args.seed, device), 0))
@@ -172,7 +179,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.episodes_per_update >= 1, "--episodes-per-update must be at least 1");
     anyhow::ensure!(args.queue_capacity >= 1, "--queue-capacity must be at least 1");
     let config = TrainConfig::load(args.config.as_deref())?;
-    let reward_json = serde_json::to_string(&config.rewards)?;
+    let rewards = config.rewards.clone();
     let plans = catalog::resolve_all(&args.eval_maps, &LoadOptions::default())?;
     let spaces: Vec<Arc<PlanSpace>> = plans.into_iter().map(|p| PlanSpace::new(p).map(Arc::new)).collect::<Result<_, _>>()?;
     let maps = Arc::new(MapCatalog::new(spaces)?);
@@ -186,7 +193,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         queue_capacity: args.queue_capacity,
         max_message_bytes,
     };
-    let shared = Arc::new(Shared::new(ingest, args.checkpoint_dir.clone(), reward_json, weights_rx, queue_tx));
+    let shared = Arc::new(Shared::new(ingest, args.checkpoint_dir.clone(), rewards, weights_rx, queue_tx));
     telemetry::install(args.metrics_listen)?;
     metrics::gauge!("mantm_policy_version").set(trainer.updates as f64);
     tokio::spawn(telemetry::sample(shared.clone()));

@@ -1,8 +1,9 @@
 //! What the learner's services share: the published weights, the ingest queue, the actor
 //! registry and the counters. The training thread is the only writer of weights.
 
-use mantm_common::rl::rollout::Rollout;
-use std::collections::{HashMap, HashSet};
+use mantm_htp::rl::reward::RewardConfig;
+use mantm_htp::rl::rollout::Rollout;
+use std::collections::{BTreeSet, HashMap, HashSet};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Mutex;
@@ -79,20 +80,64 @@ pub struct Counters {
 #[derive(Debug)]
 struct ActorEntry {
     session: u64,
+    /// Every sequence below this one was taken into the queue.
     next_sequence: u64,
+    /// Sequences above `next_sequence` already taken (pushes may finish out of order).
+    taken_above: BTreeSet<u64>,
     in_flight: HashSet<u64>,
     last_seen: Instant,
 }
 
+/// Sequences are accepted only this far above an actor's `next_sequence`: an actor never has
+/// more unacknowledged chunks than this, and a far-off sequence (2^63, `u64::MAX`) can neither
+/// make later chunks look like duplicates nor grow the table of taken sequences.
+pub const SEQUENCE_WINDOW: u64 = 1024;
+
 /// How a chunk's sequence number stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Claim {
-    /// New: it is reserved until [`Shared::finish`].
-    New,
-    /// Already received (or being received right now).
+#[derive(Debug)]
+pub enum Claim<'a> {
+    /// New: reserved until the [`Reservation`] is taken or dropped.
+    New(Reservation<'a>),
+    /// Already taken into the queue: acknowledge it, do not add it again.
     Duplicate,
+    /// Another push of the same chunk is under way; the sender should retry later (it may fail).
+    InFlight,
+    /// Too far above the actor's next sequence (see [`SEQUENCE_WINDOW`]).
+    OutOfWindow {
+        /// The actor's next sequence.
+        next_sequence: u64,
+    },
     /// The actor or its session is not registered.
     UnknownSession,
+}
+
+/// A claimed sequence number. Dropping it without [`Reservation::taken`] (a failed, timed-out
+/// or cancelled push: the client went away while the queue was full) releases the claim, so
+/// the actor's resend is received rather than answered as a duplicate.
+pub struct Reservation<'a> {
+    shared: &'a Shared,
+    actor_id: String,
+    sequence: u64,
+    taken: bool,
+}
+
+impl std::fmt::Debug for Reservation<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Reservation").field("actor_id", &self.actor_id).field("sequence", &self.sequence).finish()
+    }
+}
+
+impl Reservation<'_> {
+    /// The chunk entered the queue: its sequence is done.
+    pub fn taken(mut self) {
+        self.taken = true;
+    }
+}
+
+impl Drop for Reservation<'_> {
+    fn drop(&mut self) {
+        self.shared.finish(&self.actor_id, self.sequence, self.taken);
+    }
 }
 
 /// An actor counts as connected this long after its last call.
@@ -104,7 +149,9 @@ pub struct Shared {
     pub ingest: IngestSettings,
     /// Where trainer checkpoints are kept (`htp@<version>` reads them).
     pub checkpoint_dir: PathBuf,
-    /// JSON of the reward settings every actor must use.
+    /// The reward settings every actor must use.
+    pub rewards: RewardConfig,
+    /// The same as JSON, for actors that predate the `reward_config` message.
     pub reward_json: String,
     weights: watch::Receiver<Weights>,
     queue: mpsc::Sender<Work>,
@@ -120,13 +167,15 @@ pub struct Shared {
 
 impl Shared {
     /// State around the weights channel and the ingest queue.
-    pub fn new(ingest: IngestSettings, checkpoint_dir: PathBuf, reward_json: String, weights: watch::Receiver<Weights>, queue: mpsc::Sender<Work>) -> Self {
+    pub fn new(ingest: IngestSettings, checkpoint_dir: PathBuf, rewards: RewardConfig, weights: watch::Receiver<Weights>, queue: mpsc::Sender<Work>) -> Self {
+        let reward_json = serde_json::to_string(&rewards).unwrap_or_default();
         // Sessions and versions from an earlier run of the learner must not match: this run is
         // named by its start time.
         let incarnation = unix_micros().max(1);
         Self {
             ingest,
             checkpoint_dir,
+            rewards,
             reward_json,
             weights,
             queue,
@@ -186,6 +235,7 @@ impl Shared {
         let entry = actors.entry(actor_id.to_string()).or_insert_with(|| ActorEntry {
             session,
             next_sequence: 0,
+            taken_above: BTreeSet::new(),
             in_flight: HashSet::new(),
             last_seen: Instant::now(),
         });
@@ -195,23 +245,32 @@ impl Shared {
     }
 
     /// Reserves a chunk's sequence number, or says why not.
-    pub fn claim(&self, actor_id: &str, session: u64, sequence: u64) -> Claim {
+    pub fn claim(&self, actor_id: &str, session: u64, sequence: u64) -> Claim<'_> {
         let mut actors = self.lock();
         let Some(entry) = actors.get_mut(actor_id).filter(|e| e.session == session) else { return Claim::UnknownSession };
         entry.last_seen = Instant::now();
-        if sequence < entry.next_sequence || !entry.in_flight.insert(sequence) {
+        if sequence < entry.next_sequence || entry.taken_above.contains(&sequence) {
             return Claim::Duplicate;
         }
-        Claim::New
+        if sequence - entry.next_sequence >= SEQUENCE_WINDOW {
+            return Claim::OutOfWindow { next_sequence: entry.next_sequence };
+        }
+        if !entry.in_flight.insert(sequence) {
+            return Claim::InFlight;
+        }
+        Claim::New(Reservation { shared: self, actor_id: actor_id.to_string(), sequence, taken: false })
     }
 
     /// Ends a claim: `taken` when the chunk entered the queue (its sequence is then done).
-    pub fn finish(&self, actor_id: &str, sequence: u64, taken: bool) {
+    fn finish(&self, actor_id: &str, sequence: u64, taken: bool) {
         let mut actors = self.lock();
         if let Some(entry) = actors.get_mut(actor_id) {
             entry.in_flight.remove(&sequence);
-            if taken {
-                entry.next_sequence = entry.next_sequence.max(sequence + 1);
+            if taken && sequence >= entry.next_sequence {
+                entry.taken_above.insert(sequence);
+                while entry.taken_above.remove(&entry.next_sequence) {
+                    entry.next_sequence += 1;
+                }
             }
         }
     }
@@ -219,5 +278,80 @@ impl Shared {
     /// Actors heard from within the last 30 s.
     pub fn connected_actors(&self) -> usize {
         self.lock().values().filter(|e| e.last_seen.elapsed() < CONNECTED_WINDOW).count()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    use std::sync::Arc;
+
+    fn shared() -> Shared {
+        let (_weights_tx, weights_rx) = watch::channel(Weights { version: 0, bytes: Vec::new().into(), stopping: false, published_unix_micros: 0 });
+        let (queue_tx, _queue_rx) = mpsc::channel(4);
+        let ingest = IngestSettings { max_policy_lag: 4, push_timeout: Duration::from_millis(10), queue_capacity: 4, max_message_bytes: 1 << 20 };
+        Shared::new(ingest, PathBuf::from("unused"), RewardConfig::default(), weights_rx, queue_tx)
+    }
+
+    #[test]
+    fn a_taken_sequence_is_a_duplicate_and_a_dropped_claim_is_released() {
+        let s = shared();
+        let (session, next) = s.register("a");
+        assert_eq!(next, 0);
+        let Claim::New(r) = s.claim("a", session, 0) else { panic!("new") };
+        assert!(matches!(s.claim("a", session, 0), Claim::InFlight), "a resend while the first push waits is not acknowledged");
+        // The push's future is dropped (client cancelled, deadline fired) before the queue had room.
+        drop(r);
+        let Claim::New(r) = s.claim("a", session, 0) else { panic!("the resend is received, not called a duplicate") };
+        r.taken();
+        assert!(matches!(s.claim("a", session, 0), Claim::Duplicate));
+        assert_eq!(s.register("a").1, 1, "a re-registered actor owes sequence 1");
+    }
+
+    #[test]
+    fn a_cancelled_push_future_releases_its_claim() {
+        let s = Arc::new(shared());
+        let (session, _) = s.register("a");
+        let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build().expect("runtime");
+        let state = s.clone();
+        // The push holds its reservation across an await that never completes, and is cancelled.
+        let push = async move {
+            let Claim::New(r) = state.claim("a", session, 0) else { panic!("new") };
+            std::future::pending::<()>().await;
+            r.taken();
+        };
+        runtime.block_on(async { tokio::time::timeout(Duration::from_millis(5), push).await.expect_err("cancelled") });
+        assert!(matches!(s.claim("a", session, 0), Claim::New(_)), "the episode can be sent again");
+    }
+
+    #[test]
+    fn out_of_order_pushes_are_each_counted_once() {
+        let s = shared();
+        let (session, _) = s.register("a");
+        let Claim::New(r2) = s.claim("a", session, 2) else { panic!("2") };
+        r2.taken();
+        // 0 and 1 are below the highest taken sequence but were never received: not duplicates.
+        let Claim::New(r0) = s.claim("a", session, 0) else { panic!("0 is new") };
+        r0.taken();
+        assert_eq!(s.register("a").1, 1, "1 is still owed");
+        let session = s.register("a").0;
+        assert!(matches!(s.claim("a", session, 2), Claim::Duplicate));
+        let Claim::New(r1) = s.claim("a", session, 1) else { panic!("1 is new") };
+        r1.taken();
+        assert_eq!(s.register("a").1, 3, "0, 1 and 2 are done");
+    }
+
+    #[test]
+    fn far_sequences_are_refused_and_never_overflow() {
+        let s = shared();
+        let (session, _) = s.register("a");
+        for far in [SEQUENCE_WINDOW, 1 << 63, u64::MAX] {
+            assert!(matches!(s.claim("a", session, far), Claim::OutOfWindow { next_sequence: 0 }), "{far}");
+        }
+        let Claim::New(r) = s.claim("a", session, 0) else { panic!("0 is still new") };
+        r.taken();
+        assert!(matches!(s.claim("a", session, 1), Claim::New(_)));
+        assert!(matches!(s.claim("a", session + 1, 1), Claim::UnknownSession), "another session's chunk");
     }
 }

@@ -4,13 +4,13 @@
 //! matching from `f_dis` over projected features and FMM distances).
 //!
 //! Every block works on a whole padded batch at once (`[batch, nodes, width]`); attention skips
-//! padding keys ([`super::attention`]) and the Relation Encoder's softmaxes remove them by
-//! additive biases of −10⁹ (see [`super::batch`]); no block loops over nodes or graphs.
+//! padding keys ([`crate::attention`]) and the Relation Encoder's softmaxes remove them by
+//! additive biases of −10⁹ (see [`mantm_common::batch`]); no block loops over nodes or graphs.
 
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::{relu, softmax};
-use super::attention::masked_attention;
+use crate::attention::masked_attention;
 use burn::tensor::{Device, Tensor};
 
 /// Layers with ReLU between them (not after the last): the paper's "MLP layer".

@@ -1,8 +1,8 @@
 //! Network tests: masking, shapes, gradients, checkpoints.
 
-use super::checkpoint;
-use super::observation::SyntheticSizes;
-use super::{HtpBatch, HtpConfig, HtpModel, HtpObservation};
+use crate::checkpoint;
+use crate::observation::SyntheticSizes;
+use crate::{HtpBatch, HtpConfig, HtpModel, HtpObservation};
 use burn::store::ModuleSnapshot;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Int, Tensor, TensorData};

@@ -6,9 +6,9 @@
 //! the policy; an episode's samples can still differ in the last bits from an unbatched run,
 //! which is why evaluation and `train --local` call the actor directly.
 
-use super::HtpBatch;
-use super::network::Htp;
-use super::observation::HtpObservation;
+use crate::HtpBatch;
+use crate::network::Htp;
+use crate::observation::HtpObservation;
 use burn::tensor::Device;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc;
@@ -88,11 +88,11 @@ fn forward(actor: &Htp, device: &Device, batch: &[Request]) -> Vec<Option<Vec<f3
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::htp::observation::SyntheticSizes;
+    use crate::observation::SyntheticSizes;
 
     #[test]
     fn batched_answers_match_one_forward_per_observation() {
-        let model = crate::htp::planner::fresh_model();
+        let model = crate::planner::fresh_model();
         let device = Device::flex();
         let batcher = std::sync::Arc::new(Batcher::spawn(model.actor.clone(), device.clone(), 4, Duration::from_millis(500)).expect("thread"));
         let observations: Vec<HtpObservation> = [(2, 3, 2), (3, 5, 3), (1, 2, 4), (2, 4, 1)]

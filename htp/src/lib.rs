@@ -1,6 +1,12 @@
-//! The Hierarchical Topological Planner (paper, HTP): observations built from the topological
-//! map, padded batches, the burn network and critic, checkpoints, and the HTP as a
-//! [`GlobalPlanner`](crate::planners::GlobalPlanner).
+//! `mantm-htp`: the Hierarchical Topological Planner (paper, HTP) in burn, and what trains it.
+//! Observations built from the topological map, padded batches, the network and critic,
+//! checkpoints, the HTP as a [`GlobalPlanner`](mantm_common::planners::GlobalPlanner), rollouts
+//! for reinforcement learning, and the registry of every planner name. The only crate below the
+//! learner and actor that compiles burn: `mantm-common` stays framework-free.
+//!
+//! Layers, each importing only from those above it in this list or from `mantm-common`:
+//! `config`, `observation` → `attention` → `batch`, `layers` → `network` → `checkpoint`,
+//! `device` → `features` → `batcher`, `planner` → `imitation` → `rl` → `registry`.
 //!
 //! | module | holds |
 //! |---|---|
@@ -15,6 +21,8 @@
 //! | [`features`] | observations from the topological map, and the decision history |
 //! | [`planner`] | the HTP as a global planner, with decision recording |
 //! | [`imitation`] | a teacher planner's decisions recorded as labelled observations |
+//! | [`rl`] | rewards, advantages and HTP rollouts for training |
+//! | [`registry`] | every planner and policy name: baselines, `htp`, `htp:PATH`, `ghosts:<planner>` |
 
 pub mod attention;
 pub mod batch;
@@ -28,6 +36,8 @@ pub mod layers;
 pub mod network;
 pub mod observation;
 pub mod planner;
+pub mod registry;
+pub mod rl;
 
 pub use batch::HtpBatch;
 pub use config::HtpConfig;

@@ -1,5 +1,5 @@
 //! [`HtpObservation`]: what the HTP sees at one global step of one episode, as plain vectors
-//! (the wire format of actors and the input of [`HtpBatch`](super::HtpBatch)).
+//! (the wire format of actors and the input of [`HtpBatch`](crate::HtpBatch)).
 //!
 //! Every node is [`NODE_FEATURES`] numbers: position relative to the team's centroid divided by
 //! [`POSITION_SCALE_M`], the paper's two-bit semantic label ((0, 1) current, (1, 0) history), and

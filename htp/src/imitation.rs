@@ -1,29 +1,14 @@
 //! [`Imitation`]: a teacher planner driving the team while the HTP's observation is recorded
 //! with the teacher's choice as a label (the ghost nearest to each teacher goal), for a
-//! behaviour-cloning warm start before MAPPO. [`label`] is that choice, also used to label the
-//! HTP's own decisions (DAgger, [`HtpPlanner::with_teacher`](super::HtpPlanner::with_teacher)).
+//! behaviour-cloning warm start before MAPPO. [`Candidates::label`](crate::features::Candidates::label) is that choice, also used to
+//! label the HTP's own decisions (DAgger, [`HtpPlanner::with_teacher`](crate::HtpPlanner::with_teacher)).
 
-use super::features::{Candidates, EpisodeView};
-use super::planner::{Decision, Recorder, record};
-use crate::grid::Cell;
-use crate::planners::{GlobalPlanner, PlanContext};
-use crate::sim::Env;
-use crate::topo::TopoMap;
-
-/// The ghost standing for a teacher's `goal`: the candidate nearest to it (0 when none).
-pub fn label(candidates: &Candidates, goal: Cell) -> usize {
-    nearest_ghost(&candidates.ghosts_m, goal).unwrap_or(0)
-}
-
-/// Index of the ghost position nearest to `goal` (straight line); `None` when there is none.
-pub fn nearest_ghost(ghosts_m: &[(f64, f64)], goal: Cell) -> Option<usize> {
-    let (gx, gy) = goal.centre_m();
-    ghosts_m
-        .iter()
-        .enumerate()
-        .min_by(|x, y| (x.1.0 - gx).hypot(x.1.1 - gy).total_cmp(&(y.1.0 - gx).hypot(y.1.1 - gy)))
-        .map(|(j, _)| j)
-}
+use crate::features::EpisodeView;
+use crate::planner::{Decision, Recorder, record};
+use mantm_common::grid::Cell;
+use mantm_common::planners::{GlobalPlanner, PlanContext};
+use mantm_common::sim::Env;
+use mantm_common::topo::TopoMap;
 
 /// A teacher planner whose decisions are recorded as HTP observations with labels.
 pub struct Imitation {
@@ -55,7 +40,7 @@ impl GlobalPlanner for Imitation {
         let n = ctx.n_agents();
         let mut actions = vec![0u32; n];
         for (a, &goal) in goals.iter().enumerate() {
-            let nearest = label(&candidates, goal);
+            let nearest = candidates.label(goal);
             actions[a] = nearest as u32;
             self.view.commit(ctx, &candidates, a, nearest);
         }

@@ -8,7 +8,7 @@
 //! goal-proximity penalty in the official code (the overlap term there is never filled); we
 //! follow the code, which penalises crowding before it happens rather than after.
 
-use crate::grid::{CELL_SIZE_M, Cell};
+use mantm_common::grid::{CELL_SIZE_M, Cell};
 use serde::{Deserialize, Serialize};
 
 /// Reward weights, defaults from the official train script.
@@ -64,6 +64,14 @@ pub struct RewardTerms {
 }
 
 impl RewardTerms {
+    /// The name of the first term that is not a finite number, if any.
+    pub fn non_finite(&self) -> Option<&'static str> {
+        [("individual", self.individual), ("team", self.team), ("bonus", self.bonus), ("time", self.time), ("proximity", self.proximity)]
+            .into_iter()
+            .find(|(_, v)| !v.is_finite())
+            .map(|(name, _)| name)
+    }
+
     /// The reward.
     pub fn total(&self) -> f64 {
         self.individual + self.team + self.bonus + self.time + self.proximity

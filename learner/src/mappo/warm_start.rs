@@ -1,18 +1,18 @@
-//! The warm start of `mantm train --local --teacher P`: behaviour cloning of the teacher's goal
+//! The warm start of `mantm train --local --teacher P` ([`WarmStartConfig`]): behaviour cloning of the teacher's goal
 //! choices on the teacher's own episodes, then DAgger rounds (Ross et al. 2011): the current
 //! HTP drives (evaluation decoding), the teacher labels every decision on the HTP's own states,
 //! the labels join the data set and the actor is cloned again on all of it. Cloning alone only
 //! sees the teacher's states, so the clone's own mistakes lead it where it has no labels.
 
-use super::train::TrainArgs;
-use crate::mappo::trainer::Trainer;
-use crate::runlog::{Evaluation, draw_panels, episode_config, evaluate};
+use super::trainer::Trainer;
+use crate::chart::draw_panels;
+use crate::greedy::{Evaluation, episode_config, evaluate};
 use anyhow::Context;
 use burn::tensor::Device;
-use mantm_common::htp::{ActionMode, Decision, checkpoint};
+use mantm_htp::{ActionMode, Decision, checkpoint};
 use mantm_common::metrics::EpisodeMetrics;
-use mantm_common::planners::by_name;
-use mantm_common::rl::rollout::{student_episode, teacher_episode};
+use mantm_htp::registry::planner_by_name;
+use mantm_htp::rl::rollout::{student_episode, teacher_episode};
 use mantm_common::sim::PlanSpace;
 use rayon::prelude::*;
 use std::fmt::Write as _;
@@ -35,6 +35,31 @@ const RUN_SEED_SHIFT: u32 = 32;
 /// `--seed 0` keeps the seeds the shipped weights were cloned with.
 fn episode_seed(base: u64, run_seed: u64, offset: u64) -> u64 {
     base.wrapping_add(run_seed.wrapping_shl(RUN_SEED_SHIFT)).wrapping_add(offset)
+}
+
+/// What a warm start clones and for how long.
+#[derive(Debug, Clone)]
+pub struct WarmStartConfig {
+    /// The teacher planner's name (any of the registry's).
+    pub teacher: String,
+    /// Teacher episodes to clone.
+    pub bc_episodes: u64,
+    /// Passes over the teacher's decisions.
+    pub bc_epochs: usize,
+    /// DAgger rounds after cloning.
+    pub dagger_rounds: u64,
+    /// Episodes per DAgger round.
+    pub dagger_episodes: u64,
+    /// Passes over all labels so far after each DAgger round.
+    pub dagger_epochs: usize,
+    /// Agent counts, cycled per episode.
+    pub agents: Vec<usize>,
+    /// Episode length in env steps (0: each plan's own).
+    pub horizon: u32,
+    /// Episodes of the greedy evaluation after each round.
+    pub eval_episodes: u64,
+    /// The run's seed.
+    pub seed: u64,
 }
 
 /// One labelled episode: decisions, metrics, env steps.
@@ -61,8 +86,9 @@ impl Round {
 /// Runs the warm start into `trainer`, writing `htp-cloned.safetensors`, one
 /// `htp-dagger-<round>.safetensors` per round, `warm-start.csv` and `warm-start.png` into
 /// `dir`; returns the env steps it took.
-pub fn run(trainer: &mut Trainer, args: &TrainArgs, teacher: &str, spaces: &[Arc<PlanSpace>], dir: &Path) -> anyhow::Result<u64> {
-    by_name(teacher, 0)?;
+pub fn run(trainer: &mut Trainer, args: &WarmStartConfig, spaces: &[Arc<PlanSpace>], dir: &Path) -> anyhow::Result<u64> {
+    let teacher = args.teacher.as_str();
+    planner_by_name(teacher, 0)?;
     let network = trainer.config.network.clone();
     let mut rounds: Vec<Round> = Vec::new();
     let mut env_steps = 0;
@@ -79,7 +105,7 @@ pub fn run(trainer: &mut Trainer, args: &TrainArgs, teacher: &str, spaces: &[Arc
         data.extend(episodes.into_iter().flat_map(|e| e.0));
         let epochs = if round == 0 { args.bc_epochs } else { args.dagger_epochs };
         let (loss, accuracy) = trainer.imitate(&data, epochs, MINIBATCH)?;
-        let Evaluation { steps: eval_steps, coverage: eval_coverage, .. } = evaluate(trainer, spaces, args.eval_episodes, args.horizon, 3)?;
+        let Evaluation { steps: eval_steps, coverage: eval_coverage, .. } = evaluate(&trainer.inference_model().actor, spaces, args.eval_episodes, args.horizon)?;
         tracing::info!(teacher, round, decisions = data.len(), episode_steps, loss, accuracy, eval_steps, eval_coverage, "warm-start round");
         rounds.push(Round { round, decisions: data.len(), episode_steps, episode_coverage, loss, accuracy, eval_steps, eval_coverage });
         let name = if round == 0 { "htp-cloned.safetensors".to_string() } else { format!("htp-dagger-{round}.safetensors") };
@@ -105,20 +131,20 @@ fn write_rounds(dir: &Path, rounds: &[Round]) -> anyhow::Result<()> {
 }
 
 /// The teacher's own episodes (behaviour cloning data), team sizes and plans cycled.
-fn teacher_episodes(args: &TrainArgs, teacher: &str, spaces: &[Arc<PlanSpace>]) -> anyhow::Result<Vec<Labelled>> {
+fn teacher_episodes(args: &WarmStartConfig, teacher: &str, spaces: &[Arc<PlanSpace>]) -> anyhow::Result<Vec<Labelled>> {
     (0..args.bc_episodes)
         .into_par_iter()
         .map(|i| {
             let space = spaces[i as usize % spaces.len()].clone();
             let cfg = episode_config(&space, args.agents[i as usize % args.agents.len()], args.horizon);
-            let planner = by_name(teacher, episode_seed(0, args.seed, i))?;
+            let planner = planner_by_name(teacher, episode_seed(0, args.seed, i))?;
             Ok(teacher_episode(space, cfg, episode_seed(TEACHER_SEED, args.seed, i), planner)?)
         })
         .collect()
 }
 
 /// Round `round`'s episodes driven by the current actor and labelled by the teacher.
-fn student_episodes(trainer: &Trainer, args: &TrainArgs, teacher: &str, spaces: &[Arc<PlanSpace>], round: u64) -> anyhow::Result<Vec<Labelled>> {
+fn student_episodes(trainer: &Trainer, args: &WarmStartConfig, teacher: &str, spaces: &[Arc<PlanSpace>], round: u64) -> anyhow::Result<Vec<Labelled>> {
     let actor = trainer.inference_model().actor;
     (0..args.dagger_episodes)
         .into_par_iter()
@@ -128,7 +154,7 @@ fn student_episodes(trainer: &Trainer, args: &TrainArgs, teacher: &str, spaces: 
             let cfg = episode_config(&space, args.agents[k as usize % args.agents.len()], args.horizon);
             let student = (actor.clone(), Device::flex(), ActionMode::EVALUATION);
             let seed = episode_seed(DAGGER_SEED, args.seed, round * DAGGER_ROUND_SEEDS + i);
-            Ok(student_episode(space, cfg, seed, student, by_name(teacher, seed)?)?)
+            Ok(student_episode(space, cfg, seed, student, planner_by_name(teacher, seed)?)?)
         })
         .collect()
 }

@@ -1,14 +1,14 @@
-//! Batches of independent episodes run in parallel with rayon: one entry per (plan, seed), each
+//! Sets of independent seeded episodes run in parallel with rayon: one entry per (plan, seed), each
 //! with its own env and policy, so results do not depend on the thread count.
 
 use crate::metrics::{EpisodeMetrics, MeanCi};
-use crate::policy::{ActionPolicy, PolicyError, by_name, run_to_horizon};
+use crate::policy::{ActionPolicy, run_to_horizon};
 use crate::sim::{Env, EnvConfig, PlanSpace, SimError, default_horizon};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
-/// One episode to run: which plan (index into the batch's plans) and which seed.
+/// One episode to run: which plan (index into the run's plans) and which seed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct EpisodeSpec {
     /// Index of the plan.
@@ -31,12 +31,12 @@ pub struct EpisodeOutcome {
     pub metrics: EpisodeMetrics,
 }
 
-/// Why a batch failed.
+/// Why a run of episodes failed.
 #[derive(Debug, thiserror::Error)]
-pub enum BatchError {
-    /// The policy name is unknown.
+pub enum EpisodesError {
+    /// An episode's policy could not be built (an unknown name, unreadable weights).
     #[error(transparent)]
-    Policy(#[from] PolicyError),
+    Policy(Box<dyn std::error::Error + Send + Sync>),
     /// An episode could not be built or stepped.
     #[error(transparent)]
     Sim(#[from] SimError),
@@ -65,32 +65,20 @@ impl Summary {
     }
 }
 
-/// Runs every spec with the named policy; `horizon` `None` picks the paper's horizon per plan.
-/// `on_done` is called once per finished episode (from worker threads).
-pub fn run_batch(
-    spaces: &[Arc<PlanSpace>],
-    specs: &[EpisodeSpec],
-    policy: &str,
-    base: EnvConfig,
-    horizon: Option<u32>,
-    on_done: &(dyn Fn(&EpisodeOutcome) + Sync),
-) -> Result<Vec<EpisodeOutcome>, BatchError> {
-    by_name(policy, 0)?;
-    run_batch_with(spaces, specs, &|seed| by_name(policy, seed), base, horizon, on_done)
-}
-
 /// Builds the policy of one episode from its seed.
-pub type PolicyFactory<'a> = dyn Fn(u64) -> Result<Box<dyn ActionPolicy + Send>, PolicyError> + Sync + 'a;
+pub type PolicyFactory<'a> = dyn Fn(u64) -> Result<Box<dyn ActionPolicy + Send>, EpisodesError> + Sync + 'a;
 
-/// [`run_batch`] with policies from `make` (e.g. an HTP whose weights live in memory).
-pub fn run_batch_with(
+/// Runs every spec with a policy from `make` (by name through the registry, or an HTP whose
+/// weights live in memory); `horizon` `None` picks the paper's horizon per plan. `on_done` is
+/// called once per finished episode (from worker threads).
+pub fn run_episodes(
     spaces: &[Arc<PlanSpace>],
     specs: &[EpisodeSpec],
     make: &PolicyFactory<'_>,
     base: EnvConfig,
     horizon: Option<u32>,
     on_done: &(dyn Fn(&EpisodeOutcome) + Sync),
-) -> Result<Vec<EpisodeOutcome>, BatchError> {
+) -> Result<Vec<EpisodeOutcome>, EpisodesError> {
     specs
         .par_iter()
         .map(|spec| {

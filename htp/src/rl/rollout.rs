@@ -4,14 +4,23 @@
 //! penalty of full-team decisions, and a done flag on the agent's last decision.
 
 use super::reward::{RewardConfig, RewardShaper, RewardTerms};
-use crate::htp::batcher::Batcher;
-use crate::htp::{ActionMode, Decision, Htp, HtpPlanner, Recorder};
-use crate::metrics::EpisodeMetrics;
-use crate::planners::Explorer;
-use crate::policy::ActionPolicy;
-use crate::sim::{Env, EnvConfig, PlanSpace, SimError};
+use crate::batcher::Batcher;
+use crate::{ActionMode, Decision, Htp, HtpPlanner, Recorder};
+use mantm_common::metrics::EpisodeMetrics;
+use mantm_common::planners::Explorer;
+use mantm_common::policy::ActionPolicy;
+use mantm_common::sim::{Env, EnvConfig, MAX_HORIZON_STEPS, PlanSpace, SimError};
 use burn::tensor::Device;
 use std::sync::{Arc, Mutex};
+
+/// Stride between the training-episode seeds of two runs' seeds.
+const RUN_SEED_STRIDE: u64 = 1_000_003;
+
+/// Seed of training episode `k` of a run (or actor) seeded `run_seed` (wrapping): one formula
+/// for `train --local`, the actors and the load test's real chunks.
+pub fn training_episode_seed(run_seed: u64, k: u64) -> u64 {
+    run_seed.wrapping_mul(RUN_SEED_STRIDE).wrapping_add(k)
+}
 
 /// Stream the sampling generator is derived on, so action sampling never shares the
 /// simulator's noise stream.
@@ -34,17 +43,132 @@ pub struct Sample {
     pub done: bool,
 }
 
-/// A finished episode as training data.
+/// Most decisions in one episode (an episode of 600 steps with every agent replanning each
+/// step stays below it).
+pub const MAX_DECISIONS: usize = 4096;
+
+/// A finished episode as training data. Built only through [`Rollout::try_new`], so every
+/// rollout holds what the trainer indexes: an accepted rollout can never fail an update.
 #[derive(Debug, Clone)]
 pub struct Rollout {
+    decisions: Vec<Decision>,
+    samples: Vec<Sample>,
+    metrics: EpisodeMetrics,
+    env_steps: u64,
+}
+
+/// Why a set of decisions and samples is no rollout: the item (`decisions`, `Decision`,
+/// `Sample`, `env_steps`) and field at fault.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{item}.{field}: {reason}")]
+pub struct RolloutError {
+    /// What holds the fault.
+    pub item: &'static str,
+    /// Its field.
+    pub field: &'static str,
+    /// What is wrong.
+    pub reason: String,
+}
+
+fn fault(item: &'static str, field: &'static str, reason: impl Into<String>) -> RolloutError {
+    RolloutError { item, field, reason: reason.into() }
+}
+
+impl Decision {
+    /// Checks what a rollout relies on: a valid observation, one entry per agent in `acting`,
+    /// `actions` and `log_probs`, and for each acting agent a ghost that exists and a finite
+    /// log-probability ≤ 0.
+    pub fn check(&self) -> Result<(), RolloutError> {
+        self.observation.validate().map_err(|e| fault("Decision", "observation", e.to_string()))?;
+        let (a, g) = (self.observation.n_agents(), self.observation.n_ghosts());
+        for (field, len) in [("acting", self.acting.len()), ("actions", self.actions.len()), ("log_probs", self.log_probs.len())] {
+            if len != a {
+                return Err(fault("Decision", field, format!("{len} entries for {a} agents")));
+            }
+        }
+        if let Some((agent, action)) = self.actions.iter().enumerate().find(|(i, x)| self.acting[*i] && **x as usize >= g) {
+            return Err(fault("Decision", "actions", format!("agent {agent} chose ghost {action} of {g}")));
+        }
+        if let Some(agent) = self.log_probs.iter().enumerate().position(|(i, p)| self.acting[i] && !(p.is_finite() && *p <= 0.0)) {
+            return Err(fault("Decision", "log_probs", format!("agent {agent}: a log-probability must be finite and ≤ 0")));
+        }
+        Ok(())
+    }
+}
+
+impl Rollout {
+    /// An episode of `decisions` and their `samples`, after every check the trainer relies on:
+    /// 1 to [`MAX_DECISIONS`] valid decisions ([`Decision::check`]) of one team size in
+    /// non-decreasing steps; at least one sample; samples grouped by agent and in time order,
+    /// each on a decision where its agent acted, with that decision's action and
+    /// log-probability and finite reward terms; 1 to [`MAX_HORIZON_STEPS`] env steps.
+    pub fn try_new(decisions: Vec<Decision>, samples: Vec<Sample>, metrics: EpisodeMetrics, env_steps: u64) -> Result<Self, RolloutError> {
+        if decisions.is_empty() || decisions.len() > MAX_DECISIONS {
+            return Err(fault("Rollout", "decisions", format!("{} decisions (1..={MAX_DECISIONS} allowed)", decisions.len())));
+        }
+        for d in &decisions {
+            d.check()?;
+        }
+        let agents = decisions[0].acting.len();
+        if decisions.iter().any(|d| d.acting.len() != agents) {
+            return Err(fault("Rollout", "decisions", "every decision must have the same agent count"));
+        }
+        if decisions.windows(2).any(|w| w[1].step < w[0].step) {
+            return Err(fault("Rollout", "decisions", "steps must not decrease"));
+        }
+        let mut last_decision: Vec<Option<usize>> = vec![None; agents];
+        let mut last_agent = 0usize;
+        for (i, s) in samples.iter().enumerate() {
+            let (decision, agent) = (s.decision, s.agent);
+            let d = decisions.get(decision).ok_or_else(|| fault("Sample", "decision", format!("sample {i}: decision {decision} of {}", decisions.len())))?;
+            if agent >= agents || !d.acting[agent] {
+                return Err(fault("Sample", "agent", format!("sample {i}: agent {agent} did not act at decision {decision}")));
+            }
+            if agent < last_agent || last_decision[agent].is_some_and(|prev| prev >= decision) {
+                return Err(fault("Sample", "decision", format!("sample {i}: samples must be grouped by agent and in time order")));
+            }
+            if s.action != d.actions[agent] || s.log_prob.to_bits() != d.log_probs[agent].to_bits() {
+                return Err(fault("Sample", "action", format!("sample {i}: action or log-probability differs from its decision")));
+            }
+            if let Some(field) = s.terms.non_finite() {
+                return Err(fault("Sample", field, format!("sample {i}: reward term `{field}` is not finite")));
+            }
+            last_decision[agent] = Some(decision);
+            last_agent = agent;
+        }
+        if samples.is_empty() {
+            return Err(fault("Rollout", "samples", "a rollout needs at least one sample"));
+        }
+        if env_steps == 0 || env_steps > u64::from(MAX_HORIZON_STEPS) {
+            return Err(fault("Rollout", "env_steps", format!("{env_steps} env steps (1..={MAX_HORIZON_STEPS} allowed)")));
+        }
+        Ok(Self { decisions, samples, metrics, env_steps })
+    }
+
     /// Every recorded decision (observations shared by the agents that chose together).
-    pub decisions: Vec<Decision>,
+    pub fn decisions(&self) -> &[Decision] {
+        &self.decisions
+    }
+
     /// Samples, grouped by agent and in time order within an agent.
-    pub samples: Vec<Sample>,
+    pub fn samples(&self) -> &[Sample] {
+        &self.samples
+    }
+
     /// The episode's metrics.
-    pub metrics: EpisodeMetrics,
+    pub fn metrics(&self) -> EpisodeMetrics {
+        self.metrics
+    }
+
     /// Env steps taken.
-    pub env_steps: u64,
+    pub fn env_steps(&self) -> u64 {
+        self.env_steps
+    }
+
+    /// Team size (every decision has one entry per agent).
+    pub fn agents(&self) -> usize {
+        self.decisions[0].acting.len()
+    }
 }
 
 /// Runs one episode of `actor` (sampling actions from `seed`) and returns its samples.
@@ -69,7 +193,7 @@ fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, re
     let mut env_steps = 0u64;
     while !env.is_done() {
         let actions = explorer.act(&env);
-        let fresh = crate::htp::planner::drain(&recorder);
+        let fresh = crate::planner::drain(&recorder);
         for d in fresh {
             let index = decisions.len();
             let proximity = if d.acting.iter().all(|&a| a) {
@@ -97,7 +221,8 @@ fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, re
             last.done = true;
         }
     }
-    Ok(Rollout { decisions, samples: per_agent.into_iter().flatten().collect(), metrics: env.metrics(), env_steps })
+    Rollout::try_new(decisions, per_agent.into_iter().flatten().collect(), env.metrics(), env_steps)
+        .map_err(|e| SimError::Config(format!("the episode made no valid rollout: {e}")))
 }
 
 /// Runs one episode driven by `teacher` and returns its labelled decisions (behaviour cloning
@@ -106,10 +231,10 @@ pub fn teacher_episode(
     space: Arc<PlanSpace>,
     cfg: EnvConfig,
     seed: u64,
-    teacher: Box<dyn crate::planners::GlobalPlanner>,
+    teacher: Box<dyn mantm_common::planners::GlobalPlanner>,
 ) -> Result<(Vec<Decision>, EpisodeMetrics, u64), SimError> {
     let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
-    labelled(space, cfg, seed, Box::new(crate::htp::imitation::Imitation::new(teacher, recorder.clone())), &recorder)
+    labelled(space, cfg, seed, Box::new(crate::imitation::Imitation::new(teacher, recorder.clone())), &recorder)
 }
 
 /// Runs one episode driven by `actor` (decoded by `mode`) with every decision labelled by
@@ -119,7 +244,7 @@ pub fn student_episode(
     cfg: EnvConfig,
     seed: u64,
     (actor, device, mode): (Htp, Device, ActionMode),
-    teacher: Box<dyn crate::planners::GlobalPlanner>,
+    teacher: Box<dyn mantm_common::planners::GlobalPlanner>,
 ) -> Result<(Vec<Decision>, EpisodeMetrics, u64), SimError> {
     let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
     let planner = HtpPlanner::new(actor, device, mode).with_recorder(recorder.clone()).with_teacher(teacher);
@@ -131,21 +256,22 @@ fn labelled(
     space: Arc<PlanSpace>,
     cfg: EnvConfig,
     seed: u64,
-    planner: Box<dyn crate::planners::GlobalPlanner>,
+    planner: Box<dyn mantm_common::planners::GlobalPlanner>,
     recorder: &Recorder,
 ) -> Result<(Vec<Decision>, EpisodeMetrics, u64), SimError> {
     let mut env = Env::new(space, cfg, seed)?;
     let mut explorer = Explorer::new(planner);
-    let metrics = crate::policy::run_to_horizon(&mut env, &mut explorer, |_| {})?;
-    Ok((crate::htp::planner::drain(recorder), metrics, u64::from(env.tracker().step())))
+    let metrics = mantm_common::policy::run_to_horizon(&mut env, &mut explorer, |_| {})?;
+    Ok((crate::planner::drain(recorder), metrics, u64::from(env.tracker().step())))
 }
 
 impl Rollout {
     /// A valid episode of `decisions` full-team decisions on synthetic observations of `sizes`
     /// (every agent acts at every decision, uniform log-probabilities, small rewards), for
-    /// benchmarks and load tests; the same seed gives the same episode.
-    pub fn synthetic(sizes: crate::htp::observation::SyntheticSizes, decisions: usize, seed: u64) -> Self {
-        use crate::htp::HtpObservation;
+    /// benchmarks and load tests; the same seed gives the same episode. An error for sizes no
+    /// rollout can have (no decisions, or more env steps than the longest horizon).
+    pub fn synthetic(sizes: crate::observation::SyntheticSizes, decisions: usize, seed: u64) -> Result<Self, RolloutError> {
+        use crate::HtpObservation;
         let a = sizes.agents;
         let decisions: Vec<Decision> = (0..decisions)
             .map(|k| {
@@ -170,16 +296,16 @@ impl Rollout {
             .collect();
         let env_steps = (decisions.len() * 15) as u64;
         let metrics = EpisodeMetrics { steps: env_steps as u32, coverage: 0.5, mutual_overlap: 0.2, reached_target: false };
-        Self { decisions, samples, metrics, env_steps }
+        Self::try_new(decisions, samples, metrics, env_steps)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::floorplan::procedural::{ProceduralConfig, generate};
-    use crate::htp::planner::{drain, fresh_model};
-    use crate::planners::by_name;
+    use mantm_common::floorplan::procedural::{ProceduralConfig, generate};
+    use crate::planner::{drain, fresh_model};
+    use crate::registry::planner_by_name as by_name;
 
     /// DAgger episodes: the HTP drives exactly as without a teacher, and each decision carries
     /// the teacher's label for the HTP's own state rather than the HTP's choice.
@@ -195,7 +321,7 @@ mod tests {
         let (actor, device, mode) = student();
         let mut explorer = Explorer::new(Box::new(HtpPlanner::new(actor, device, mode).with_recorder(recorder.clone())));
         let mut env = Env::new(space.clone(), cfg, 3).expect("env");
-        let alone = crate::policy::run_to_horizon(&mut env, &mut explorer, |_| {}).expect("episode");
+        let alone = mantm_common::policy::run_to_horizon(&mut env, &mut explorer, |_| {}).expect("episode");
         let own = drain(&recorder);
         assert_eq!((metrics, steps), (alone, u64::from(env.tracker().step())), "the teacher must not drive");
         assert_eq!(labelled.len(), own.len());

@@ -2,7 +2,7 @@
 
 Same layers, widths and batch shapes as the Rust network (N = 3 agents, 100 main nodes x 12 ghosts,
 20 history steps): forward at batch 1 and 32, and a training step (forward + backward + Adam) at
-batch 32, on the CPU with as many threads as cores. Run: python3 common/benches/htp_torch.py
+batch 32, on the CPU with as many threads as cores. Run: python3 htp/benches/htp_torch.py
 Needs torch from PyPI; not part of the test path.
 """
 import os

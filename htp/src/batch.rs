@@ -6,7 +6,7 @@
 //! fused attention, which skips padding keys. Empty history graphs hold a
 //! [`START_TOKEN`], so no set is ever all padding.
 
-use super::observation::{GLOBAL_FEATURES, HtpObservation, NODE_FEATURES, NodeFeatures, ObservationError};
+use crate::observation::{GLOBAL_FEATURES, HtpObservation, NODE_FEATURES, NodeFeatures, ObservationError};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 /// Additive attention bias for padding; `exp(-1e9)` is exactly zero in f32.

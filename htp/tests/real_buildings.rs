@@ -4,7 +4,8 @@
 
 use mantm_common::floorplan::{LoadOptions, load_path};
 use mantm_common::grid::CELL_SIZE_M;
-use mantm_common::planners::{Explorer, SHIPPED_HTP, by_name};
+use mantm_common::planners::Explorer;
+use mantm_htp::registry::{SHIPPED_HTP, planner_by_name as by_name};
 use mantm_common::policy::run_to_horizon;
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
 use std::path::Path;

@@ -1,14 +1,14 @@
 //! Building an [`HtpObservation`] from the team's topological map, the merged metric map and
 //! FMM fields, and the [`History`] of past decisions behind the history graphs.
 
-use super::observation::{
+use crate::observation::{
     DISTANCE_SCALE_M, GLOBAL_FEATURES, HISTORY_STEPS, HtpObservation, MAX_AGENTS, MAX_MAIN_NODES, NodeFeatures, POSITION_SCALE_M,
     UNKNOWN_RADIUS_M, UNREACHABLE_DISTANCE,
 };
-use crate::grid::{CELL_SIZE_M, Cell, disc_offsets};
-use crate::mapping::OccupancyMap;
-use crate::planners::PlanContext;
-use crate::topo::TopoMap;
+use mantm_common::grid::{CELL_SIZE_M, Cell, disc_offsets};
+use mantm_common::mapping::OccupancyMap;
+use mantm_common::planners::PlanContext;
+use mantm_common::topo::TopoMap;
 use petgraph::stable_graph::NodeIndex;
 use std::collections::VecDeque;
 
@@ -56,6 +56,14 @@ pub struct Candidates {
     pub parents_m: Vec<(f64, f64)>,
 }
 
+impl Candidates {
+    /// The ghost standing for a teacher's `goal`: the candidate nearest to it (0 when none), the
+    /// label of imitation and of DAgger.
+    pub fn label(&self, goal: Cell) -> usize {
+        mantm_common::topo::nearest_ghost(&self.ghosts_m, goal).unwrap_or(0)
+    }
+}
+
 /// Episode-level numbers for the critic's globals.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EpisodeProgress {
@@ -77,7 +85,7 @@ pub struct EpisodeView {
 
 impl EpisodeView {
     /// Follows one env step: every agent's pose into the map, and the episode's progress.
-    pub fn follow(&mut self, env: &crate::sim::Env) {
+    pub fn follow(&mut self, env: &mantm_common::sim::Env) {
         self.topo.get_or_insert_with(|| TopoMap::new(env.agents().len())).observe_team(env);
         self.step = env.tracker().step();
         self.episode = Some(EpisodeProgress {

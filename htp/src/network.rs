@@ -13,10 +13,10 @@
 //! The official code instead multiplies the main score into every ghost cross layer and runs
 //! Sinkhorn (reference §10); we follow the paper.
 
-use super::batch::{HtpBatch, MASK_BIAS, NodeSet};
-use super::config::{ConfigError, HtpConfig};
-use super::layers::{CrossAttention, IndividualEncoder, Mlp, RelationEncoder};
-use super::observation::{GLOBAL_FEATURES, NODE_FEATURES};
+use crate::batch::{HtpBatch, MASK_BIAS, NodeSet};
+use crate::config::{ConfigError, HtpConfig};
+use crate::layers::{CrossAttention, IndividualEncoder, Mlp, RelationEncoder};
+use crate::observation::{GLOBAL_FEATURES, NODE_FEATURES};
 use burn::module::Module;
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Device, Tensor};

@@ -3,8 +3,8 @@
 //! to a temporary file in the same folder and are renamed into place, so a reader (or a crash)
 //! sees the old file or the new one, never a torn one.
 
-use super::config::HtpConfig;
-use super::network::HtpModel;
+use crate::config::HtpConfig;
+use crate::network::HtpModel;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::Device;
 use std::io::Write;

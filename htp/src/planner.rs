@@ -5,20 +5,20 @@
 //! a sample per agent).
 //! Decisions can be recorded for training.
 
-use super::HtpBatch;
-use super::batcher::Batcher;
-use super::checkpoint::{self, CheckpointError};
-use super::config::HtpConfig;
-use super::features::EpisodeView;
-use super::network::{Htp, HtpModel};
-use super::observation::HtpObservation;
-use crate::grid::Cell;
-use crate::planners::coscan::kmeans;
-use crate::planners::hungarian::assign;
-use crate::planners::nearest::{fallback_goal, nearest_goal};
-use crate::planners::{GlobalPlanner, PlanContext};
-use crate::sim::Env;
-use crate::topo::TopoMap;
+use crate::HtpBatch;
+use crate::batcher::Batcher;
+use crate::checkpoint::{self, CheckpointError};
+use crate::config::HtpConfig;
+use crate::features::EpisodeView;
+use crate::network::{Htp, HtpModel};
+use crate::observation::HtpObservation;
+use mantm_common::grid::Cell;
+use mantm_common::kmeans::kmeans;
+use mantm_common::hungarian::assign;
+use mantm_common::planners::nearest::{fallback_goal, nearest_goal};
+use mantm_common::planners::{GlobalPlanner, PlanContext};
+use mantm_common::sim::Env;
+use mantm_common::topo::TopoMap;
 use burn::tensor::Device;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -95,7 +95,7 @@ pub struct HtpPlanner {
 }
 
 /// Where a recording planner appends its decisions (shared with whoever drives the episode,
-/// since the planner itself sits inside an [`Explorer`](crate::planners::Explorer)).
+/// since the planner itself sits inside an [`Explorer`](mantm_common::planners::Explorer)).
 pub type Recorder = std::sync::Arc<std::sync::Mutex<Vec<Decision>>>;
 
 /// Appends a decision to a recorder (a poisoned lock still holds every decision pushed).
@@ -135,6 +135,13 @@ impl HtpPlanner {
     pub fn from_file(path: &Path) -> Result<Self, CheckpointError> {
         let device = Device::flex();
         let (model, _) = checkpoint::load(path, &device)?;
+        Ok(Self::new(model.actor, device, ActionMode::EVALUATION))
+    }
+
+    /// An evaluation planner with the shipped weights ([`shipped_weights`]), on the CPU.
+    pub fn shipped() -> Result<Self, CheckpointError> {
+        let device = Device::flex();
+        let (model, _) = checkpoint::from_bytes(&shipped_weights_source(), shipped_weights()?, &device)?;
         Ok(Self::new(model.actor, device, ActionMode::EVALUATION))
     }
 
@@ -199,7 +206,7 @@ impl HtpPlanner {
             for &a in &deciding {
                 let goal = if team { goals.get(a).copied() } else { Some(teacher.replan_agent(ctx, a)) };
                 if let Some(goal) = goal {
-                    actions[a] = super::imitation::label(&candidates, goal) as u32;
+                    actions[a] = candidates.label(goal) as u32;
                 }
             }
         }
@@ -210,18 +217,28 @@ impl HtpPlanner {
     }
 }
 
-/// Where the shipped weights behind the planner name `htp` are: `models/htp.safetensors` under
-/// the working directory, else in the source tree this binary was built from, else
-/// `$MANTM_MODELS/htp.safetensors` when that is set.
-pub fn shipped_weights() -> std::path::PathBuf {
-    if let Some(dir) = std::env::var_os("MANTM_MODELS") {
-        return std::path::Path::new(&dir).join("htp.safetensors");
+/// The shipped weights (`models/htp.safetensors`), compiled into every binary as the bundled
+/// plans are, so an installed or copied binary still knows `htp`.
+static SHIPPED_WEIGHTS: &[u8] = include_bytes!("../../models/htp.safetensors");
+
+/// Where the shipped weights come from: `$MANTM_MODELS/htp.safetensors` when that is set, else
+/// the copy compiled into this binary.
+pub fn shipped_weights_source() -> std::path::PathBuf {
+    match std::env::var_os("MANTM_MODELS") {
+        Some(dir) => std::path::Path::new(&dir).join("htp.safetensors"),
+        None => std::path::PathBuf::from("<compiled-in models/htp.safetensors>"),
     }
-    let local = std::path::PathBuf::from("models/htp.safetensors");
-    if local.exists() {
-        return local;
+}
+
+/// The shipped weights' bytes (see [`shipped_weights_source`]).
+pub fn shipped_weights() -> Result<Vec<u8>, CheckpointError> {
+    match std::env::var_os("MANTM_MODELS") {
+        Some(_) => {
+            let path = shipped_weights_source();
+            std::fs::read(&path).map_err(|source| CheckpointError::Io { path, source })
+        }
+        None => Ok(SHIPPED_WEIGHTS.to_vec()),
     }
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/htp.safetensors")
 }
 
 /// Seed of the untrained network behind `htp:fresh`.

@@ -1,0 +1,94 @@
+//! Every planner and policy name, at the top of the layers: the baselines of
+//! [`mantm_common::planners`], the HTP's names and `ghosts:<planner>`, plus the map-free
+//! walkers. Everything that takes a `--planner` or a policy name comes through here.
+
+use crate::checkpoint::CheckpointError;
+use crate::planner::HtpPlanner;
+use mantm_common::episodes::{EpisodesError, EpisodeOutcome, EpisodeSpec, run_episodes};
+use mantm_common::planners::{Explorer, GlobalPlanner, baseline, on_ghosts};
+use mantm_common::policy::{ActionPolicy, BounceWalker, RandomActions};
+use mantm_common::sim::{EnvConfig, PlanSpace};
+use std::sync::Arc;
+
+/// The planner name that loads the shipped HTP weights (the learned planner `eval --planner all`
+/// sets beside the baselines, and the default of `render`).
+pub const SHIPPED_HTP: &str = "htp";
+
+/// A planner or policy that cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum PlannerError {
+    /// The name is not known.
+    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, oracle (privileged teacher), htp, htp:PATH, htp:fresh, ghosts:<planner>, walker, random-actions")]
+    Unknown(String),
+    /// An HTP weight file could not be used.
+    #[error("planner `{name}`: {source}")]
+    Weights {
+        /// The planner name.
+        name: String,
+        /// Why the weights failed.
+        source: CheckpointError,
+    },
+}
+
+/// Builds a global planner by name, seeded: a baseline, `htp` (the shipped weights, see
+/// [`crate::planner::shipped_weights`]), `htp:PATH` (HTP with weights from a safetensors file,
+/// greedy), `htp:fresh` (HTP with the fixed untrained weights of
+/// [`crate::planner::fresh_model`]) or `ghosts:<name>` (that planner on ghost nodes).
+pub fn planner_by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, PlannerError> {
+    let weights = |source| PlannerError::Weights { name: name.to_string(), source };
+    if name == SHIPPED_HTP {
+        return Ok(Box::new(HtpPlanner::shipped().map_err(weights)?));
+    }
+    if let Some(inner) = name.strip_prefix(on_ghosts::PREFIX) {
+        return Ok(Box::new(on_ghosts::OnGhosts::new(planner_by_name(inner, seed)?)));
+    }
+    if let Some(rest) = name.strip_prefix("htp:") {
+        return Ok(Box::new(match rest {
+            "fresh" => HtpPlanner::fresh(),
+            path => HtpPlanner::from_file(std::path::Path::new(path)).map_err(weights)?,
+        }));
+    }
+    baseline(name, seed).ok_or_else(|| PlannerError::Unknown(name.to_string()))
+}
+
+/// Builds an action policy by name, seeded: `walker`, `random-actions`, or any planner of
+/// [`planner_by_name`] driving FMM local planners ([`Explorer`]).
+pub fn policy_by_name(name: &str, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, PlannerError> {
+    Ok(match name {
+        "walker" => Box::new(BounceWalker::new(seed)),
+        "random-actions" => Box::new(RandomActions::new(seed)),
+        other => Box::new(Explorer::new(planner_by_name(other, seed)?)),
+    })
+}
+
+/// Runs every spec with the named policy (checked once before any episode starts);
+/// `horizon` `None` picks the paper's horizon per plan. `on_done` is called once per finished
+/// episode (from worker threads).
+pub fn run_named(
+    spaces: &[Arc<PlanSpace>],
+    specs: &[EpisodeSpec],
+    policy: &str,
+    base: EnvConfig,
+    horizon: Option<u32>,
+    on_done: &(dyn Fn(&EpisodeOutcome) + Sync),
+) -> Result<Vec<EpisodeOutcome>, EpisodesError> {
+    let make = |seed| policy_by_name(policy, seed).map_err(|e| EpisodesError::Policy(Box::new(e)));
+    make(0)?;
+    run_episodes(spaces, specs, &make, base, horizon, on_done)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_name_resolves_and_unknown_names_say_which() {
+        for name in mantm_common::planners::PLANNER_NAMES.iter().copied().chain(["oracle", "ghosts:coscan", "htp:fresh", SHIPPED_HTP]) {
+            assert!(planner_by_name(name, 0).is_ok(), "{name}");
+        }
+        assert!(matches!(planner_by_name("ghosts:nope", 0), Err(PlannerError::Unknown(n)) if n == "nope"));
+        assert!(matches!(policy_by_name("nope", 0), Err(PlannerError::Unknown(n)) if n == "nope"));
+        assert!(policy_by_name("walker", 0).is_ok() && policy_by_name("random-actions", 0).is_ok());
+        assert!(matches!(planner_by_name("htp:/no/such/file.safetensors", 0), Err(PlannerError::Weights { .. })));
+    }
+}

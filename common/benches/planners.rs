@@ -9,10 +9,6 @@ use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use mantm_common::fmm::FmmSolver;
 use mantm_common::floorplan::{LoadOptions, bundled};
 use mantm_common::planners::{Explorer, PLANNER_NAMES, PlanContext, baseline};
-
-fn by_name(name: &str, seed: u64) -> Option<Box<dyn mantm_common::planners::GlobalPlanner>> {
-    baseline(name, seed)
-}
 use mantm_common::policy::{ActionPolicy, run_to_horizon};
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
 use std::sync::Arc;
@@ -22,9 +18,9 @@ fn planners(c: &mut Criterion) {
     let space = Arc::new(PlanSpace::new(plan).expect("space"));
     let cfg = EnvConfig::default();
     let mut env = Env::new(space.clone(), cfg, 3).expect("env");
-    let mut explorer = Explorer::new(by_name("nearest", 3).expect("planner"));
+    let mut explorer = Explorer::new(baseline("nearest", 3).expect("planner"));
     // Every planner sees the same 100 steps (the topological one builds its graph from them).
-    let mut planners: Vec<_> = PLANNER_NAMES.iter().map(|&n| (n, by_name(n, 0).expect("planner"))).collect();
+    let mut planners: Vec<_> = PLANNER_NAMES.iter().map(|&n| (n, baseline(n, 0).expect("planner"))).collect();
     for _ in 0..100 {
         let a = explorer.act(&env);
         env.step(&a).expect("step");
@@ -54,7 +50,7 @@ fn planners(c: &mut Criterion) {
         b.iter(|| {
             seed += 1;
             let mut env = Env::new(space.clone(), cfg, seed).expect("env");
-            let mut explorer = Explorer::new(by_name("nearest", seed).expect("planner"));
+            let mut explorer = Explorer::new(baseline("nearest", seed).expect("planner"));
             run_to_horizon(&mut env, &mut explorer, |_| {}).expect("episode")
         })
     });

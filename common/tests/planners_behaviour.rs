@@ -5,11 +5,8 @@ use mantm_common::floorplan::{FloorPlan, LoadOptions, bundled};
 use mantm_common::grid::{CELL_SIZE_M, Cell};
 use mantm_common::planners::local::LocalPlanner;
 use mantm_common::planners::on_ghosts::OnGhosts;
-use mantm_common::planners::{Explorer, GlobalPlanner, PLANNER_NAMES, baseline};
+use mantm_common::planners::{Explorer, PLANNER_NAMES, baseline};
 
-fn by_name(name: &str, seed: u64) -> Option<Box<dyn GlobalPlanner>> {
-    baseline(name, seed)
-}
 use mantm_common::policy::run_to_horizon;
 use mantm_common::sim::noise::{NoiseConfig, OdometryNoise};
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
@@ -102,7 +99,7 @@ fn every_planner_explores_a_small_home() {
         let mut coverage = Vec::new();
         for seed in 0..2 {
             let mut env = Env::new(space.clone(), cfg, seed).expect("env");
-            let mut explorer = Explorer::new(by_name(name, seed).expect("planner"));
+            let mut explorer = Explorer::new(baseline(name, seed).expect("planner"));
             let m = run_to_horizon(&mut env, &mut explorer, |_| {}).expect("episode");
             assert!(explorer.decisions() >= 20, "{name}: {} decisions", explorer.decisions());
             coverage.push(m.coverage);
@@ -120,7 +117,7 @@ fn the_oracle_sends_agents_to_unseen_area_and_explores_a_home() {
     let cfg = EnvConfig { n_agents: 2, horizon: 300, ..EnvConfig::default() };
     for seed in 0..2 {
         let mut env = Env::new(space.clone(), cfg, seed).expect("env");
-        let mut explorer = Explorer::new(by_name("oracle", seed).expect("planner"));
+        let mut explorer = Explorer::new(baseline("oracle", seed).expect("planner"));
         let mut checked = 0;
         while !env.is_done() {
             let decisions = explorer.decisions();
@@ -148,7 +145,7 @@ fn a_planner_on_ghosts_only_sends_agents_to_ghost_nodes() {
     let space = Arc::new(PlanSpace::new(plan).expect("space"));
     let cfg = EnvConfig { n_agents: 2, horizon: 300, ..EnvConfig::default() };
     let mut env = Env::new(space, cfg, 3).expect("env");
-    let mut explorer = Explorer::new(Box::new(OnGhosts::new(by_name("coscan", 3).expect("planner"))));
+    let mut explorer = Explorer::new(Box::new(OnGhosts::new(baseline("coscan", 3).expect("planner"))));
     let mut checked = 0;
     while !env.is_done() {
         let before = explorer.goals().to_vec();

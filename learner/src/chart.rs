@@ -1,6 +1,7 @@
 //! Every PNG chart of the learner's commands: a white canvas with the bundled font
-//! ([`save_chart`]) and grids of line panels over rows ([`draw_panels`]: training curves,
-//! warm-start rounds, load-test timelines).
+//! ([`save_chart`]), grids of line panels over rows ([`draw_panels`]: training curves,
+//! warm-start rounds, load-test timelines) and bar panels with error bars ([`draw_bars`]: the
+//! evaluation table).
 
 use std::path::Path;
 
@@ -67,6 +68,58 @@ pub fn draw_panels<R>(path: &Path, rows: &[R], x: (&str, fn(&R) -> f64), layout:
                 .border_style(BLACK)
                 .label_font(("sans-serif", 12))
                 .draw()
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
+        Ok(())
+    })
+}
+
+/// One bar panel: its title, each bar's (mean, 95 % CI half-width), and a fixed y maximum (0:
+/// from the data).
+#[derive(Debug, Clone)]
+pub struct BarPanel<'a> {
+    /// Panel title.
+    pub title: &'a str,
+    /// (mean, CI half-width) per bar, in `labels` order.
+    pub values: Vec<(f64, f64)>,
+    /// Top of the y axis (0: the largest mean + CI, plus 10 %).
+    pub fixed_max: f64,
+}
+
+/// Draws `panels` side by side, one bar per label with its error bar, into a PNG.
+pub fn draw_bars(path: &Path, labels: &[String], panels: Vec<BarPanel<'_>>) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    save_chart(path, (400 * panels.len().max(1) as u32, 420), |root| {
+        for (panel, BarPanel { title, values, fixed_max }) in root.split_evenly((1, panels.len().max(1))).iter().zip(panels) {
+            let top = if fixed_max > 0.0 { fixed_max } else { values.iter().map(|(m, c)| m + c).fold(1.0, f64::max) * 1.1 };
+            let n = values.len();
+            let mut chart = ChartBuilder::on(panel)
+                .caption(title, ("sans-serif", 16))
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(50)
+                .build_cartesian_2d((0..n.saturating_sub(1)).into_segmented(), 0f64..top)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_label_formatter(&|v| match v {
+                    SegmentValue::CenterOf(i) => labels.get(*i).cloned().unwrap_or_default(),
+                    _ => String::new(),
+                })
+                .label_style(("sans-serif", 12))
+                .draw()
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            chart
+                .draw_series(values.iter().enumerate().map(|(i, (m, _))| {
+                    let colour = mantm_common::render::AGENT_COLOURS[i % 8];
+                    Rectangle::new([(SegmentValue::Exact(i), 0.0), (SegmentValue::Exact(i + 1), *m)], colour.mix(0.7).filled())
+                }))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            chart
+                .draw_series(values.iter().enumerate().map(|(i, (m, c))| {
+                    ErrorBar::new_vertical(SegmentValue::CenterOf(i), m - c, *m, m + c, BLACK.stroke_width(2), 10)
+                }))
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
         }
         Ok(())

@@ -133,13 +133,21 @@ impl CsvLog {
     /// run redoes them. Columns are read by name, so files of any column order resume. A row
     /// that does not parse is an error naming its line.
     pub fn read_rows(path: &Path, updates: u64) -> anyhow::Result<Vec<Row>> {
+        if updates == 0 {
+            return Ok(Vec::new());
+        }
         let text = match std::fs::read(path) {
-            Ok(text) if updates > 0 => text,
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e).with_context(|| format!("reading {}", path.display())),
-            _ => return Ok(Vec::new()),
+            Ok(text) => text,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+            Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
         };
+        Self::parse_rows(path, &text, updates)
+    }
+
+    /// The rows of CSV `text` (from `path`, named in errors) up to update `updates`.
+    fn parse_rows(path: &Path, text: &[u8], updates: u64) -> anyhow::Result<Vec<Row>> {
         let mut rows = Vec::new();
-        for record in csv::Reader::from_reader(text.as_slice()).deserialize::<Row>() {
+        for record in csv::Reader::from_reader(text).deserialize::<Row>() {
             let row = record.map_err(|e| {
                 let line = e.position().map_or(0, |p| p.line());
                 anyhow::anyhow!("{} line {line}: {e}", path.display())
@@ -203,7 +211,19 @@ impl RunFolder {
             failed("config.json", dir, &e.into());
         }
         let path = dir.join("metrics.csv");
-        let rows = CsvLog::read_rows(&path, updates)?;
+        let text = match std::fs::read(&path) {
+            Ok(text) if updates > 0 => Some(text),
+            Err(e) if updates > 0 && e.kind() != std::io::ErrorKind::NotFound => {
+                // Unreadable: train on without a CSV rather than overwrite the rows it holds.
+                failed("metrics.csv (unreadable)", dir, &anyhow::Error::from(e));
+                return Ok(Self { dir: dir.to_path_buf(), csv: None, rows: Vec::new() });
+            }
+            _ => None,
+        };
+        let rows = match text {
+            Some(text) => CsvLog::parse_rows(&path, &text, updates)?,
+            None => Vec::new(),
+        };
         let csv = CsvLog::create(&path, &rows).map_err(|e| failed("metrics.csv", dir, &e)).ok();
         Ok(Self { dir: dir.to_path_buf(), csv, rows })
     }

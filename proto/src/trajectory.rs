@@ -115,16 +115,8 @@ impl TryFrom<&v1::Decision> for Decision {
 
 impl From<&RewardConfig> for v1::RewardConfig {
     fn from(c: &RewardConfig) -> Self {
-        Self {
-            coverage_per_m2: c.coverage_per_m2,
-            individual_weight: c.individual_weight,
-            bonus_90: c.bonus_90,
-            bonus_95: c.bonus_95,
-            time_below_90: c.time_below_90,
-            time_below_95: c.time_below_95,
-            time_below_97: c.time_below_97,
-            goal_proximity: c.goal_proximity,
-        }
+        let RewardConfig { coverage_per_m2, individual_weight, bonus_90, bonus_95, time_below_90, time_below_95, time_below_97, goal_proximity } = *c;
+        Self { coverage_per_m2, individual_weight, bonus_90, bonus_95, time_below_90, time_below_95, time_below_97, goal_proximity }
     }
 }
 
@@ -132,32 +124,9 @@ impl TryFrom<&v1::RewardConfig> for RewardConfig {
     type Error = ConversionError;
 
     fn try_from(c: &v1::RewardConfig) -> Result<Self, Self::Error> {
-        let config = RewardConfig {
-            coverage_per_m2: c.coverage_per_m2,
-            individual_weight: c.individual_weight,
-            bonus_90: c.bonus_90,
-            bonus_95: c.bonus_95,
-            time_below_90: c.time_below_90,
-            time_below_95: c.time_below_95,
-            time_below_97: c.time_below_97,
-            goal_proximity: c.goal_proximity,
-        };
-        let fields = [
-            ("coverage_per_m2", c.coverage_per_m2),
-            ("individual_weight", c.individual_weight),
-            ("bonus_90", c.bonus_90),
-            ("bonus_95", c.bonus_95),
-            ("time_below_90", c.time_below_90),
-            ("time_below_95", c.time_below_95),
-            ("time_below_97", c.time_below_97),
-            ("goal_proximity", c.goal_proximity),
-        ];
-        if let Some((field, v)) = fields.into_iter().find(|(_, v)| !v.is_finite() || v.abs() > MAX_REWARD) {
-            return Err(err("RewardConfig", field, format!("{v} is not a finite setting of at most {MAX_REWARD} in size")));
-        }
-        if !(0.0..=1.0).contains(&c.individual_weight) {
-            return Err(err("RewardConfig", "individual_weight", format!("{} is not in [0, 1]", c.individual_weight)));
-        }
+        let v1::RewardConfig { coverage_per_m2, individual_weight, bonus_90, bonus_95, time_below_90, time_below_95, time_below_97, goal_proximity } = *c;
+        let config = RewardConfig { coverage_per_m2, individual_weight, bonus_90, bonus_95, time_below_90, time_below_95, time_below_97, goal_proximity };
+        config.validate(MAX_REWARD).map_err(|(field, reason)| err("RewardConfig", field, reason))?;
         Ok(config)
     }
 }

@@ -111,3 +111,33 @@ async fn killed_actors_and_learners_recover_without_losing_their_place() {
     }
     kill(&mut a);
 }
+
+/// A run folder that cannot be written (here its parent is a file, so every write fails as on
+/// a full or read-only disk) is logged and counted; training, checkpoints and a clean stop go on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_run_folder_that_cannot_be_written_does_not_stop_training() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let blocker = dir.path().join("not-a-folder");
+    std::fs::write(&blocker, b"a file where the run folder's parent should be").expect("write");
+    let run_dir = blocker.join("run");
+    let run_dir = run_dir.to_str().expect("utf-8 path");
+    let flags = ["--fresh", "--eval-every", "0", "--episodes-per-update", "2", "--checkpoint-every", "1", "--run-dir", run_dir];
+    let mut learner = Learner::start(dir.path(), &flags);
+    let channel = learner.wait_healthy(WAIT).await;
+    let log = dir.path().join("actor.log");
+    let mut a = actor(&learner.url(), &log);
+    until(&channel, "updates while every run-folder write fails", &log, |s| s.updates >= 2).await;
+    kill(&mut a);
+    let failures: f64 = learner
+        .metrics()
+        .lines()
+        .find(|l| l.starts_with("mantm_run_folder_failures_total"))
+        .and_then(|l| l.split_whitespace().last()?.parse().ok())
+        .unwrap_or(0.0);
+    assert!(failures >= 2.0, "config, CSV and row writes are counted as failures: {failures}\n{}", learner.log_text());
+    assert!(dir.path().join("checkpoints").join("latest").is_file(), "checkpoints are written as before");
+    learner.signal(Signal::SIGTERM);
+    let exit = learner.wait_exit(Duration::from_secs(60)).expect("stops on SIGTERM");
+    assert!(exit.success(), "a clean stop despite the run folder: {exit}\n{}", learner.log_text());
+    assert!(learner.log_text().contains("not written; training goes on"), "{}", learner.log_text());
+}

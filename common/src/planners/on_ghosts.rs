@@ -11,7 +11,8 @@ use crate::topo::nearest_ghost;
 use crate::sim::Env;
 use crate::topo::TopoMap;
 
-/// Prefix of the planner names [`by_name`](super::by_name) builds as [`OnGhosts`].
+/// Prefix of the planner names the registry (`mantm_htp::registry::planner_by_name`) builds as
+/// [`OnGhosts`].
 pub const PREFIX: &str = "ghosts:";
 
 /// A planner whose goals are moved onto the team's ghost nodes.

@@ -33,6 +33,30 @@ pub struct RewardConfig {
     pub goal_proximity: f64,
 }
 
+impl RewardConfig {
+    /// Checks that every setting is a finite number of at most `max` in size and the
+    /// individual weight a share in [0, 1]; the field at fault and why otherwise.
+    pub fn validate(&self, max: f64) -> Result<(), (&'static str, String)> {
+        let settings = [
+            ("coverage_per_m2", self.coverage_per_m2),
+            ("individual_weight", self.individual_weight),
+            ("bonus_90", self.bonus_90),
+            ("bonus_95", self.bonus_95),
+            ("time_below_90", self.time_below_90),
+            ("time_below_95", self.time_below_95),
+            ("time_below_97", self.time_below_97),
+            ("goal_proximity", self.goal_proximity),
+        ];
+        if let Some((field, v)) = settings.into_iter().find(|(_, v)| !v.is_finite() || v.abs() > max) {
+            return Err((field, format!("{v} is not a finite setting of at most {max} in size")));
+        }
+        if !(0.0..=1.0).contains(&self.individual_weight) {
+            return Err(("individual_weight", format!("{} is not in [0, 1]", self.individual_weight)));
+        }
+        Ok(())
+    }
+}
+
 impl Default for RewardConfig {
     fn default() -> Self {
         Self {

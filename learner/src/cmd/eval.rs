@@ -4,6 +4,7 @@
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
+use crate::chart::BarPanel;
 use mantm_common::episodes::{EpisodeOutcome, Summary};
 use mantm_common::planners::PLANNER_NAMES;
 use mantm_htp::registry::{SHIPPED_HTP, run_named};
@@ -126,52 +127,14 @@ fn print_table(results: &[PlannerResult], agents: usize, plans: usize, episodes:
     }
 }
 
-/// One chart panel: title, the (mean, ci95) it shows, and a fixed y maximum (0 = from the data).
-type ChartPanel = (&'static str, fn(&Summary) -> (f64, f64), f64);
-
+/// The comparison chart: Steps, Coverage and Mutual Overlap per planner, mean ± 95 % CI.
 fn draw_chart(results: &[PlannerResult], path: &Path) -> anyhow::Result<()> {
-    use plotters::prelude::*;
-    crate::chart::save_chart(path, (1200, 420), |root| {
-        let panels = root.split_evenly((1, 3));
-        let metrics: [ChartPanel; 3] = [
-            ("Steps (lower is better)", |s| (s.steps.mean, s.steps.ci95), 0.0),
-            ("Coverage (higher is better)", |s| (s.coverage.mean, s.coverage.ci95), 1.0),
-            ("Mutual Overlap (lower is better)", |s| (s.mutual_overlap.mean, s.mutual_overlap.ci95), 1.0),
-        ];
-        for (panel, (title, get, fixed_max)) in panels.iter().zip(metrics) {
-            let values: Vec<(f64, f64)> = results.iter().map(|r| get(&Summary::of(&r.outcomes))).collect();
-            let top = if fixed_max > 0.0 { fixed_max } else { values.iter().map(|(m, c)| m + c).fold(1.0, f64::max) * 1.1 };
-            let n = results.len();
-            let mut chart = ChartBuilder::on(panel)
-                .caption(title, ("sans-serif", 16))
-                .margin(10)
-                .x_label_area_size(40)
-                .y_label_area_size(50)
-                .build_cartesian_2d((0..n.saturating_sub(1)).into_segmented(), 0f64..top)
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            let labels: Vec<String> = results.iter().map(|r| r.name.clone()).collect();
-            chart
-                .configure_mesh()
-                .disable_x_mesh()
-                .x_label_formatter(&|v| match v {
-                    SegmentValue::CenterOf(i) => labels.get(*i).cloned().unwrap_or_default(),
-                    _ => String::new(),
-                })
-                .label_style(("sans-serif", 12))
-                .draw()
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            chart
-                .draw_series(values.iter().enumerate().map(|(i, (m, _))| {
-                    let colour = mantm_common::render::AGENT_COLOURS[i % 8];
-                    Rectangle::new([(SegmentValue::Exact(i), 0.0), (SegmentValue::Exact(i + 1), *m)], colour.mix(0.7).filled())
-                }))
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            chart
-                .draw_series(values.iter().enumerate().map(|(i, (m, c))| {
-                    ErrorBar::new_vertical(SegmentValue::CenterOf(i), m - c, *m, m + c, BLACK.stroke_width(2), 10)
-                }))
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-        }
-        Ok(())
-    })
+    let summaries: Vec<Summary> = results.iter().map(|r| Summary::of(&r.outcomes)).collect();
+    let values = |get: fn(&Summary) -> (f64, f64)| summaries.iter().map(get).collect::<Vec<_>>();
+    let labels: Vec<String> = results.iter().map(|r| r.name.clone()).collect();
+    crate::chart::draw_bars(path, &labels, vec![
+        BarPanel { title: "Steps (lower is better)", values: values(|s| (s.steps.mean, s.steps.ci95)), fixed_max: 0.0 },
+        BarPanel { title: "Coverage (higher is better)", values: values(|s| (s.coverage.mean, s.coverage.ci95)), fixed_max: 1.0 },
+        BarPanel { title: "Mutual Overlap (lower is better)", values: values(|s| (s.mutual_overlap.mean, s.mutual_overlap.ci95)), fixed_max: 1.0 },
+    ])
 }

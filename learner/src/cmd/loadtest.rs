@@ -413,43 +413,30 @@ async fn load(args: Arc<LoadtestArgs>) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// One point of the load test's timeline chart.
+struct TimelineRow {
+    t_s: f64,
+    rate: Option<f64>,
+    queue_depth: f64,
+    rss_mb: Option<f64>,
+}
+
 /// Two panels over time: ingest rate, and queue depth with RSS.
 fn draw(timeline: &[Sample], path: &std::path::Path) -> anyhow::Result<()> {
-    use plotters::prelude::*;
-    let rate: Vec<(f64, f64)> = timeline
-        .windows(2)
-        .map(|w| (w[1].t_s, (w[1].accepted_transitions - w[0].accepted_transitions) as f64 / (w[1].t_s - w[0].t_s).max(1e-3)))
+    let rows: Vec<TimelineRow> = timeline
+        .iter()
+        .enumerate()
+        .map(|(i, s)| TimelineRow {
+            t_s: s.t_s,
+            rate: i.checked_sub(1).map(|p| s.accepted_transitions.saturating_sub(timeline[p].accepted_transitions) as f64 / (s.t_s - timeline[p].t_s).max(1e-3)),
+            queue_depth: f64::from(s.queue_depth),
+            rss_mb: s.rss_bytes.map(|r| r / 1e6),
+        })
         .collect();
-    let queue: Vec<(f64, f64)> = timeline.iter().map(|s| (s.t_s, f64::from(s.queue_depth))).collect();
-    let rss: Vec<(f64, f64)> = timeline.iter().filter_map(|s| s.rss_bytes.map(|r| (s.t_s, r / 1e6))).collect();
-    let t_max = timeline.last().map_or(1.0, |s| s.t_s).max(1.0);
-    crate::chart::save_chart(path, (1000, 700), |root| {
-        let panels = root.split_evenly((2, 1));
-        type Lines<'a> = Vec<(&'a str, &'a Vec<(f64, f64)>)>;
-        let series: [(&str, Lines<'_>); 2] =
-            [("transitions/s accepted by the learner", vec![("transitions/s", &rate)]), ("learner queue depth (chunks) and RSS (MB)", vec![("queue depth", &queue), ("RSS MB", &rss)])];
-        for (area, (title, lines)) in panels.iter().zip(series) {
-            let y_max = lines.iter().flat_map(|(_, p)| p.iter().map(|q| q.1)).fold(1.0f64, f64::max) * 1.1;
-            let mut chart = ChartBuilder::on(area)
-                .caption(title, ("sans-serif", 16))
-                .margin(10)
-                .x_label_area_size(30)
-                .y_label_area_size(60)
-                .build_cartesian_2d(0f64..t_max, 0f64..y_max)
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            chart.configure_mesh().x_desc("seconds").label_style(("sans-serif", 12)).draw().map_err(|e| anyhow::anyhow!("{e}"))?;
-            for (i, (name, pts)) in lines.iter().enumerate() {
-                let colour = mantm_common::render::AGENT_COLOURS[i % 8];
-                chart
-                    .draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))
-                    .map_err(|e| anyhow::anyhow!("{e}"))?
-                    .label(*name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
-            }
-            chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).label_font(("sans-serif", 12)).draw().map_err(|e| anyhow::anyhow!("{e}"))?;
-        }
-        Ok(())
-    })
+    crate::chart::draw_panels(path, &rows, ("seconds", |r| r.t_s), (2, 1), vec![
+        ("transitions/s accepted by the learner", vec![("transitions/s", |r| r.rate)]),
+        ("learner queue depth (chunks) and RSS (MB)", vec![("queue depth", |r| Some(r.queue_depth)), ("RSS MB", |r| r.rss_mb)]),
+    ])
 }
 
 #[cfg(test)]

@@ -65,6 +65,11 @@ impl Learner {
 
     /// [`Learner::start`] on given ports (to restart a learner where actors look for it).
     pub fn start_on(dir: &std::path::Path, port: u16, metrics_port: u16, extra: &[&str]) -> Self {
+        Self::start_with_env(dir, port, metrics_port, extra, &[])
+    }
+
+    /// [`Learner::start_on`] with extra environment variables (test-only fault switches).
+    pub fn start_with_env(dir: &std::path::Path, port: u16, metrics_port: u16, extra: &[&str], env: &[(&str, &str)]) -> Self {
         let log = dir.join(format!("learner-{port}.log"));
         let file = std::fs::OpenOptions::new().create(true).append(true).open(&log).unwrap_or_else(|e| panic!("{}: {e}", log.display()));
         let err = file.try_clone().unwrap_or_else(|e| panic!("log: {e}"));
@@ -75,6 +80,7 @@ impl Learner {
         }
         let child = cmd
             .args(extra)
+            .envs(env.iter().copied())
             .stdout(file)
             .stderr(err)
             .spawn()

@@ -40,6 +40,16 @@ async fn until(channel: &tonic::transport::Channel, what: &str, log: &Path, done
     }
 }
 
+/// A learner started in `dir` with `flags`, once healthy, and one actor training it (its log
+/// in `dir/actor.log`).
+async fn learner_with_actor(dir: &Path, flags: &[&str]) -> (Learner, tonic::transport::Channel, std::path::PathBuf, Child) {
+    let mut learner = Learner::start(dir, flags);
+    let channel = learner.wait_healthy(WAIT).await;
+    let log = dir.join("actor.log");
+    let a = actor(&learner.url(), &log);
+    (learner, channel, log, a)
+}
+
 fn kill(child: &mut Child) {
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), Signal::SIGKILL).expect("kill");
     child.wait().expect("reap");
@@ -49,10 +59,7 @@ fn kill(child: &mut Child) {
 async fn killed_actors_and_learners_recover_without_losing_their_place() {
     let dir = tempfile::tempdir().expect("tempdir");
     let flags = ["--fresh", "--eval-every", "0", "--episodes-per-update", "2", "--checkpoint-every", "1"];
-    let mut learner = Learner::start(dir.path(), &flags);
-    let channel = learner.wait_healthy(WAIT).await;
-    let log = dir.path().join("actor.log");
-    let mut a = actor(&learner.url(), &log);
+    let (mut learner, channel, log, mut a) = learner_with_actor(dir.path(), &flags).await;
     until(&channel, "first chunks", &log, |s| s.accepted_chunks >= 2).await;
     kill(&mut a);
     let after_kill = status(&channel).await;
@@ -122,10 +129,7 @@ async fn a_run_folder_that_cannot_be_written_does_not_stop_training() {
     let run_dir = blocker.join("run");
     let run_dir = run_dir.to_str().expect("utf-8 path");
     let flags = ["--fresh", "--eval-every", "0", "--episodes-per-update", "2", "--checkpoint-every", "1", "--run-dir", run_dir];
-    let mut learner = Learner::start(dir.path(), &flags);
-    let channel = learner.wait_healthy(WAIT).await;
-    let log = dir.path().join("actor.log");
-    let mut a = actor(&learner.url(), &log);
+    let (mut learner, channel, log, mut a) = learner_with_actor(dir.path(), &flags).await;
     until(&channel, "updates while every run-folder write fails", &log, |s| s.updates >= 2).await;
     kill(&mut a);
     let failures: f64 = learner
@@ -140,4 +144,35 @@ async fn a_run_folder_that_cannot_be_written_does_not_stop_training() {
     let exit = learner.wait_exit(Duration::from_secs(60)).expect("stops on SIGTERM");
     assert!(exit.success(), "a clean stop despite the run folder: {exit}\n{}", learner.log_text());
     assert!(learner.log_text().contains("not written; training goes on"), "{}", learner.log_text());
+}
+
+/// A training thread that dies (a panic injected after update 1 through a switch that only
+/// debug builds read) stops the learner: health is no longer SERVING, and the process exits
+/// non-zero instead of serving on with nobody training.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_dead_training_thread_stops_the_learner_with_a_failure() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let flags = ["--fresh", "--eval-every", "0", "--episodes-per-update", "2"];
+    let env = [("MANTM_TEST_PANIC_AFTER_UPDATE", "1")];
+    let mut learner = Learner::start_with_env(dir.path(), mantm_tests::free_port(), mantm_tests::free_port(), &flags, &env);
+    let channel = learner.wait_healthy(WAIT).await;
+    let log = dir.path().join("actor.log");
+    let mut a = actor(&learner.url(), &log);
+    let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+    let start = Instant::now();
+    let exit = loop {
+        if let Some(exit) = learner.wait_exit(Duration::from_millis(200)) {
+            break exit;
+        }
+        assert!(start.elapsed() < WAIT, "the learner still runs:\n{}", learner.log_text());
+    };
+    kill(&mut a);
+    assert!(!exit.success(), "a dead trainer is a failure: {exit}\n{}", learner.log_text());
+    let text = learner.log_text();
+    assert!(text.contains("the training thread panicked"), "{text}");
+    let after = health.check(tonic_health::pb::HealthCheckRequest { service: String::new() }).await;
+    assert!(
+        after.map_or(true, |r| r.into_inner().status != tonic_health::pb::health_check_response::ServingStatus::Serving as i32),
+        "no SERVING after the trainer died"
+    );
 }

@@ -123,6 +123,25 @@ pub struct ServeArgs {
     pub seed: u64,
 }
 
+/// Stops the server when the training thread ends, however it ends (an error, a panic): the
+/// stop flag is set, so health goes NOT_SERVING and the process exits (non-zero on a failure).
+struct StopOnExit {
+    shared: Arc<Shared>,
+    done: Option<tokio::sync::oneshot::Sender<()>>,
+}
+
+impl Drop for StopOnExit {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            tracing::error!("the training thread panicked; the learner stops");
+        }
+        self.shared.begin_stop();
+        if let Some(done) = self.done.take() {
+            let _ = done.send(());
+        }
+    }
+}
+
 /// Runs the server until SIGTERM or Ctrl-C.
 pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     tokio::runtime::Builder::new_multi_thread().enable_all().build().context("starting the runtime")?.block_on(serve(args))
@@ -220,12 +239,12 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let eval_spaces = maps.spaces();
     let thread_shared = shared.clone();
     let trainer_thread = std::thread::Builder::new().name("trainer".into()).spawn(move || {
-        let result = training::run(trainer, env_steps, queue_rx, thread_shared.clone(), weights_tx, settings, eval_spaces);
+        // Runs when the thread ends, by returning or by panicking: the server stops either way.
+        let _stop = StopOnExit { shared: thread_shared.clone(), done: Some(done_tx) };
+        let result = training::run(trainer, env_steps, queue_rx, thread_shared, weights_tx, settings, eval_spaces);
         if let Err(e) = &result {
             tracing::error!(error = format!("{e:#}"), "training stopped with an error");
         }
-        thread_shared.begin_stop();
-        let _ = done_tx.send(());
         result
     })?;
 
@@ -269,6 +288,8 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         let _ = done_rx.await;
         health.set_not_serving::<LearnerServer<LearnerApi>>().await;
         health.set_not_serving::<EvaluationServer<EvaluationApi>>().await;
+        // The whole-server status that probes check ("").
+        health.set_service_status("", tonic_health::ServingStatus::NotServing).await;
         // Give watchers a moment to take the final version.
         tokio::time::sleep(Duration::from_millis(300)).await;
         let _ = hard_tx.send(());

@@ -86,6 +86,11 @@ impl RolloutSource for QueueSource {
 
     fn updated(&mut self, trainer: &Trainer, stats: &UpdateStats, update_secs: f64) -> anyhow::Result<()> {
         self.weights.send_replace(publish(trainer, false)?);
+        // Fault injection for the tests, compiled into debug builds only.
+        #[cfg(debug_assertions)]
+        if std::env::var_os("MANTM_TEST_PANIC_AFTER_UPDATE").is_some_and(|v| v.to_str().and_then(|v| v.parse().ok()) == Some(trainer.updates)) {
+            panic!("MANTM_TEST_PANIC_AFTER_UPDATE: injected panic after update {}", trainer.updates);
+        }
         self.shared.updates.store(trainer.updates, Ordering::Relaxed);
         metrics::histogram!("mantm_update_seconds").record(update_secs);
         metrics::gauge!("mantm_policy_version").set(trainer.updates as f64);

@@ -5,7 +5,7 @@
 //!
 //! Every block works on a whole padded batch at once (`[batch, nodes, width]`); attention skips
 //! padding keys ([`crate::attention`]) and the Relation Encoder's softmaxes remove them by
-//! additive biases of −10⁹ (see [`mantm_common::batch`]); no block loops over nodes or graphs.
+//! additive biases of −10⁹ (see [`crate::batch`]); no block loops over nodes or graphs.
 
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};

@@ -141,7 +141,7 @@ impl HtpPlanner {
     /// An evaluation planner with the shipped weights ([`shipped_weights`]), on the CPU.
     pub fn shipped() -> Result<Self, CheckpointError> {
         let device = Device::flex();
-        let (model, _) = checkpoint::from_bytes(&shipped_weights_source(), shipped_weights()?, &device)?;
+        let (model, _) = shipped_model(&device)?;
         Ok(Self::new(model.actor, device, ActionMode::EVALUATION))
     }
 
@@ -221,24 +221,23 @@ impl HtpPlanner {
 /// plans are, so an installed or copied binary still knows `htp`.
 static SHIPPED_WEIGHTS: &[u8] = include_bytes!("../../models/htp.safetensors");
 
-/// Where the shipped weights come from: `$MANTM_MODELS/htp.safetensors` when that is set, else
-/// the copy compiled into this binary.
-pub fn shipped_weights_source() -> std::path::PathBuf {
+/// The shipped weights and where they came from: `$MANTM_MODELS/htp.safetensors` when that is
+/// set, else the copy compiled into this binary (the name is for error messages).
+pub fn shipped_weights() -> Result<(std::path::PathBuf, Vec<u8>), CheckpointError> {
     match std::env::var_os("MANTM_MODELS") {
-        Some(dir) => std::path::Path::new(&dir).join("htp.safetensors"),
-        None => std::path::PathBuf::from("<compiled-in models/htp.safetensors>"),
+        Some(dir) => {
+            let path = std::path::Path::new(&dir).join("htp.safetensors");
+            let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io { path: path.clone(), source })?;
+            Ok((path, bytes))
+        }
+        None => Ok((std::path::PathBuf::from("<compiled-in models/htp.safetensors>"), SHIPPED_WEIGHTS.to_vec())),
     }
 }
 
-/// The shipped weights' bytes (see [`shipped_weights_source`]).
-pub fn shipped_weights() -> Result<Vec<u8>, CheckpointError> {
-    match std::env::var_os("MANTM_MODELS") {
-        Some(_) => {
-            let path = shipped_weights_source();
-            std::fs::read(&path).map_err(|source| CheckpointError::Io { path, source })
-        }
-        None => Ok(SHIPPED_WEIGHTS.to_vec()),
-    }
+/// The shipped model (see [`shipped_weights`]) on `device`.
+pub fn shipped_model(device: &Device) -> Result<(HtpModel, HtpConfig), CheckpointError> {
+    let (source, bytes) = shipped_weights()?;
+    checkpoint::from_bytes(&source, bytes, device)
 }
 
 /// Seed of the untrained network behind `htp:fresh`.

@@ -110,7 +110,7 @@ pub fn mean_terms(rollouts: &[Rollout]) -> RewardTerms {
         for s in r.samples() {
             total.add(&s.terms);
         }
-        agents += r.decisions().first().map_or(0, |d| d.acting.len());
+        agents += r.agents();
     }
     let k = agents.max(1) as f64;
     RewardTerms {
@@ -131,7 +131,8 @@ impl CsvLog {
     /// The rows of `path` up to update `updates`, for a run resumed there (none at 0 or when
     /// there is no file): rows after it were written after the last checkpoint, so the resumed
     /// run redoes them. Columns are read by name, so files of any column order resume. A row
-    /// that does not parse is an error naming its line.
+    /// that does not parse is an error naming its line; a file that cannot be read is an error
+    /// whose source is the `std::io::Error`.
     pub fn read_rows(path: &Path, updates: u64) -> anyhow::Result<Vec<Row>> {
         if updates == 0 {
             return Ok(Vec::new());
@@ -141,13 +142,8 @@ impl CsvLog {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
             Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
         };
-        Self::parse_rows(path, &text, updates)
-    }
-
-    /// The rows of CSV `text` (from `path`, named in errors) up to update `updates`.
-    fn parse_rows(path: &Path, text: &[u8], updates: u64) -> anyhow::Result<Vec<Row>> {
         let mut rows = Vec::new();
-        for record in csv::Reader::from_reader(text).deserialize::<Row>() {
+        for record in csv::Reader::from_reader(text.as_slice()).deserialize::<Row>() {
             let row = record.map_err(|e| {
                 let line = e.position().map_or(0, |p| p.line());
                 anyhow::anyhow!("{} line {line}: {e}", path.display())
@@ -169,12 +165,6 @@ impl CsvLog {
         checkpoint::write_atomic(path, &kept)?;
         let file = std::fs::OpenOptions::new().append(true).open(path).with_context(|| format!("opening {}", path.display()))?;
         Ok(Self { writer: csv::WriterBuilder::new().has_headers(rows.is_empty()).from_writer(file) })
-    }
-
-    /// [`Self::read_rows`] then [`Self::create`]: a broken file is refused and left as it was.
-    pub fn resume(path: &Path, updates: u64) -> anyhow::Result<(Self, Vec<Row>)> {
-        let rows = Self::read_rows(path, updates)?;
-        Ok((Self::create(path, &rows)?, rows))
     }
 
     /// Appends one row (the header first when the file is new).
@@ -211,26 +201,17 @@ impl RunFolder {
             failed("config.json", dir, &e.into());
         }
         let path = dir.join("metrics.csv");
-        let text = match std::fs::read(&path) {
-            Ok(text) if updates > 0 => Some(text),
-            Err(e) if updates > 0 && e.kind() != std::io::ErrorKind::NotFound => {
-                // Unreadable: train on without a CSV rather than overwrite the rows it holds.
-                failed("metrics.csv (unreadable)", dir, &anyhow::Error::from(e));
+        let rows = match CsvLog::read_rows(&path, updates) {
+            Ok(rows) => rows,
+            // Unreadable: train on without a CSV rather than overwrite the rows it holds.
+            Err(e) if e.downcast_ref::<std::io::Error>().is_some() => {
+                failed("metrics.csv (unreadable)", dir, &e);
                 return Ok(Self { dir: dir.to_path_buf(), csv: None, rows: Vec::new() });
             }
-            _ => None,
-        };
-        let rows = match text {
-            Some(text) => CsvLog::parse_rows(&path, &text, updates)?,
-            None => Vec::new(),
+            Err(e) => return Err(e),
         };
         let csv = CsvLog::create(&path, &rows).map_err(|e| failed("metrics.csv", dir, &e)).ok();
         Ok(Self { dir: dir.to_path_buf(), csv, rows })
-    }
-
-    /// The folder.
-    pub fn dir(&self) -> &Path {
-        &self.dir
     }
 
     /// Every row of the run so far (resumed ones included).
@@ -358,7 +339,7 @@ pub fn write_report(dir: &Path, rows: &[Row], info: &RunInfo, env_steps: u64, wa
 
 #[cfg(test)]
 mod tests {
-    use super::{CsvLog, Row};
+    use super::{Row, RunFolder};
 
     fn row(update: u64, wall_s: f64, eval_steps: Option<f64>) -> Row {
         Row {
@@ -393,23 +374,25 @@ mod tests {
     fn resuming_keeps_the_rows_up_to_the_checkpoint_and_refuses_broken_files() {
         let dir = tempfile::tempdir().expect("tempdir");
         let path = dir.path().join("metrics.csv");
-        let (mut log, rows) = CsvLog::resume(&path, 0).expect("fresh");
-        assert!(rows.is_empty());
+        let config = crate::mappo::config::TrainConfig::default();
+        let mut folder = RunFolder::open(dir.path(), &config, 0).expect("fresh");
+        assert!(folder.rows().is_empty());
         for (u, eval) in [(1, None), (2, Some(180.0)), (3, None)] {
-            log.write(&row(u, u as f64 * 10.0, eval)).expect("row");
+            folder.record(row(u, u as f64 * 10.0, eval));
         }
-        drop(log);
-        let (mut log, rows) = CsvLog::resume(&path, 2).expect("resumed");
+        drop(folder);
+        let mut folder = RunFolder::open(dir.path(), &config, 2).expect("resumed");
+        let rows = folder.rows();
         assert_eq!(rows.iter().map(|r| r.update).collect::<Vec<_>>(), [1, 2], "update 3 came after the checkpoint");
         assert_eq!((rows[1].eval_steps, rows[1].eval_horizon, rows[0].eval_steps), (Some(180.0), Some(300.0), None));
-        log.write(&row(3, 35.0, None)).expect("row");
-        drop(log);
+        folder.record(row(3, 35.0, None));
+        drop(folder);
         let text = std::fs::read_to_string(&path).expect("csv");
         assert_eq!(text.lines().count(), 4, "one header, three rows:\n{text}");
         assert_eq!(text.lines().filter(|l| l.starts_with("update,env_steps,wall_s,agents")).count(), 1, "one header:\n{text}");
         let broken = format!("{text}2,oops\n");
         std::fs::write(&path, &broken).expect("write");
-        let err = CsvLog::resume(&path, 3).err().expect("a broken row is refused");
+        let err = RunFolder::open(dir.path(), &config, 3).err().expect("a broken row is refused");
         assert!(err.to_string().contains("line 5"), "{err}");
         assert_eq!(std::fs::read_to_string(&path).expect("csv"), broken, "the file is left as it was");
     }

@@ -107,9 +107,8 @@ impl TryFrom<&v1::Decision> for Decision {
 
     fn try_from(d: &v1::Decision) -> Result<Self, Self::Error> {
         let observation = HtpObservation::try_from(d.observation.as_ref().ok_or_else(|| err("Decision", "observation", "missing"))?)?;
-        let decision = Decision { step: d.step, observation, acting: d.acting.clone(), actions: d.actions.clone(), log_probs: d.log_probs.clone() };
-        decision.check().map_err(rollout_error)?;
-        Ok(decision)
+        // Checked with the rest of its rollout, in `Rollout::try_new`.
+        Ok(Decision { step: d.step, observation, acting: d.acting.clone(), actions: d.actions.clone(), log_probs: d.log_probs.clone() })
     }
 }
 
@@ -142,10 +141,8 @@ impl TryFrom<&v1::RewardTerms> for RewardTerms {
 
     fn try_from(t: &v1::RewardTerms) -> Result<Self, Self::Error> {
         let terms = RewardTerms { individual: t.individual, team: t.team, bonus: t.bonus, time: t.time, proximity: t.proximity };
-        for (field, v) in [("individual", t.individual), ("team", t.team), ("bonus", t.bonus), ("time", t.time), ("proximity", t.proximity)] {
-            if !v.is_finite() || v.abs() > MAX_REWARD {
-                return Err(err("RewardTerms", field, format!("{v} is not a finite reward of at most {MAX_REWARD} in size")));
-            }
+        if let Some((field, v)) = terms.out_of_bounds(MAX_REWARD) {
+            return Err(err("RewardTerms", field, format!("{v} is not a finite reward of at most {MAX_REWARD} in size")));
         }
         Ok(terms)
     }

@@ -88,12 +88,12 @@ pub struct RewardTerms {
 }
 
 impl RewardTerms {
-    /// The name of the first term that is not a finite number, if any.
-    pub fn non_finite(&self) -> Option<&'static str> {
+    /// The first term that is not a finite number of at most `max` in size, with its value, if
+    /// any (`f64::INFINITY` checks finiteness alone).
+    pub fn out_of_bounds(&self, max: f64) -> Option<(&'static str, f64)> {
         [("individual", self.individual), ("team", self.team), ("bonus", self.bonus), ("time", self.time), ("proximity", self.proximity)]
             .into_iter()
-            .find(|(_, v)| !v.is_finite())
-            .map(|(name, _)| name)
+            .find(|(_, v)| !v.is_finite() || v.abs() > max)
     }
 
     /// The reward.

@@ -130,7 +130,7 @@ impl Rollout {
             if s.action != d.actions[agent] || s.log_prob.to_bits() != d.log_probs[agent].to_bits() {
                 return Err(fault("Sample", "action", format!("sample {i}: action or log-probability differs from its decision")));
             }
-            if let Some(field) = s.terms.non_finite() {
+            if let Some((field, _)) = s.terms.out_of_bounds(f64::INFINITY) {
                 return Err(fault("Sample", field, format!("sample {i}: reward term `{field}` is not finite")));
             }
             last_decision[agent] = Some(decision);

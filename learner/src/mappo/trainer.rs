@@ -153,7 +153,7 @@ impl Trainer {
         let mut prepared = Vec::new();
         let mut returns_all = Vec::new();
         for (r, &offset) in rollouts.iter().zip(&offsets) {
-            let n = r.decisions().first().map_or(0, |d| d.acting.len());
+            let n = r.agents();
             for agent in 0..n {
                 let seq: Vec<_> = r.samples().iter().filter(|s| s.agent == agent).collect();
                 let rewards: Vec<f64> = seq.iter().map(|s| s.terms.total()).collect();

@@ -77,7 +77,7 @@ impl EvaluationApi {
         }
         let bytes = match name {
             LATEST => self.shared.weights().bytes.to_vec(),
-            SHIPPED_HTP => mantm_htp::planner::shipped_weights().map_err(|e| Status::internal(e.to_string()))?,
+            SHIPPED_HTP => mantm_htp::planner::shipped_weights().map_err(|e| Status::internal(e.to_string()))?.1,
             "htp:fresh" => return Ok(Choice::Htp(mantm_htp::planner::fresh_model().actor.clone())),
             other => {
                 let version: u64 = other

@@ -36,9 +36,14 @@ impl LearnerApi {
         Self { shared }
     }
 
-    /// Counts and logs a refusal; `label` is its metric label (the reason, or for an invalid
-    /// chunk `invalid_<field>`), `message` the words for people.
-    fn reject(&self, label: String, refusal: Refusal, message: impl Into<String>) -> Status {
+    /// Counts and logs a refusal under its reason in lower case (`stale_version`), with
+    /// `message` for people.
+    fn reject(&self, refusal: Refusal, message: impl Into<String>) -> Status {
+        self.reject_as(refusal.reason().to_ascii_lowercase(), refusal, message)
+    }
+
+    /// [`Self::reject`] under metric label `label` (an invalid chunk's `invalid_<field>`).
+    fn reject_as(&self, label: String, refusal: Refusal, message: impl Into<String>) -> Status {
         let status = refusal.status(message);
         self.shared.counters.rejected_chunks.fetch_add(1, Ordering::Relaxed);
         metrics::counter!("mantm_chunks_rejected_total", "reason" => label.clone()).increment(1);
@@ -50,12 +55,14 @@ impl LearnerApi {
     async fn ingest(&self, chunk: v1::TrajectoryChunk) -> Result<v1::PushChunkResponse, Status> {
         let shared = &self.shared;
         if shared.is_stopping() {
-            return Err(self.reject("stopping".into(), Refusal::Stopping, "the learner is shutting down"));
+            return Err(self.reject(Refusal::Stopping, "the learner is shutting down"));
         }
-        let (header, record, rollout) = rollout_from_chunk(&chunk).map_err(|e| self.reject(format!("invalid_{}", e.field), Refusal::Invalid, e.to_string()))?;
+        let (header, record, rollout) = rollout_from_chunk(&chunk).map_err(|e| self.reject_as(format!("invalid_{}", e.field), Refusal::Invalid, e.to_string()))?;
         let current = shared.weights().version;
         if header.policy_incarnation != shared.incarnation() {
-            return Err(self.reject("other_incarnation".into(), Refusal::OtherIncarnation, format!(
+            return Err(self.reject(
+                Refusal::OtherIncarnation,
+                format!(
                     "policy version {} of learner incarnation {} is not this learner's (incarnation {}): its number may name other weights here",
                     header.policy_version,
                     header.policy_incarnation,
@@ -64,11 +71,12 @@ impl LearnerApi {
             ));
         }
         if header.policy_version > current {
-            return Err(self.reject("future_version".into(), Refusal::FutureVersion, format!("policy version {} is newer than the learner's {current}", header.policy_version),
-            ));
+            return Err(self.reject(Refusal::FutureVersion, format!("policy version {} is newer than the learner's {current}", header.policy_version)));
         }
         if current - header.policy_version > shared.ingest.max_policy_lag {
-            return Err(self.reject("stale_version".into(), Refusal::StaleVersion, format!(
+            return Err(self.reject(
+                Refusal::StaleVersion,
+                format!(
                     "policy version {} is {} versions behind {current} (max_policy_lag {})",
                     header.policy_version,
                     current - header.policy_version,
@@ -78,8 +86,7 @@ impl LearnerApi {
         }
         let reservation = match shared.claim(&header.actor_id, header.session, header.sequence) {
             Claim::UnknownSession => {
-                return Err(self.reject("unknown_session".into(), Refusal::UnknownSession, format!("actor `{}` session {} is not registered: call Register", header.actor_id, header.session),
-                ));
+                return Err(self.reject(Refusal::UnknownSession, format!("actor `{}` session {} is not registered: call Register", header.actor_id, header.session)));
             }
             Claim::Duplicate => {
                 shared.counters.duplicate_chunks.fetch_add(1, Ordering::Relaxed);
@@ -87,14 +94,12 @@ impl LearnerApi {
                 return Ok(v1::PushChunkResponse { accepted_transitions: 0, duplicate: true, policy_version: current });
             }
             Claim::InFlight => {
-                return Err(self.reject("in_flight".into(), Refusal::InFlight, format!("sequence {} is being received by another push: retry in a moment", header.sequence),
-                ));
+                return Err(self.reject(Refusal::InFlight, format!("sequence {} is being received by another push: retry in a moment", header.sequence)));
             }
             Claim::OutOfWindow { next_sequence } => {
-                return Err(self.reject("sequence_window".into(), Refusal::SequenceWindow, format!(
-                        "sequence {} is not within {SEQUENCE_WINDOW} of the next sequence {next_sequence} this actor owes",
-                        header.sequence
-                    ),
+                return Err(self.reject(
+                    Refusal::SequenceWindow,
+                    format!("sequence {} is not within {SEQUENCE_WINDOW} of the next sequence {next_sequence} this actor owes", header.sequence),
                 ));
             }
             Claim::New(reservation) => reservation,
@@ -116,9 +121,10 @@ impl LearnerApi {
                 tracing::debug!(actor = header.actor_id, sequence = header.sequence, map = record.map, transitions, "chunk accepted");
                 Ok(v1::PushChunkResponse { accepted_transitions: transitions, duplicate: false, policy_version: current })
             }
-            Err(tokio::sync::mpsc::error::SendTimeoutError::Timeout(_)) => Err(self.reject("queue_full".into(), Refusal::QueueFull, format!("the ingest queue is full ({} chunks): retry in a moment", shared.ingest.queue_capacity),
-            )),
-            Err(tokio::sync::mpsc::error::SendTimeoutError::Closed(_)) => Err(self.reject("stopping".into(), Refusal::Stopping, "the trainer has stopped")),
+            Err(tokio::sync::mpsc::error::SendTimeoutError::Timeout(_)) => {
+                Err(self.reject(Refusal::QueueFull, format!("the ingest queue is full ({} chunks): retry in a moment", shared.ingest.queue_capacity)))
+            }
+            Err(tokio::sync::mpsc::error::SendTimeoutError::Closed(_)) => Err(self.reject(Refusal::Stopping, "the trainer has stopped")),
         }
     }
 }
@@ -168,8 +174,9 @@ impl Learner for LearnerApi {
             session,
             policy_version: self.shared.weights().version,
             max_policy_lag: self.shared.ingest.max_policy_lag.min(u64::from(u32::MAX)) as u32,
+            // For actors that predate the `reward_config` message.
             #[allow(deprecated)]
-            reward_config_json: self.shared.reward_json.clone(),
+            reward_config_json: serde_json::to_string(&self.shared.rewards).map_err(|e| Status::internal(e.to_string()))?,
             reward_config: Some((&self.shared.rewards).into()),
             max_message_bytes: self.shared.ingest.max_message_bytes as u64,
             next_sequence,

@@ -164,17 +164,14 @@ fn initial_trainer(args: &ServeArgs, config: TrainConfig) -> anyhow::Result<(Tra
         return Ok((Trainer::new(config, args.seed)?, 0));
     }
     let device = Device::flex().autodiff();
-    let (path, loaded) = match &args.init {
-        Some(path) => (path.clone(), checkpoint::load(path, &device)),
-        None => {
-            let path = mantm_htp::planner::shipped_weights_source();
-            let loaded = mantm_htp::planner::shipped_weights().and_then(|bytes| checkpoint::from_bytes(&path, bytes, &device));
-            (path, loaded)
-        }
+    let loaded = match &args.init {
+        Some(path) => checkpoint::load(path, &device),
+        None => mantm_htp::planner::shipped_model(&device),
     };
     let (model, network) = loaded.with_context(|| "initial weights (use --fresh for fresh ones)".to_string())?;
-    anyhow::ensure!(network == config.network, "{}: its network config differs from the training config", path.display());
-    tracing::info!(weights = %path.display(), "starting from weights");
+    let source = args.init.as_ref().map_or_else(|| "the shipped weights".to_string(), |p| p.display().to_string());
+    anyhow::ensure!(network == config.network, "{source}: its network config differs from the training config");
+    tracing::info!(weights = source, "starting from weights");
     Ok((Trainer::with_model(model, config, args.seed, device), 0))
 }
 

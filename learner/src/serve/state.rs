@@ -151,8 +151,6 @@ pub struct Shared {
     pub checkpoint_dir: PathBuf,
     /// The reward settings every actor must use.
     pub rewards: RewardConfig,
-    /// The same as JSON, for actors that predate the `reward_config` message.
-    pub reward_json: String,
     weights: watch::Receiver<Weights>,
     queue: mpsc::Sender<Work>,
     stopping: AtomicBool,
@@ -168,7 +166,6 @@ pub struct Shared {
 impl Shared {
     /// State around the weights channel and the ingest queue.
     pub fn new(ingest: IngestSettings, checkpoint_dir: PathBuf, rewards: RewardConfig, weights: watch::Receiver<Weights>, queue: mpsc::Sender<Work>) -> Self {
-        let reward_json = serde_json::to_string(&rewards).unwrap_or_default();
         // Sessions and versions from an earlier run of the learner must not match: this run is
         // named by its start time.
         let incarnation = unix_micros().max(1);
@@ -176,7 +173,6 @@ impl Shared {
             ingest,
             checkpoint_dir,
             rewards,
-            reward_json,
             weights,
             queue,
             stopping: AtomicBool::new(false),

@@ -6,7 +6,7 @@
 
 use super::state::{Shared, Weights, Work};
 use crate::mappo::trainer::{Trainer, UpdateStats};
-use crate::runlog::{RunFolder, RunInfo};
+use crate::runlog::{Row, RunFolder, RunInfo};
 use crate::training::{self, UpdateSet, RolloutSource, Schedule};
 use mantm_common::sim::PlanSpace;
 use mantm_htp::checkpoint;
@@ -53,7 +53,6 @@ pub struct QueueSource {
     episodes_per_update: usize,
     pending: BTreeMap<usize, Vec<Rollout>>,
     seen_maps: BTreeMap<String, u64>,
-    agents_trained: BTreeSet<usize>,
     info: RunInfo,
 }
 
@@ -68,13 +67,12 @@ impl RolloutSource for QueueSource {
                 Work::Chunk(a) => a,
             };
             metrics::gauge!("mantm_queue_depth").set(self.shared.queue_depth() as f64);
-            let agents = accepted.rollout.decisions().first().map_or(0, |d| d.acting.len());
+            let agents = accepted.rollout.agents();
             tracing::trace!(version = accepted.version, agents, "episode queued for update");
             *self.seen_maps.entry(accepted.map.clone()).or_default() += 1;
             let group = self.pending.entry(agents).or_default();
             group.push(accepted.rollout);
             if group.len() >= self.episodes_per_update {
-                self.agents_trained.insert(agents);
                 return Ok(Some(UpdateSet { agents, rollouts: std::mem::take(group) }));
             }
             if self.shared.is_stopping() {
@@ -102,10 +100,10 @@ impl RolloutSource for QueueSource {
         Ok(())
     }
 
-    fn info(&self) -> RunInfo {
+    fn info(&self, rows: &[Row]) -> RunInfo {
         let mut info = self.info.clone();
         info.plans = self.seen_maps.iter().map(|(m, n)| format!("{m} ({n} episodes)")).collect::<Vec<_>>().join(", ");
-        info.agents = self.pending.keys().chain(&self.agents_trained).copied().collect::<BTreeSet<_>>().into_iter().collect();
+        info.agents = self.pending.keys().copied().chain(rows.iter().map(|r| r.agents)).collect::<BTreeSet<_>>().into_iter().collect();
         info
     }
 }
@@ -143,7 +141,6 @@ pub fn run(
         episodes_per_update: settings.episodes_per_update,
         pending: BTreeMap::new(),
         seen_maps: BTreeMap::new(),
-        agents_trained: BTreeSet::new(),
         info: settings.info,
     };
     let done = training::run(&mut trainer, env_steps, started, &mut source, &schedule, folder.as_mut(), &eval_spaces)?;

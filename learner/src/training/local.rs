@@ -39,7 +39,6 @@ pub struct LocalSource {
     spaces: Vec<Arc<PlanSpace>>,
     info: RunInfo,
     start: Instant,
-    env_steps: u64,
     bar: ProgressBar,
 }
 
@@ -50,7 +49,7 @@ impl LocalSource {
         let bar = ProgressBar::new(config.budget.as_secs()).with_style(
             ProgressStyle::with_template("{bar:30} {elapsed}/{len}s {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
-        Self { config, spaces, info, start: started, env_steps: 0, bar }
+        Self { config, spaces, info, start: started, bar }
     }
 }
 
@@ -73,7 +72,6 @@ impl RolloutSource for LocalSource {
                 rollout(space, cfg, training_episode_seed(c.seed, k), actor.clone(), Device::flex(), &c.rewards)
             })
             .collect::<Result<_, _>>()?;
-        self.env_steps += rollouts.iter().map(|r| r.env_steps()).sum::<u64>();
         Ok(Some(UpdateSet { agents, rollouts }))
     }
 
@@ -81,10 +79,10 @@ impl RolloutSource for LocalSource {
         tracing::info!(update = row.update, env_steps = row.env_steps, reward = row.reward, entropy = row.entropy, value_loss = row.value_loss, "update");
         let elapsed = self.start.elapsed();
         self.bar.set_position(elapsed.as_secs().min(self.config.budget.as_secs()));
-        self.bar.set_message(format!("update {} · {:.0} env steps/s · reward {:.3}", row.update, self.env_steps as f64 / elapsed.as_secs_f64(), row.reward));
+        self.bar.set_message(format!("update {} · {:.0} env steps/s · reward {:.3}", row.update, row.env_steps as f64 / elapsed.as_secs_f64(), row.reward));
     }
 
-    fn info(&self) -> RunInfo {
+    fn info(&self, _rows: &[Row]) -> RunInfo {
         self.info.clone()
     }
 }

@@ -41,8 +41,8 @@ pub trait RolloutSource {
     /// After each update's row is recorded (progress display).
     fn recorded(&mut self, _row: &Row) {}
 
-    /// What the report says about the run.
-    fn info(&self) -> RunInfo;
+    /// What the report says about the run whose rows (resumed ones included) are `rows`.
+    fn info(&self, rows: &[Row]) -> RunInfo;
 }
 
 /// When the loop checkpoints and evaluates.
@@ -117,7 +117,7 @@ pub fn run(
     }
     let wall_s = started.elapsed().as_secs_f64();
     if let Some(f) = folder {
-        f.finish(trainer, &source.info(), env_steps, earlier_s + wall_s);
+        f.finish(trainer, &source.info(f.rows()), env_steps, earlier_s + wall_s);
     }
     Ok(Outcome { updates: trainer.updates - first_update, env_steps, wall_s })
 }

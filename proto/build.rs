@@ -17,6 +17,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     tonic_prost_build::configure()
         // Weight pieces are slices of one shared buffer, not copies per watcher.
         .bytes(".mantm.v1.WeightsChunk.data")
+        // Trajectory chunks are checked on the wire before prost allocates for them.
+        .codec_path("crate::codec::CheckedCodec")
         .build_server(true)
         .build_client(true)
         .compile_fds(fds)?;

@@ -87,11 +87,13 @@ async fn train(args: &Args, url: &str) -> anyhow::Result<()> {
         None => None,
     };
     let target = Target { url: url.to_string(), token: args.auth_token.clone(), tls_ca };
-    let register = v1::RegisterRequest { actor_id: actor_id.clone(), envs: args.envs as u32, capabilities: vec!["htp".into(), "backend=flex".into()] };
+    let mut register = v1::RegisterRequest { actor_id: actor_id.clone(), envs: args.envs as u32, capabilities: vec!["htp".into(), "backend=flex".into()], first_unacknowledged: 0 };
     let mut backoff = Backoff::new(Duration::from_secs_f64(args.max_backoff_s.max(0.2)), args.seed);
     let mut place = Place { episodes: 0, sequence: 0, batches: 0, unsent: VecDeque::new() };
     let (latest_tx, mut latest) = watch::channel::<Option<Arc<Policy>>>(None);
     loop {
+        // Every chunk below the first unsent one was acknowledged.
+        register.first_unacknowledged = place.unsent.front().map_or(place.sequence, |c| c.sequence);
         let (client, reg) = match target.connect(&register, &mut backoff).await {
             Ok(ok) => ok,
             Err(e @ LinkError::Unauthenticated(_)) | Err(e @ LinkError::Address { .. }) => return Err(e.into()),

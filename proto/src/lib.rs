@@ -17,8 +17,10 @@ pub mod v1 {
 pub use prost::bytes::Bytes;
 
 pub mod auth;
+pub mod codec;
 pub mod refusal;
 pub mod trajectory;
+pub mod wire_limits;
 
 /// Encoded `FileDescriptorSet` of every `mantm.v1` file, for gRPC server reflection.
 pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("mantm_v1_descriptor");

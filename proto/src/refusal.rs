@@ -26,6 +26,9 @@ pub enum Refusal {
     SequenceWindow,
     /// The ingest queue stayed full (`RESOURCE_EXHAUSTED`): wait, resend.
     QueueFull,
+    /// As many chunks as the learner receives at once are being received (`RESOURCE_EXHAUSTED`):
+    /// wait, resend.
+    Busy,
 }
 
 /// What an actor does with a chunk the learner did not take.
@@ -43,7 +46,7 @@ impl Refusal {
     /// The `ErrorInfo` domain of mantm's refusals.
     pub const DOMAIN: &'static str = "mantm.v1";
     /// Every refusal.
-    pub const ALL: [Self; 9] = [
+    pub const ALL: [Self; 10] = [
         Self::Stopping,
         Self::Invalid,
         Self::OtherIncarnation,
@@ -53,6 +56,7 @@ impl Refusal {
         Self::InFlight,
         Self::SequenceWindow,
         Self::QueueFull,
+        Self::Busy,
     ];
 
     /// The `ErrorInfo` reason (UPPER_SNAKE_CASE, as Google's API guidelines write them).
@@ -67,6 +71,7 @@ impl Refusal {
             Self::InFlight => "IN_FLIGHT",
             Self::SequenceWindow => "SEQUENCE_WINDOW",
             Self::QueueFull => "QUEUE_FULL",
+            Self::Busy => "INGEST_BUSY",
         }
     }
 
@@ -76,7 +81,7 @@ impl Refusal {
             Self::Stopping => Code::Unavailable,
             Self::Invalid | Self::SequenceWindow => Code::InvalidArgument,
             Self::OtherIncarnation | Self::FutureVersion | Self::StaleVersion | Self::UnknownSession => Code::FailedPrecondition,
-            Self::InFlight | Self::QueueFull => Code::ResourceExhausted,
+            Self::InFlight | Self::QueueFull | Self::Busy => Code::ResourceExhausted,
         }
     }
 
@@ -84,7 +89,7 @@ impl Refusal {
     pub fn remedy(self) -> Remedy {
         match self {
             Self::Stopping | Self::UnknownSession => Remedy::Reconnect,
-            Self::InFlight | Self::QueueFull => Remedy::Retry,
+            Self::InFlight | Self::QueueFull | Self::Busy => Remedy::Retry,
             Self::Invalid | Self::OtherIncarnation | Self::FutureVersion | Self::StaleVersion | Self::SequenceWindow => Remedy::Drop,
         }
     }

@@ -142,6 +142,16 @@ impl Learner {
         None
     }
 
+    /// Its resident memory now and its peak so far (`VmRSS`, `VmHWM` in `/proc`), bytes.
+    pub fn rss_and_peak_bytes(&self) -> (u64, u64) {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.pid())).unwrap_or_else(|e| panic!("/proc status: {e}"));
+        let field = |name: &str| -> u64 {
+            let line = status.lines().find(|l| l.starts_with(name)).unwrap_or_else(|| panic!("no {name} in /proc status"));
+            line.split_whitespace().nth(1).and_then(|kb| kb.parse::<u64>().ok()).unwrap_or_else(|| panic!("{line}")) * 1024
+        };
+        (field("VmRSS:"), field("VmHWM:"))
+    }
+
     /// The text of its Prometheus endpoint.
     pub fn metrics(&self) -> String {
         use std::io::{Read, Write};

@@ -9,7 +9,7 @@ use mantm_tests::{Learner, bearer, run, stderr};
 use nix::sys::signal::Signal;
 use std::time::Duration;
 
-const TOKEN: &str = "load";
+const TOKEN: &str = "load-test-token-0123";
 
 /// Small synthetic chunks, so updates are quick in the test profile.
 const SMALL: [&str; 6] = ["--decisions", "3", "--main-nodes", "6", "--ghosts-per-main", "2"];
@@ -120,7 +120,7 @@ async fn an_unwritable_checkpoint_folder_is_reported_and_training_goes_on() {
 
     // A chunk acted by version 0 is now more than --max-policy-lag 2 versions old.
     let mut client = LearnerClient::with_interceptor(channel.clone(), bearer(Some(TOKEN)));
-    let reg = client.register(v1::RegisterRequest { actor_id: "late".into(), envs: 1, capabilities: vec![] }).await.expect("register").into_inner();
+    let reg = client.register(v1::RegisterRequest { actor_id: "late".into(), envs: 1, capabilities: vec![], first_unacknowledged: 0 }).await.expect("register").into_inner();
     let sizes = mantm_htp::observation::SyntheticSizes { agents: 2, main: 3, ghosts_per_main: 2, history_steps: 1 };
     let header = mantm_proto::trajectory::ChunkHeader { actor_id: "late".into(), session: reg.session, sequence: 0, policy_version: 0, policy_incarnation: reg.incarnation };
     let stale = mantm_proto::trajectory::chunk_from_rollout(&mantm_htp::rl::rollout::Rollout::synthetic(sizes, 2, 0).expect("synthetic"), &header, "m", 0);

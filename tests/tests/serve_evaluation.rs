@@ -7,7 +7,7 @@ use mantm_tests::{Learner, bearer};
 use std::time::Duration;
 use tonic::Code;
 
-const TOKEN: &str = "test-token";
+const TOKEN: &str = "evaluation-test-token-01";
 const MAP: &str = "61b1d6555f6ba6281deed0bd6fc33571";
 
 fn request(planner: &str, maps: &[&str], episodes: u32) -> v1::EvaluateRequest {

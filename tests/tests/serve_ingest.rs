@@ -31,12 +31,12 @@ async fn chunks_are_checked_counted_and_never_double_counted() {
     let channel = learner.wait_healthy(Duration::from_secs(120)).await;
     let mut client = LearnerClient::new(channel);
     let reg = client
-        .register(v1::RegisterRequest { actor_id: "tester".into(), envs: 1, capabilities: vec![] })
+        .register(v1::RegisterRequest { actor_id: "tester".into(), envs: 1, capabilities: vec![], first_unacknowledged: 0 })
         .await
         .expect("register")
         .into_inner();
     assert_eq!((reg.policy_version, reg.next_sequence), (0, 0));
-    let e = client.register(v1::RegisterRequest { actor_id: String::new(), envs: 1, capabilities: vec![] }).await.expect_err("no id");
+    let e = client.register(v1::RegisterRequest { actor_id: String::new(), envs: 1, capabilities: vec![], first_unacknowledged: 0 }).await.expect_err("no id");
     assert_eq!(e.code(), Code::InvalidArgument);
 
     let r = episode(5);

@@ -15,7 +15,7 @@ async fn ten_minutes_of_load_keep_memory_flat() {
     }
     let minutes: f64 = std::env::var("MANTM_SOAK_MINUTES").ok().and_then(|m| m.parse().ok()).unwrap_or(10.0);
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut learner = Learner::start(dir.path(), &["--fresh", "--auth-token", "soak", "--eval-every", "0"]);
+    let mut learner = Learner::start(dir.path(), &["--fresh", "--auth-token", "soak-test-token-0123", "--eval-every", "0"]);
     learner.wait_healthy(Duration::from_secs(120)).await;
     let json = dir.path().join("soak.json");
     let target = learner.url();
@@ -23,7 +23,7 @@ async fn ten_minutes_of_load_keep_memory_flat() {
     let duration = format!("{}s", (minutes * 60.0) as u64);
     let o = run(
         "mantm",
-        &["loadtest", "--target", &target, "--metrics-url", &metrics, "--auth-token", "soak", "--actors", "4", "--eval-clients", "2", "--watchers", "1", "--duration", &duration, "--json", json.to_str().expect("utf8")],
+        &["loadtest", "--target", &target, "--metrics-url", &metrics, "--auth-token", "soak-test-token-0123", "--actors", "4", "--eval-clients", "2", "--watchers", "1", "--duration", &duration, "--json", json.to_str().expect("utf8")],
     );
     assert!(o.status.success(), "{}", stderr(&o));
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).expect("report")).expect("json");

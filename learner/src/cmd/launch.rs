@@ -38,11 +38,12 @@ fn log_file(path: &Path) -> anyhow::Result<Stdio> {
     Ok(Stdio::from(f))
 }
 
-/// A token for this run only: the processes talk over loopback, but other local users must not
-/// push into the learner.
-fn run_token() -> String {
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
-    format!("{:032x}", nanos ^ (u128::from(std::process::id()) << 64))
+/// A token for this run only, 128 bits from the OS's random source: the processes talk over
+/// loopback, but other local users must not push into the learner.
+fn run_token() -> anyhow::Result<String> {
+    let mut bytes = [0u8; 16];
+    getrandom::fill(&mut bytes).map_err(|e| anyhow::anyhow!("the OS random source: {e}"))?;
+    Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
 }
 
 fn terminate(child: &Child) {
@@ -73,7 +74,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut maps = args.maps.clone();
     maps.extend((0..args.procedural).map(|i| format!("proc:{}", 1000 + i)));
-    let token = run_token();
+    let token = run_token()?;
     let (grpc, metrics) = (format!("127.0.0.1:{}", free_port()?), format!("127.0.0.1:{}", free_port()?));
     let mut serve = Command::new(std::env::current_exe()?);
     serve

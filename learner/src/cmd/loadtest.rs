@@ -180,7 +180,7 @@ async fn actor(i: usize, args: Arc<LoadtestArgs>, token: BearerToken, run: Arc<R
     let mut client: Learner = LearnerClient::with_interceptor(connect(&args.target).await?, token).max_encoding_message_size(64 << 20);
     let actor_id = format!("loadtest-{}-{i}", std::process::id());
     let t = Instant::now();
-    let reg = client.register(v1::RegisterRequest { actor_id: actor_id.clone(), envs: 1, capabilities: vec!["synthetic".into()] }).await;
+    let reg = client.register(v1::RegisterRequest { actor_id: actor_id.clone(), envs: 1, capabilities: vec!["synthetic".into()], first_unacknowledged: 0 }).await;
     stats.entry("Register").or_insert_with(RpcStats::new).record(t, reg.as_ref().map(|_| ()));
     let reg = reg.context("Register")?.into_inner();
     let sizes = SyntheticSizes { agents: args.agents, main: args.main_nodes, ghosts_per_main: args.ghosts_per_main, history_steps: 20 };

@@ -10,6 +10,7 @@
 //! Every refusal is counted by reason in `mantm_chunks_rejected_total`.
 
 use super::state::{Accepted, Claim, SEQUENCE_WINDOW, Shared, Weights, Work};
+use mantm_proto::auth::Role;
 use mantm_proto::refusal::Refusal;
 use mantm_proto::trajectory::rollout_from_chunk;
 use mantm_proto::v1;
@@ -20,6 +21,18 @@ use std::sync::atomic::Ordering;
 use tokio_stream::Stream;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::{Request, Response, Status, Streaming};
+
+/// Refuses a call that does not come with the actor credential: an evaluation client may
+/// not register, push, or read weights and status.
+fn actor_only<T>(request: &Request<T>) -> Result<(), Status> {
+    match Role::of(request) {
+        Some(Role::Actor) => Ok(()),
+        _ => {
+            metrics::counter!("mantm_permission_denied_total").increment(1);
+            Err(Status::permission_denied("this credential may use the Evaluation service only; the Learner service needs the actor token"))
+        }
+    }
+}
 
 /// Bytes per weights message.
 pub const WEIGHTS_PIECE_BYTES: usize = 1 << 20;
@@ -57,7 +70,12 @@ impl LearnerApi {
         if shared.is_stopping() {
             return Err(self.reject(Refusal::Stopping, "the learner is shutting down"));
         }
+        let deadline = tokio::time::Instant::now() + shared.ingest.push_timeout;
+        // About what the rollout holds in memory: mostly the same packed floats.
+        let bytes = prost::Message::encoded_len(&chunk);
         let (header, record, rollout) = rollout_from_chunk(&chunk).map_err(|e| self.reject_as(format!("invalid_{}", e.field), Refusal::Invalid, e.to_string()))?;
+        // Only the rollout is kept while the chunk waits for room.
+        drop(chunk);
         let current = shared.weights().version;
         if header.policy_incarnation != shared.incarnation() {
             return Err(self.reject(
@@ -106,8 +124,15 @@ impl LearnerApi {
         };
         let transitions = rollout.samples().len() as u64;
         let env_steps = rollout.env_steps();
-        let work = Work::Chunk(Box::new(Accepted { rollout, map: record.map.clone(), version: header.policy_version }));
-        let sent = shared.queue().send_timeout(work, shared.ingest.push_timeout).await;
+        let Some(memory) = shared.reserve_queue_bytes(bytes, deadline).await else {
+            return Err(self.reject(
+                Refusal::QueueFull,
+                format!("the ingest queue holds its budget of {} MiB: retry in a moment", shared.ingest.queue_kib / 1024),
+            ));
+        };
+        let work = Work::Chunk(Box::new(Accepted { rollout, map: record.map.clone(), version: header.policy_version, memory }));
+        let wait = deadline.saturating_duration_since(tokio::time::Instant::now());
+        let sent = shared.queue().send_timeout(work, wait).await;
         match sent {
             Ok(()) => {
                 reservation.taken();
@@ -158,6 +183,7 @@ type WeightsStream = Pin<Box<dyn Stream<Item = Result<v1::WeightsChunk, Status>>
 #[tonic::async_trait]
 impl Learner for LearnerApi {
     async fn register(&self, request: Request<v1::RegisterRequest>) -> Result<Response<v1::RegisterResponse>, Status> {
+        actor_only(&request)?;
         if self.shared.is_stopping() {
             return Err(Status::unavailable("the learner is shutting down"));
         }
@@ -168,7 +194,7 @@ impl Learner for LearnerApi {
         if r.envs == 0 || r.envs > 1024 {
             return Err(Status::invalid_argument(format!("envs must be 1..=1024, got {}", r.envs)));
         }
-        let (session, next_sequence) = self.shared.register(&r.actor_id);
+        let (session, next_sequence) = self.shared.register(&r.actor_id, r.first_unacknowledged).map_err(|e| Status::resource_exhausted(e.to_string()))?;
         tracing::info!(actor = r.actor_id, envs = r.envs, session, next_sequence, "actor registered");
         Ok(Response::new(v1::RegisterResponse {
             session,
@@ -185,10 +211,12 @@ impl Learner for LearnerApi {
     }
 
     async fn push_chunk(&self, request: Request<v1::TrajectoryChunk>) -> Result<Response<v1::PushChunkResponse>, Status> {
+        actor_only(&request)?;
         self.ingest(request.into_inner()).await.map(Response::new)
     }
 
     async fn stream_chunks(&self, request: Request<Streaming<v1::TrajectoryChunk>>) -> Result<Response<v1::StreamChunksResponse>, Status> {
+        actor_only(&request)?;
         let mut stream = request.into_inner();
         let mut summary = v1::StreamChunksResponse::default();
         while let Some(chunk) = stream.message().await? {
@@ -203,6 +231,8 @@ impl Learner for LearnerApi {
     type WatchWeightsStream = WeightsStream;
 
     async fn watch_weights(&self, request: Request<v1::WatchWeightsRequest>) -> Result<Response<Self::WatchWeightsStream>, Status> {
+        actor_only(&request)?;
+        let permit = self.shared.weight_stream().ok_or_else(too_many_weight_streams)?;
         let request = request.into_inner();
         let incarnation = self.shared.incarnation();
         // A version of another incarnation is no version of ours, whatever its number.
@@ -210,6 +240,8 @@ impl Learner for LearnerApi {
         let mut updates = self.shared.subscribe();
         let (tx, rx) = tokio::sync::mpsc::channel(4);
         tokio::spawn(async move {
+            // Held until the stream ends.
+            let _permit = permit;
             loop {
                 let w = updates.borrow_and_update().clone();
                 // Any version other than the one the client holds, lower ones too: a learner
@@ -236,23 +268,31 @@ impl Learner for LearnerApi {
     type GetWeightsStream = WeightsStream;
 
     async fn get_weights(&self, request: Request<v1::GetWeightsRequest>) -> Result<Response<Self::GetWeightsStream>, Status> {
+        actor_only(&request)?;
+        let permit = self.shared.weight_stream().ok_or_else(too_many_weight_streams)?;
         let current = self.shared.weights();
         let w = match request.into_inner().version {
             None => current,
             Some(v) if v == current.version => current,
             Some(v) => {
                 let dir = self.shared.checkpoint_dir.clone();
+                let _reading = self.shared.checkpoint_reads.acquire().await.map_err(|_| Status::unavailable("the learner is shutting down"))?;
                 let bytes = tokio::task::spawn_blocking(move || kept_weights(&dir, v))
                     .await
                     .map_err(|e| Status::internal(format!("loading checkpoint: {e}")))??;
                 Weights { version: v, bytes: bytes.into(), stopping: false, published_unix_micros: super::state::unix_micros() }
             }
         };
-        let stream = tokio_stream::iter(pieces(&w, self.shared.incarnation()).into_iter().map(Ok));
+        // The permit goes with the stream and is given back when the client has it all.
+        let stream = tokio_stream::iter(pieces(&w, self.shared.incarnation()).into_iter().map(move |p| {
+            let _held = &permit;
+            Ok(p)
+        }));
         Ok(Response::new(Box::pin(stream)))
     }
 
-    async fn status(&self, _request: Request<v1::StatusRequest>) -> Result<Response<v1::StatusResponse>, Status> {
+    async fn status(&self, request: Request<v1::StatusRequest>) -> Result<Response<v1::StatusResponse>, Status> {
+        actor_only(&request)?;
         let s = &self.shared;
         let c = &s.counters;
         Ok(Response::new(v1::StatusResponse {
@@ -267,6 +307,12 @@ impl Learner for LearnerApi {
             env_steps: c.env_steps.load(Ordering::Relaxed),
         }))
     }
+}
+
+/// The refusal of a weights stream when as many are open as the learner serves.
+fn too_many_weight_streams() -> Status {
+    metrics::counter!("mantm_weight_streams_refused_total").increment(1);
+    Status::resource_exhausted("as many weight streams are open as the learner serves: retry later")
 }
 
 /// The safetensors bytes of kept checkpoint `version`, or `NOT_FOUND`.

@@ -11,6 +11,7 @@
 
 pub mod evaluation;
 pub mod learner_api;
+pub mod limits;
 pub mod state;
 pub mod telemetry;
 pub mod training;
@@ -38,6 +39,12 @@ use training::TrainingSettings;
 
 /// How long open calls may run on after shutdown began.
 const HARD_STOP_AFTER: Duration = Duration::from_secs(10);
+/// HTTP/2 streams (calls) one connection may have open at once.
+const MAX_STREAMS_PER_CONNECTION: u32 = 64;
+/// An idle connection is pinged this often ...
+const KEEPALIVE_INTERVAL: Duration = Duration::from_secs(30);
+/// ... and closed when a ping is not answered within this.
+const KEEPALIVE_TIMEOUT: Duration = Duration::from_secs(20);
 
 /// Arguments of `mantm serve` (each also read from its `MANTM_*` environment variable).
 #[derive(Debug, Clone, clap::Args)]
@@ -54,9 +61,17 @@ pub struct ServeArgs {
     /// Keep a run report here (`metrics.csv`, `curves.png`, `report.md`, `htp.safetensors`).
     #[arg(long, env = "MANTM_RUN_DIR")]
     pub run_dir: Option<PathBuf>,
-    /// Require `authorization: Bearer <token>` on every RPC but health.
-    #[arg(long, env = "MANTM_AUTH_TOKEN", hide_env_values = true)]
+    /// The actor token: `authorization: Bearer <token>` on every RPC but health (at least 16
+    /// bytes, not a placeholder).
+    #[arg(long, visible_alias = "actor-token", env = "MANTM_AUTH_TOKEN", hide_env_values = true)]
     pub auth_token: Option<String>,
+    /// The evaluation token: the Evaluation service and reflection only (`PERMISSION_DENIED`
+    /// on every Learner RPC). Needs `--auth-token`.
+    #[arg(long, env = "MANTM_EVAL_TOKEN", hide_env_values = true)]
+    pub eval_token: Option<String>,
+    /// Serve without a token on a non-loopback address (otherwise the learner refuses to start).
+    #[arg(long, env = "MANTM_INSECURE")]
+    pub insecure: bool,
     /// Training config (YAML or JSON `TrainConfig`); defaults are the official settings.
     #[arg(long, env = "MANTM_CONFIG")]
     pub config: Option<PathBuf>,
@@ -87,6 +102,22 @@ pub struct ServeArgs {
     /// Largest accepted message, MiB (larger ones fail with OUT_OF_RANGE).
     #[arg(long, env = "MANTM_MAX_MESSAGE_MIB", default_value_t = 16)]
     pub max_message_mib: usize,
+    /// Bytes of accepted chunks the ingest queue may hold, MiB (beyond: pushes wait, then
+    /// RESOURCE_EXHAUSTED).
+    #[arg(long, env = "MANTM_QUEUE_MIB", default_value_t = 512)]
+    pub queue_mib: u32,
+    /// `PushChunk` calls received and decoded at once (others wait for `--push-timeout-ms`).
+    #[arg(long, env = "MANTM_INGEST_CONCURRENCY", default_value_t = 4)]
+    pub ingest_concurrency: usize,
+    /// `StreamChunks` calls open at once (one more is refused with RESOURCE_EXHAUSTED).
+    #[arg(long, env = "MANTM_INGEST_STREAMS", default_value_t = 4)]
+    pub ingest_streams: usize,
+    /// Client connections open at once (one more is closed when accepted).
+    #[arg(long, env = "MANTM_MAX_CONNECTIONS", default_value_t = 1024)]
+    pub max_connections: usize,
+    /// `WatchWeights` and `GetWeights` streams open at once.
+    #[arg(long, env = "MANTM_MAX_WEIGHT_STREAMS", default_value_t = 256)]
+    pub max_weight_streams: usize,
     /// How long a push waits for room in a full queue before RESOURCE_EXHAUSTED, milliseconds.
     #[arg(long, env = "MANTM_PUSH_TIMEOUT_MS", default_value_t = 5000)]
     pub push_timeout_ms: u64,
@@ -191,7 +222,23 @@ async fn stop_signal() {
     }
 }
 
+/// The credentials check, refusing weak tokens and, without `--insecure`, an open learner on
+/// an address other hosts can reach.
+fn credentials(args: &ServeArgs) -> anyhow::Result<RequireBearer> {
+    let auth = RequireBearer::new(args.auth_token.as_deref(), args.eval_token.as_deref())?;
+    anyhow::ensure!(
+        auth.is_required() || args.listen.ip().is_loopback() || args.insecure,
+        "refusing to serve {} without a token: anyone who reaches it could push episodes and read weights. Give --auth-token (`openssl rand -hex 32`), listen on loopback, or pass --insecure",
+        args.listen
+    );
+    if !auth.is_required() {
+        tracing::warn!(listen = %args.listen, "serving without a token: every client may push episodes");
+    }
+    Ok(auth)
+}
+
 async fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    let auth = credentials(&args)?;
     anyhow::ensure!(args.episodes_per_update >= 1, "--episodes-per-update must be at least 1");
     anyhow::ensure!(args.queue_capacity >= 1, "--queue-capacity must be at least 1");
     let config = TrainConfig::load(args.config.as_deref())?;
@@ -208,6 +255,8 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         push_timeout: Duration::from_millis(args.push_timeout_ms),
         queue_capacity: args.queue_capacity,
         max_message_bytes,
+        queue_kib: args.queue_mib.max(1).saturating_mul(1024),
+        max_weight_streams: args.max_weight_streams,
     };
     let shared = Arc::new(Shared::new(ingest, args.checkpoint_dir.clone(), rewards, weights_rx, queue_tx));
     telemetry::install(args.metrics_listen)?;
@@ -245,7 +294,6 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         result
     })?;
 
-    let auth = RequireBearer::new(args.auth_token.as_deref());
     let (health, health_service) = tonic_health::server::health_reporter();
     health.set_serving::<LearnerServer<LearnerApi>>().await;
     health.set_serving::<EvaluationServer<EvaluationApi>>().await;
@@ -260,17 +308,22 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let learner = LearnerServer::new(LearnerApi::new(shared.clone()))
         .max_decoding_message_size(max_message_bytes)
         .max_encoding_message_size(max_message_bytes);
+    let learner = limits::IngestLimit::new(learner, args.ingest_concurrency, args.ingest_streams, Duration::from_millis(args.push_timeout_ms));
     let evaluation = EvaluationServer::new(EvaluationApi::new(shared.clone(), maps, args.eval_concurrency, args.max_eval_episodes))
         .max_decoding_message_size(max_message_bytes);
 
-    let mut builder = tonic::transport::Server::builder();
+    let mut builder = tonic::transport::Server::builder()
+        // Streams one connection may open at once, and pings that find dead peers.
+        .max_concurrent_streams(MAX_STREAMS_PER_CONNECTION)
+        .http2_keepalive_interval(Some(KEEPALIVE_INTERVAL))
+        .http2_keepalive_timeout(Some(KEEPALIVE_TIMEOUT));
     if let (Some(cert), Some(key)) = (&args.tls_cert, &args.tls_key) {
         let read = |p: &PathBuf| std::fs::read(p).with_context(|| format!("reading {}", p.display()));
         let identity = tonic::transport::Identity::from_pem(read(cert)?, read(key)?);
         builder = builder.tls_config(tonic::transport::ServerTlsConfig::new().identity(identity)).context("TLS config")?;
     }
     let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
-    tracing::info!(grpc = %listener.local_addr()?, metrics = %args.metrics_listen, tls = args.tls_cert.is_some(), auth = args.auth_token.is_some(), "learner serving");
+    tracing::info!(grpc = %listener.local_addr()?, metrics = %args.metrics_listen, tls = args.tls_cert.is_some(), auth = auth.is_required(), eval_token = args.eval_token.is_some(), "learner serving");
 
     let stop_shared = shared.clone();
     let (hard_tx, hard_rx) = tokio::sync::oneshot::channel::<()>();
@@ -297,7 +350,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         .add_service(InterceptedService::new(reflection_v1alpha, auth.clone()))
         .add_service(InterceptedService::new(learner, auth.clone()))
         .add_service(InterceptedService::new(evaluation, auth))
-        .serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(listener), shutdown);
+        .serve_with_incoming_shutdown(limits::limited_incoming(listener, args.max_connections), shutdown);
     // Graceful shutdown waits for open calls; a client that never reads its stream must not
     // hold the learner up for long.
     tokio::select! {

@@ -6,9 +6,9 @@ use mantm_htp::rl::rollout::Rollout;
 use std::collections::{BTreeSet, HashMap, HashSet};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tokio::sync::{mpsc, watch};
+use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc, watch};
 
 /// One published policy version: a safetensors file with the network config in its header.
 #[derive(Debug, Clone)]
@@ -37,6 +37,8 @@ pub struct Accepted {
     pub map: String,
     /// Policy version that acted.
     pub version: u64,
+    /// Its share of the queue's byte budget, given back when the trainer takes it.
+    pub memory: tokio::sync::OwnedSemaphorePermit,
 }
 
 /// What flows through the ingest queue.
@@ -59,6 +61,10 @@ pub struct IngestSettings {
     pub queue_capacity: usize,
     /// Largest accepted message, bytes.
     pub max_message_bytes: usize,
+    /// Bytes of accepted chunks the queue may hold, KiB.
+    pub queue_kib: u32,
+    /// `WatchWeights` and `GetWeights` streams open at once.
+    pub max_weight_streams: usize,
 }
 
 /// Monotonic counters, also exported as Prometheus metrics.
@@ -140,8 +146,22 @@ impl Drop for Reservation<'_> {
     }
 }
 
-/// An actor counts as connected this long after its last call.
+/// An actor counts as connected this long after its last call; after that its entry may be
+/// evicted to make room for another (it registers again, saying where it stands).
 const CONNECTED_WINDOW: Duration = Duration::from_secs(30);
+
+/// Most actors the learner keeps an entry for: a `Register` when the table is full and no
+/// entry is idle is refused with `RESOURCE_EXHAUSTED`.
+pub const MAX_ACTORS: usize = 4096;
+
+/// Highest first sequence a registering actor may name, far below `u64::MAX`, so its window
+/// can never overflow.
+const MAX_FIRST_SEQUENCE: u64 = 1 << 62;
+
+/// A `Register` the actor table has no room for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("the learner already serves {MAX_ACTORS} actors, each heard from within the last {} s", CONNECTED_WINDOW.as_secs())]
+pub struct ActorTableFull;
 
 /// State shared by the gRPC services and the training thread.
 pub struct Shared {
@@ -153,6 +173,10 @@ pub struct Shared {
     pub rewards: RewardConfig,
     weights: watch::Receiver<Weights>,
     queue: mpsc::Sender<Work>,
+    queue_bytes: Arc<Semaphore>,
+    weight_streams: Arc<Semaphore>,
+    /// Old checkpoints being read for `GetWeights` (one at a time).
+    pub checkpoint_reads: Semaphore,
     stopping: AtomicBool,
     actors: Mutex<HashMap<String, ActorEntry>>,
     incarnation: u64,
@@ -170,17 +194,20 @@ impl Shared {
         // named by its start time.
         let incarnation = unix_micros().max(1);
         Self {
-            ingest,
             checkpoint_dir,
             rewards,
             weights,
             queue,
+            queue_bytes: Arc::new(Semaphore::new(ingest.queue_kib.max(1) as usize)),
+            weight_streams: Arc::new(Semaphore::new(ingest.max_weight_streams.max(1))),
+            checkpoint_reads: Semaphore::new(1),
             stopping: AtomicBool::new(false),
             actors: Mutex::new(HashMap::new()),
             incarnation,
             next_session: AtomicU64::new(1),
             counters: Counters::default(),
             updates: AtomicU64::new(0),
+            ingest,
         }
     }
 
@@ -205,6 +232,23 @@ impl Shared {
         &self.queue
     }
 
+    /// Waits (until `deadline`) for room for a chunk of `bytes` in the queue's byte budget;
+    /// `None` when it did not come in time.
+    pub async fn reserve_queue_bytes(&self, bytes: usize, deadline: tokio::time::Instant) -> Option<OwnedSemaphorePermit> {
+        let kib = u32::try_from(bytes.div_ceil(1024).max(1)).unwrap_or(u32::MAX).min(self.ingest.queue_kib.max(1));
+        tokio::time::timeout_at(deadline, self.queue_bytes.clone().acquire_many_owned(kib)).await.ok()?.ok()
+    }
+
+    /// One of the weight-stream permits, held while a stream is open (`None`: all taken).
+    pub fn weight_stream(&self) -> Option<OwnedSemaphorePermit> {
+        self.weight_streams.clone().try_acquire_owned().ok()
+    }
+
+    /// Bytes of accepted chunks in the queue.
+    pub fn queued_bytes(&self) -> usize {
+        (self.ingest.queue_kib as usize).saturating_sub(self.queue_bytes.available_permits()) * 1024
+    }
+
     /// Chunks waiting in the queue.
     pub fn queue_depth(&self) -> usize {
         self.ingest.queue_capacity.saturating_sub(self.queue.capacity())
@@ -224,20 +268,47 @@ impl Shared {
         self.actors.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
-    /// Registers (or re-registers) an actor: a new session, and the next sequence it owes.
-    pub fn register(&self, actor_id: &str) -> (u64, u64) {
-        let session = (self.incarnation << 8) + self.next_session.fetch_add(1, Ordering::Relaxed);
+    /// Registers (or re-registers) an actor: a new session, and the next sequence it owes. A
+    /// new (or evicted) actor starts at `first_unacknowledged`, the lowest sequence it has not
+    /// had acknowledged; a known one keeps the learner's record.
+    pub fn register(&self, actor_id: &str, first_unacknowledged: u64) -> Result<(u64, u64), ActorTableFull> {
+        let session = self.new_session();
         let mut actors = self.lock();
+        if !actors.contains_key(actor_id) && actors.len() >= MAX_ACTORS {
+            // Make room by forgetting the longest-silent actor with nothing in flight.
+            let idle = actors
+                .iter()
+                .filter(|(_, e)| e.in_flight.is_empty() && e.last_seen.elapsed() >= CONNECTED_WINDOW)
+                .min_by_key(|(_, e)| e.last_seen)
+                .map(|(id, _)| id.clone())
+                .ok_or(ActorTableFull)?;
+            actors.remove(&idle);
+            metrics::counter!("mantm_actors_evicted_total").increment(1);
+        }
         let entry = actors.entry(actor_id.to_string()).or_insert_with(|| ActorEntry {
             session,
-            next_sequence: 0,
+            next_sequence: first_unacknowledged.min(MAX_FIRST_SEQUENCE),
             taken_above: BTreeSet::new(),
             in_flight: HashSet::new(),
             last_seen: Instant::now(),
         });
         entry.session = session;
         entry.last_seen = Instant::now();
-        (session, entry.next_sequence)
+        Ok((session, entry.next_sequence))
+    }
+
+    /// A session number no one can guess (a pushed chunk must name its actor's), unique within
+    /// this incarnation.
+    fn new_session(&self) -> u64 {
+        let counter = self.next_session.fetch_add(1, Ordering::Relaxed);
+        let random = getrandom::u64().unwrap_or_else(|_| self.incarnation.rotate_left(17));
+        // The low 20 bits count, so two sessions never collide; the rest are random.
+        (random << 20) | (counter & 0xF_FFFF)
+    }
+
+    /// Actors the learner keeps an entry for.
+    pub fn actor_entries(&self) -> usize {
+        self.lock().len()
     }
 
     /// Reserves a chunk's sequence number, or says why not.
@@ -281,19 +352,17 @@ impl Shared {
 mod tests {
     use super::*;
 
-    use std::sync::Arc;
-
     fn shared() -> Shared {
         let (_weights_tx, weights_rx) = watch::channel(Weights { version: 0, bytes: Vec::new().into(), stopping: false, published_unix_micros: 0 });
         let (queue_tx, _queue_rx) = mpsc::channel(4);
-        let ingest = IngestSettings { max_policy_lag: 4, push_timeout: Duration::from_millis(10), queue_capacity: 4, max_message_bytes: 1 << 20 };
+        let ingest = IngestSettings { max_policy_lag: 4, push_timeout: Duration::from_millis(10), queue_capacity: 4, max_message_bytes: 1 << 20, queue_kib: 1024, max_weight_streams: 4 };
         Shared::new(ingest, PathBuf::from("unused"), RewardConfig::default(), weights_rx, queue_tx)
     }
 
     #[test]
     fn a_taken_sequence_is_a_duplicate_and_a_dropped_claim_is_released() {
         let s = shared();
-        let (session, next) = s.register("a");
+        let (session, next) = s.register("a", 0).expect("room");
         assert_eq!(next, 0);
         let Claim::New(r) = s.claim("a", session, 0) else { panic!("new") };
         assert!(matches!(s.claim("a", session, 0), Claim::InFlight), "a resend while the first push waits is not acknowledged");
@@ -302,13 +371,13 @@ mod tests {
         let Claim::New(r) = s.claim("a", session, 0) else { panic!("the resend is received, not called a duplicate") };
         r.taken();
         assert!(matches!(s.claim("a", session, 0), Claim::Duplicate));
-        assert_eq!(s.register("a").1, 1, "a re-registered actor owes sequence 1");
+        assert_eq!(s.register("a", 0).expect("room").1, 1, "a re-registered actor owes sequence 1");
     }
 
     #[test]
     fn a_cancelled_push_future_releases_its_claim() {
         let s = Arc::new(shared());
-        let (session, _) = s.register("a");
+        let (session, _) = s.register("a", 0).expect("room");
         let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build().expect("runtime");
         let state = s.clone();
         // The push holds its reservation across an await that never completes, and is cancelled.
@@ -324,24 +393,24 @@ mod tests {
     #[test]
     fn out_of_order_pushes_are_each_counted_once() {
         let s = shared();
-        let (session, _) = s.register("a");
+        let (session, _) = s.register("a", 0).expect("room");
         let Claim::New(r2) = s.claim("a", session, 2) else { panic!("2") };
         r2.taken();
         // 0 and 1 are below the highest taken sequence but were never received: not duplicates.
         let Claim::New(r0) = s.claim("a", session, 0) else { panic!("0 is new") };
         r0.taken();
-        assert_eq!(s.register("a").1, 1, "1 is still owed");
-        let session = s.register("a").0;
+        assert_eq!(s.register("a", 0).expect("room").1, 1, "1 is still owed");
+        let session = s.register("a", 0).expect("room").0;
         assert!(matches!(s.claim("a", session, 2), Claim::Duplicate));
         let Claim::New(r1) = s.claim("a", session, 1) else { panic!("1 is new") };
         r1.taken();
-        assert_eq!(s.register("a").1, 3, "0, 1 and 2 are done");
+        assert_eq!(s.register("a", 0).expect("room").1, 3, "0, 1 and 2 are done");
     }
 
     #[test]
     fn far_sequences_are_refused_and_never_overflow() {
         let s = shared();
-        let (session, _) = s.register("a");
+        let (session, _) = s.register("a", 0).expect("room");
         for far in [SEQUENCE_WINDOW, 1 << 63, u64::MAX] {
             assert!(matches!(s.claim("a", session, far), Claim::OutOfWindow { next_sequence: 0 }), "{far}");
         }
@@ -349,5 +418,31 @@ mod tests {
         r.taken();
         assert!(matches!(s.claim("a", session, 1), Claim::New(_)));
         assert!(matches!(s.claim("a", session + 1, 1), Claim::UnknownSession), "another session's chunk");
+    }
+
+    #[test]
+    fn a_full_table_evicts_only_idle_actors_and_an_evicted_actor_resumes_where_it_stood() {
+        let s = shared();
+        let (session, _) = s.register("kept", 0).expect("room");
+        for i in 1..MAX_ACTORS {
+            s.register(&format!("a{i}"), 0).expect("room");
+        }
+        assert_eq!(s.register("one-more", 0), Err(ActorTableFull), "every actor was heard from just now");
+        // `a1` falls silent for longer than the connected window.
+        let long_ago = Instant::now().checked_sub(CONNECTED_WINDOW + Duration::from_secs(1)).expect("clock");
+        s.lock().get_mut("a1").expect("a1").last_seen = long_ago;
+        s.register("one-more", 0).expect("a1 makes room");
+        assert_eq!(s.actor_entries(), MAX_ACTORS);
+        assert!(matches!(s.claim("kept", session, 0), Claim::New(_)), "the others keep their sessions");
+        // `a1` comes back having had sequences 0..=40 acknowledged: it goes on at 41, inside its window.
+        s.lock().get_mut("a2").expect("a2").last_seen = long_ago;
+        let (session, next) = s.register("a1", 41).expect("a2 makes room");
+        assert_eq!(next, 41);
+        assert!(matches!(s.claim("a1", session, 41), Claim::New(_)));
+        assert!(matches!(s.claim("a1", session, 40), Claim::Duplicate), "acknowledged before the eviction");
+        // A first sequence near u64::MAX is clamped, so the window never overflows.
+        s.lock().get_mut("a3").expect("a3").last_seen = long_ago;
+        let (_, next) = s.register("far", u64::MAX).expect("a3 makes room");
+        assert_eq!(next, MAX_FIRST_SEQUENCE);
     }
 }

@@ -1,0 +1,355 @@
+//! A real `mantm serve` against hostile clients that hold a valid token: memory bombs (unary,
+//! concurrent and streamed), maximum-size chunks, 10,000 connections and 100,000 Registers
+//! leave its resident memory within a stated budget, and afterwards it still takes a real
+//! chunk and has lost nothing it accepted. Roles: an evaluation credential is refused on every
+//! Learner RPC. And a learner refuses to start open to the network or with a weak token.
+
+use mantm_htp::observation::SyntheticSizes;
+use mantm_htp::rl::rollout::Rollout;
+use mantm_proto::Bytes;
+use mantm_proto::refusal::Refusal;
+use mantm_proto::trajectory::{ChunkHeader, chunk_from_rollout};
+use mantm_proto::v1;
+use mantm_proto::v1::evaluation_client::EvaluationClient;
+use mantm_proto::v1::learner_client::LearnerClient;
+use mantm_tests::{Learner, bearer, free_port, run, stderr};
+use prost::bytes::BufMut;
+use std::time::Duration;
+use tonic::codec::{BufferSettings, Codec, DecodeBuf, Decoder, EncodeBuf, Encoder};
+use tonic::codegen::http::uri::PathAndQuery;
+use tonic::metadata::MetadataValue;
+use tonic::transport::Channel;
+use tonic::{Code, Request, Status};
+
+const TOKEN: &str = "hostile-actor-token-0123";
+const EVAL_TOKEN: &str = "hostile-eval-token-0123";
+
+/// The learner's default largest message.
+const MAX_MESSAGE_BYTES: usize = 16 << 20;
+
+/// How much a learner's peak resident memory may grow under one attack.
+const ATTACK_BUDGET_BYTES: u64 = 512 << 20;
+
+const MIB: f64 = (1 << 20) as f64;
+
+/// Sends bytes as they are, whatever they encode: what a hostile client can put on the wire.
+#[derive(Debug, Clone, Default)]
+struct RawBytes;
+
+#[derive(Debug, Clone, Default)]
+struct RawEncoder;
+
+impl Encoder for RawEncoder {
+    type Item = Bytes;
+    type Error = Status;
+
+    fn encode(&mut self, item: Bytes, buf: &mut EncodeBuf<'_>) -> Result<(), Status> {
+        buf.put_slice(&item);
+        Ok(())
+    }
+
+    fn buffer_settings(&self) -> BufferSettings {
+        BufferSettings::default()
+    }
+}
+
+impl Codec for RawBytes {
+    type Encode = Bytes;
+    type Decode = v1::PushChunkResponse;
+    type Encoder = RawEncoder;
+    type Decoder = ResponseDecoder;
+
+    fn encoder(&mut self) -> RawEncoder {
+        RawEncoder
+    }
+
+    fn decoder(&mut self) -> ResponseDecoder {
+        ResponseDecoder(tonic_prost::ProstDecoder::new(BufferSettings::default()))
+    }
+}
+
+/// Decodes the learner's answers (a `PushChunkResponse`, or a `StreamChunksResponse`, whose
+/// fields the test does not read).
+#[derive(Debug)]
+struct ResponseDecoder(tonic_prost::ProstDecoder<v1::PushChunkResponse>);
+
+impl Decoder for ResponseDecoder {
+    type Item = v1::PushChunkResponse;
+    type Error = Status;
+
+    fn decode(&mut self, buf: &mut DecodeBuf<'_>) -> Result<Option<v1::PushChunkResponse>, Status> {
+        self.0.decode(buf)
+    }
+}
+
+fn authorized<T>(message: T) -> Request<T> {
+    let mut request = Request::new(message);
+    request.metadata_mut().insert("authorization", MetadataValue::try_from(format!("Bearer {TOKEN}")).expect("ascii"));
+    request
+}
+
+/// One raw `PushChunk`.
+async fn push_raw(channel: Channel, bytes: Bytes) -> Result<v1::PushChunkResponse, Status> {
+    let mut grpc = tonic::client::Grpc::new(channel);
+    grpc.ready().await.map_err(|e| Status::unavailable(e.to_string()))?;
+    grpc.unary(authorized(bytes), PathAndQuery::from_static("/mantm.v1.Learner/PushChunk"), RawBytes).await.map(tonic::Response::into_inner)
+}
+
+/// One raw `StreamChunks` of `messages`.
+async fn stream_raw(channel: Channel, messages: Vec<Bytes>) -> Result<v1::PushChunkResponse, Status> {
+    let mut grpc = tonic::client::Grpc::new(channel);
+    grpc.ready().await.map_err(|e| Status::unavailable(e.to_string()))?;
+    let stream = tokio_stream::iter(messages);
+    grpc.client_streaming(authorized(stream), PathAndQuery::from_static("/mantm.v1.Learner/StreamChunks"), RawBytes).await.map(tonic::Response::into_inner)
+}
+
+/// The memory bomb: empty decisions (`0x2A 0x00`) filling a maximum-size message.
+fn bomb() -> Bytes {
+    std::iter::repeat_n([0x2A, 0x00], (MAX_MESSAGE_BYTES - 64) / 2).flatten().collect::<Vec<u8>>().into()
+}
+
+/// A maximum-size chunk that passes the wire check (one decision of 4 million floats) and is
+/// refused only after decoding, as its shapes do not match.
+fn dense() -> Bytes {
+    let observation = v1::Observation { nodes: vec![0.5; (MAX_MESSAGE_BYTES - 4096) / 4], globals: vec![0.0; 4], ..Default::default() };
+    let chunk = v1::TrajectoryChunk {
+        actor_id: "dense".into(),
+        decisions: vec![v1::Decision { step: 0, observation: Some(observation), acting: vec![true], actions: vec![0], log_probs: vec![0.0] }],
+        ..Default::default()
+    };
+    prost::Message::encode_to_vec(&chunk).into()
+}
+
+/// A real-shaped episode chunk.
+fn legit_chunk(reg: &v1::RegisterResponse, actor_id: &str, sequence: u64) -> v1::TrajectoryChunk {
+    let sizes = SyntheticSizes { agents: 2, main: 6, ghosts_per_main: 2, history_steps: 20 };
+    let rollout = Rollout::synthetic(sizes, 3, sequence).expect("synthetic episode");
+    let header = ChunkHeader { actor_id: actor_id.into(), session: reg.session, sequence, policy_version: reg.policy_version, policy_incarnation: reg.incarnation };
+    chunk_from_rollout(&rollout, &header, "synthetic", sequence)
+}
+
+fn learner_client(channel: &Channel, token: &str) -> LearnerClient<tonic::service::interceptor::InterceptedService<Channel, mantm_proto::auth::BearerToken>> {
+    LearnerClient::with_interceptor(channel.clone(), bearer(Some(token)))
+}
+
+/// Runs `attack`, then checks the learner's peak memory grew by less than the budget and
+/// prints the figures.
+async fn within_budget<F: std::future::Future<Output = ()>>(learner: &Learner, name: &str, attack: F) {
+    let (rss, peak_before) = learner.rss_and_peak_bytes();
+    attack.await;
+    let (after, peak) = learner.rss_and_peak_bytes();
+    eprintln!("{name}: RSS {:.0} MiB before, peak {:.0} MiB (was {:.0}), {:.0} MiB after", rss as f64 / MIB, peak as f64 / MIB, peak_before as f64 / MIB, after as f64 / MIB);
+    assert!(peak < peak_before.max(rss) + ATTACK_BUDGET_BYTES, "{name}: peak {peak} bytes from {rss} (budget {ATTACK_BUDGET_BYTES})");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn memory_attacks_stay_within_budget_and_lose_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut learner = Learner::start(dir.path(), &["--fresh", "--auth-token", TOKEN, "--eval-every", "0", "--episodes-per-update", "1000"]);
+    let channel = learner.wait_healthy(Duration::from_secs(120)).await;
+    let mut client = learner_client(&channel, TOKEN);
+    let reg = client.register(v1::RegisterRequest { actor_id: "honest".into(), envs: 1, ..Default::default() }).await.expect("register").into_inner();
+    client.push_chunk(legit_chunk(&reg, "honest", 0)).await.expect("a real chunk before");
+
+    // 8 concurrent maximum-size bombs, each on its own connection.
+    within_budget(&learner, "8 concurrent bombs", async {
+        let mut calls = tokio::task::JoinSet::new();
+        for _ in 0..8 {
+            let channel = tonic::transport::Endpoint::from_shared(learner.url()).expect("url").connect().await.expect("connect");
+            calls.spawn(push_raw(channel, bomb()));
+        }
+        while let Some(r) = calls.join_next().await {
+            let e = r.expect("task").expect_err("a bomb is refused");
+            assert!(e.code() == Code::InvalidArgument || e.code() == Code::ResourceExhausted, "{e:?}");
+            if e.code() == Code::InvalidArgument {
+                assert_eq!(Refusal::of(&e), Some(Refusal::Invalid), "{e:?}");
+                assert!(e.message().contains("decisions"), "{}", e.message());
+            }
+        }
+    })
+    .await;
+
+    // A stream of them: 32 bombs one after another, and a StreamChunks call of bombs.
+    within_budget(&learner, "a stream of bombs", async {
+        for _ in 0..32 {
+            let e = push_raw(channel.clone(), bomb()).await.expect_err("refused");
+            assert_eq!(e.code(), Code::InvalidArgument, "{e:?}");
+        }
+        let e = stream_raw(channel.clone(), vec![bomb(), bomb(), bomb()]).await.expect_err("refused");
+        assert_eq!(e.code(), Code::InvalidArgument, "{e:?}");
+    })
+    .await;
+
+    // 8 concurrent maximum-size chunks that decode: bounded by the ingest permits.
+    within_budget(&learner, "8 concurrent dense chunks", async {
+        let mut calls = tokio::task::JoinSet::new();
+        for _ in 0..8 {
+            calls.spawn(push_raw(channel.clone(), dense()));
+        }
+        while let Some(r) = calls.join_next().await {
+            let e = r.expect("task").expect_err("refused after decoding");
+            assert!(e.code() == Code::InvalidArgument || e.code() == Code::ResourceExhausted, "{e:?}");
+        }
+    })
+    .await;
+
+    // Still serving, and nothing accepted was lost.
+    client.push_chunk(legit_chunk(&reg, "honest", 1)).await.expect("a real chunk after");
+    let status = client.status(v1::StatusRequest {}).await.expect("status").into_inner();
+    assert_eq!(status.accepted_chunks, 2, "{status:?}");
+    let metrics = learner.metrics();
+    assert!(metrics.lines().any(|l| l.starts_with("mantm_chunks_rejected_total{reason=\"invalid_decisions\"}")), "bombs counted by reason");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn ten_thousand_connections_and_a_hundred_thousand_registers_stay_within_budget() {
+    // The test itself holds 10,000 sockets.
+    let (_, hard) = nix::sys::resource::getrlimit(nix::sys::resource::Resource::RLIMIT_NOFILE).expect("getrlimit");
+    nix::sys::resource::setrlimit(nix::sys::resource::Resource::RLIMIT_NOFILE, hard.min(65_536), hard).expect("setrlimit");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut learner = Learner::start(dir.path(), &["--fresh", "--auth-token", TOKEN, "--eval-every", "0", "--episodes-per-update", "1000"]);
+    let channel = learner.wait_healthy(Duration::from_secs(120)).await;
+    let mut client = learner_client(&channel, TOKEN);
+    let reg = client.register(v1::RegisterRequest { actor_id: "honest".into(), envs: 1, ..Default::default() }).await.expect("register").into_inner();
+    client.push_chunk(legit_chunk(&reg, "honest", 0)).await.expect("a real chunk");
+
+    let port = learner.port;
+    within_budget(&learner, "10,000 connections", async {
+        let sockets = tokio::task::spawn_blocking(move || {
+            (0..10_000).filter_map(|_| std::net::TcpStream::connect(("127.0.0.1", port)).ok()).collect::<Vec<_>>()
+        })
+        .await
+        .expect("connect");
+        assert!(sockets.len() >= 9_000, "{} connected", sockets.len());
+        tokio::time::sleep(Duration::from_secs(2)).await;
+    })
+    .await;
+    assert!(learner.metrics().lines().any(|l| l.starts_with("mantm_connections_refused_total") && !l.ends_with(" 0")), "connections past the limit are closed");
+
+    // The flood, while the honest actor keeps pushing an episode every half second.
+    let flooding = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let honest = {
+        let (mut client, reg, flooding) = (client.clone(), reg.clone(), flooding.clone());
+        tokio::spawn(async move {
+            let mut sequence = 1;
+            while flooding.load(std::sync::atomic::Ordering::Relaxed) {
+                let ack = client.push_chunk(legit_chunk(&reg, "honest", sequence)).await.expect("the honest actor's chunk during the flood").into_inner();
+                assert!(!ack.duplicate, "{ack:?}");
+                sequence += 1;
+                tokio::time::sleep(Duration::from_millis(500)).await;
+            }
+            sequence
+        })
+    };
+    within_budget(&learner, "100,000 Registers", async {
+        let mut tasks = tokio::task::JoinSet::new();
+        for t in 0..16 {
+            let mut client = learner_client(&channel, TOKEN);
+            tasks.spawn(async move {
+                let (mut ok, mut full) = (0usize, 0usize);
+                for i in 0..6_250 {
+                    match client.register(v1::RegisterRequest { actor_id: format!("flood-{t}-{i}"), envs: 1, ..Default::default() }).await {
+                        Ok(_) => ok += 1,
+                        Err(e) if e.code() == Code::ResourceExhausted => full += 1,
+                        Err(e) => panic!("register: {e:?}"),
+                    }
+                }
+                (ok, full)
+            });
+        }
+        let (mut ok, mut full) = (0, 0);
+        while let Some(r) = tasks.join_next().await {
+            let (o, f) = r.expect("task");
+            ok += o;
+            full += f;
+        }
+        // The table holds 4096 actors, "honest" among them, and none is idle long enough to go.
+        assert_eq!((ok, full), (4095, 100_000 - 4095));
+    })
+    .await;
+    flooding.store(false, std::sync::atomic::Ordering::Relaxed);
+    let pushed = honest.await.expect("honest actor");
+
+    // The honest actor kept its session and its place; every chunk it was acknowledged counts.
+    let status = client.status(v1::StatusRequest {}).await.expect("status").into_inner();
+    assert_eq!(status.accepted_chunks, pushed, "{status:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_evaluation_credential_is_refused_on_every_learner_rpc() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut learner = Learner::start(dir.path(), &["--fresh", "--auth-token", TOKEN, "--eval-token", EVAL_TOKEN, "--eval-every", "0"]);
+    let channel = learner.wait_healthy(Duration::from_secs(120)).await;
+    let mut actor = learner_client(&channel, TOKEN);
+    let reg = actor.register(v1::RegisterRequest { actor_id: "honest".into(), envs: 1, ..Default::default() }).await.expect("register").into_inner();
+
+    let mut evaluator = learner_client(&channel, EVAL_TOKEN);
+    let denied = |r: Result<Code, Status>| assert_eq!(r.map_err(|e| e.code()), Err(Code::PermissionDenied));
+    let chunk = legit_chunk(&reg, "honest", 0);
+    denied(evaluator.register(v1::RegisterRequest { actor_id: "honest".into(), envs: 1, ..Default::default() }).await.map(|_| Code::Ok));
+    denied(evaluator.push_chunk(chunk.clone()).await.map(|_| Code::Ok));
+    denied(evaluator.stream_chunks(tokio_stream::iter(vec![chunk.clone()])).await.map(|_| Code::Ok));
+    denied(evaluator.watch_weights(v1::WatchWeightsRequest::default()).await.map(|_| Code::Ok));
+    denied(evaluator.get_weights(v1::GetWeightsRequest::default()).await.map(|_| Code::Ok));
+    denied(evaluator.status(v1::StatusRequest {}).await.map(|_| Code::Ok));
+
+    // The evaluation token evaluates; the actor's session and place are untouched.
+    let planners = EvaluationClient::with_interceptor(channel.clone(), bearer(Some(EVAL_TOKEN))).list_planners(v1::ListPlannersRequest {}).await.expect("list planners");
+    assert!(planners.into_inner().planners.iter().any(|p| p == "htp"));
+    let ack = actor.push_chunk(chunk).await.expect("the actor's chunk").into_inner();
+    assert!(!ack.duplicate && ack.accepted_transitions > 0, "{ack:?}");
+}
+
+#[test]
+fn a_learner_refuses_to_start_open_or_with_a_weak_token() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let ckpt = dir.path().join("checkpoints");
+    let ckpt = ckpt.to_str().expect("utf8");
+    let serve = |extra: &[&str]| {
+        let listen = format!("0.0.0.0:{}", free_port());
+        let metrics = format!("127.0.0.1:{}", free_port());
+        let mut args = vec!["serve", "--fresh", "--listen", &listen, "--metrics-listen", &metrics, "--checkpoint-dir", ckpt];
+        args.extend_from_slice(extra);
+        run("mantm", &args)
+    };
+    let open = serve(&[]);
+    assert!(!open.status.success() && stderr(&open).contains("--insecure"), "{}", stderr(&open));
+    let placeholder = serve(&["--auth-token", "replace-me-before-deploying"]);
+    assert!(!placeholder.status.success() && stderr(&placeholder).contains("placeholder"), "{}", stderr(&placeholder));
+    let short = serve(&["--auth-token", "short-token"]);
+    assert!(!short.status.success() && stderr(&short).contains("16 bytes"), "{}", stderr(&short));
+    let same = serve(&["--auth-token", TOKEN, "--eval-token", TOKEN]);
+    assert!(!same.status.success() && stderr(&same).contains("differ"), "{}", stderr(&same));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_open_learner_on_the_network_starts_with_insecure_and_says_so() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let port = free_port();
+    let log = dir.path().join("open.log");
+    let file = std::fs::File::create(&log).expect("log");
+    let mut child = std::process::Command::new(mantm_tests::binary("mantm"))
+        .args(["serve", "--fresh", "--eval-every", "0", "--insecure", "--listen", &format!("0.0.0.0:{port}"), "--metrics-listen", &format!("127.0.0.1:{}", free_port())])
+        .arg("--checkpoint-dir")
+        .arg(dir.path().join("checkpoints"))
+        .stdout(file.try_clone().expect("log"))
+        .stderr(file)
+        .spawn()
+        .expect("mantm serve");
+    let url = format!("http://127.0.0.1:{port}");
+    let started = std::time::Instant::now();
+    let status = loop {
+        assert!(child.try_wait().expect("wait").is_none(), "exited:\n{}", std::fs::read_to_string(&log).unwrap_or_default());
+        if let Ok(channel) = tonic::transport::Endpoint::from_shared(url.clone()).expect("url").connect().await {
+            if let Ok(s) = LearnerClient::new(channel).status(v1::StatusRequest {}).await {
+                break s.into_inner();
+            }
+        }
+        assert!(started.elapsed() < Duration::from_secs(120), "not serving");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    let _ = child.kill();
+    let _ = child.wait();
+    assert_eq!(status.accepted_chunks, 0);
+    assert!(std::fs::read_to_string(&log).expect("log").contains("serving without a token"), "an open learner says so");
+}

@@ -174,3 +174,18 @@ impl Drop for Learner {
 pub fn bearer(token: Option<&str>) -> mantm_proto::auth::BearerToken {
     mantm_proto::auth::BearerToken::new(token).unwrap_or_else(|e| panic!("token: {e}"))
 }
+
+/// A small synthetic episode of `agents` agents as the chunk of sequence `sequence` of actor
+/// `actor_id`, acted by the registered policy (for ingest tests that need no simulator).
+pub fn synthetic_chunk(reg: &mantm_proto::v1::RegisterResponse, actor_id: &str, sequence: u64, agents: usize) -> mantm_proto::v1::TrajectoryChunk {
+    let sizes = mantm_htp::observation::SyntheticSizes { agents, main: 6, ghosts_per_main: 2, history_steps: 20 };
+    let rollout = mantm_htp::rl::rollout::Rollout::synthetic(sizes, 3, sequence).unwrap_or_else(|e| panic!("synthetic episode: {e}"));
+    let header = mantm_proto::trajectory::ChunkHeader {
+        actor_id: actor_id.into(),
+        session: reg.session,
+        sequence,
+        policy_version: reg.policy_version,
+        policy_incarnation: reg.incarnation,
+    };
+    mantm_proto::trajectory::chunk_from_rollout(&rollout, &header, "synthetic", sequence)
+}

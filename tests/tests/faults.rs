@@ -4,13 +4,18 @@
 
 use mantm_proto::v1;
 use mantm_proto::v1::learner_client::LearnerClient;
-use mantm_tests::{Learner, binary};
+use mantm_tests::{Learner, binary, synthetic_chunk};
 use nix::sys::signal::Signal;
 use std::path::Path;
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 const WAIT: Duration = Duration::from_secs(180);
+
+/// The version in a checkpoint folder name (`ckpt-<version>-r<run>`).
+fn version_of(name: &str) -> u64 {
+    name.trim().trim_start_matches("ckpt-").split('-').next().and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("checkpoint name {name}"))
+}
 
 fn actor(url: &str, log: &Path) -> Child {
     let file = std::fs::OpenOptions::new().create(true).append(true).open(log).expect("log");
@@ -82,7 +87,7 @@ async fn killed_actors_and_learners_recover_without_losing_their_place() {
     for f in ["model.bpk", "optim-actor.bpk", "optim-critic.bpk", "state.json"] {
         assert!(root.join(latest.trim()).join(f).is_file(), "{latest}: {f} missing after SIGKILL");
     }
-    let kept: u64 = latest.trim().trim_start_matches("ckpt-").parse().expect("version");
+    let kept: u64 = version_of(&latest);
 
     let mut second = Learner::start_on(dir.path(), learner.port, learner.metrics_port, &flags);
     let channel = second.wait_healthy(WAIT).await;
@@ -109,7 +114,7 @@ async fn killed_actors_and_learners_recover_without_losing_their_place() {
         for f in ["model.bpk", "optim-actor.bpk", "optim-critic.bpk", "state.json"] {
             assert!(root.join(latest.trim()).join(f).is_file(), "cycle {cycle}: {latest}: {f} missing");
         }
-        let kept: u64 = latest.trim().trim_start_matches("ckpt-").parse().expect("version");
+        let kept: u64 = version_of(&latest);
         assert!(kept >= kept_before, "cycle {cycle}: checkpoint went back from {kept_before} to {kept}");
         kept_before = kept;
         current = Learner::start_on(dir.path(), learner.port, learner.metrics_port, &flags);
@@ -175,4 +180,37 @@ async fn a_dead_training_thread_stops_the_learner_with_a_failure() {
         after.map_or(true, |r| r.into_inner().status != tonic_health::pb::health_check_response::ServingStatus::Serving as i32),
         "no SERVING after the trainer died"
     );
+}
+
+/// The `key=<number>` field of a log line.
+fn field(line: &str, key: &str) -> u64 {
+    line.split(&format!("{key}=")).nth(1).and_then(|v| v.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()).unwrap_or_else(|| panic!("no {key} in {line}"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stopped_learner_trains_on_every_episode_it_accepted() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // Updates wait for 5 episodes of one team size, so these 3 + 2 + 1 stay in partly filled groups.
+    let mut learner = Learner::start(dir.path(), &["--fresh", "--eval-every", "0", "--episodes-per-update", "5", "--checkpoint-every", "1000"]);
+    let channel = learner.wait_healthy(WAIT).await;
+    let mut client = LearnerClient::new(channel.clone());
+    let reg = client.register(v1::RegisterRequest { actor_id: "a".into(), envs: 1, ..Default::default() }).await.expect("register").into_inner();
+    let mut acknowledged = 0;
+    for (sequence, agents) in [2, 2, 2, 3, 3, 4].into_iter().enumerate() {
+        let ack = client.push_chunk(synthetic_chunk(&reg, "a", sequence as u64, agents)).await.expect("accepted").into_inner();
+        acknowledged += ack.accepted_transitions;
+    }
+    let before = status(&channel).await;
+    assert_eq!((before.accepted_transitions, before.trained_transitions, before.updates), (acknowledged, 0, 0), "nothing trained yet");
+
+    learner.signal(Signal::SIGTERM);
+    let exit = learner.wait_exit(Duration::from_secs(120)).expect("stopped");
+    assert!(exit.success(), "{exit}\n{}", learner.log_text());
+    let log = learner.log_text();
+    let stopped = log.lines().find(|l| l.contains("training stopped")).unwrap_or_else(|| panic!("no stop line:\n{log}"));
+    assert_eq!(field(stopped, "accepted_transitions"), acknowledged, "{stopped}");
+    assert_eq!(field(stopped, "trained_transitions"), acknowledged, "every acknowledged transition was trained on: {stopped}");
+    assert_eq!(field(stopped, "version"), 3, "one update per team size: {stopped}");
+    let kept = std::fs::read_dir(dir.path().join("checkpoints")).expect("checkpoints").count();
+    assert!(kept >= 1, "the final checkpoint holds them");
 }

@@ -4,15 +4,12 @@
 //! chunk and has lost nothing it accepted. Roles: an evaluation credential is refused on every
 //! Learner RPC. And a learner refuses to start open to the network or with a weak token.
 
-use mantm_htp::observation::SyntheticSizes;
-use mantm_htp::rl::rollout::Rollout;
 use mantm_proto::Bytes;
 use mantm_proto::refusal::Refusal;
-use mantm_proto::trajectory::{ChunkHeader, chunk_from_rollout};
 use mantm_proto::v1;
 use mantm_proto::v1::evaluation_client::EvaluationClient;
 use mantm_proto::v1::learner_client::LearnerClient;
-use mantm_tests::{Learner, bearer, free_port, run, stderr};
+use mantm_tests::{Learner, bearer, free_port, run, stderr, synthetic_chunk};
 use prost::bytes::BufMut;
 use std::time::Duration;
 use tonic::codec::{BufferSettings, Codec, DecodeBuf, Decoder, EncodeBuf, Encoder};
@@ -122,10 +119,7 @@ fn dense() -> Bytes {
 
 /// A real-shaped episode chunk.
 fn legit_chunk(reg: &v1::RegisterResponse, actor_id: &str, sequence: u64) -> v1::TrajectoryChunk {
-    let sizes = SyntheticSizes { agents: 2, main: 6, ghosts_per_main: 2, history_steps: 20 };
-    let rollout = Rollout::synthetic(sizes, 3, sequence).expect("synthetic episode");
-    let header = ChunkHeader { actor_id: actor_id.into(), session: reg.session, sequence, policy_version: reg.policy_version, policy_incarnation: reg.incarnation };
-    chunk_from_rollout(&rollout, &header, "synthetic", sequence)
+    synthetic_chunk(reg, actor_id, sequence, 2)
 }
 
 fn learner_client(channel: &Channel, token: &str) -> LearnerClient<tonic::service::interceptor::InterceptedService<Channel, mantm_proto::auth::BearerToken>> {

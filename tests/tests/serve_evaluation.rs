@@ -118,3 +118,38 @@ async fn evaluation_api_answers_checks_and_refuses() {
     let r = health.check(tonic_health::pb::HealthCheckRequest { service: String::new() }).await.expect("still healthy");
     assert_eq!(r.into_inner().status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
 }
+
+/// `mantm_evaluations_running` in a metrics text.
+fn running(metrics: &str) -> f64 {
+    metrics.lines().find_map(|l| l.strip_prefix("mantm_evaluations_running ")?.trim().parse().ok()).unwrap_or(0.0)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cancelled_evaluations_keep_their_slot_until_their_work_stops() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut learner = Learner::start(dir.path(), &["--auth-token", TOKEN, "--eval-every", "0", "--eval-concurrency", "1", "--max-eval-episodes", "64"]);
+    let channel = learner.wait_healthy(Duration::from_secs(120)).await;
+    let client = EvaluationClient::with_interceptor(channel.clone(), bearer(Some(TOKEN)));
+    // Callers that give up after 300 ms, over and over, with a long evaluation each.
+    let mut callers = tokio::task::JoinSet::new();
+    for _ in 0..6 {
+        let mut client = client.clone();
+        callers.spawn(async move {
+            let long = v1::EvaluateRequest { horizon: 600, ..request("coscan", &[MAP], 32) };
+            let _ = tokio::time::timeout(Duration::from_millis(300), client.evaluate(long)).await;
+        });
+    }
+    let mut most = 0.0f64;
+    let start = std::time::Instant::now();
+    while start.elapsed() < Duration::from_secs(4) {
+        most = most.max(running(&learner.metrics()));
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    while callers.join_next().await.is_some() {}
+    assert!(most >= 1.0, "an evaluation ran");
+    assert!(most <= 1.0, "{most} evaluations ran at once with --eval-concurrency 1");
+    // The cancelled work stops starting episodes, so the slot comes back and a new call runs.
+    let mut client = client.clone();
+    let done = tokio::time::timeout(Duration::from_secs(120), client.evaluate(request("nearest", &[MAP], 1))).await;
+    assert_eq!(done.expect("the slot came back").expect("evaluate").into_inner().episodes.len(), 1);
+}

@@ -44,7 +44,8 @@ fn a_short_run_writes_its_report_and_resumes() {
     assert_eq!(updates, ["1", "2", "3"], "one more update after resume, appended:\n{csv}");
     let report = std::fs::read_to_string(run_dir.join("report.md")).expect("report");
     assert!(report.contains(": 3 updates,"), "the report covers the whole run, not the resumed part:\n{report}");
-    assert_eq!(std::fs::read_to_string(run_dir.join("checkpoints/latest")).expect("latest"), "ckpt-00000003");
+    let latest = std::fs::read_to_string(run_dir.join("checkpoints/latest")).expect("latest");
+    assert!(latest.starts_with("ckpt-00000003-r"), "{latest}");
 }
 
 #[test]

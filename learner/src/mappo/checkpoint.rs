@@ -1,10 +1,16 @@
-//! Resumable trainer checkpoints: `checkpoints/ckpt-<update>/` holds the weights in burn's
+//! Resumable trainer checkpoints: `checkpoints/ckpt-<update>-r<run>/` holds the weights in burn's
 //! burnpack format (`model.bpk`: unlike safetensors it keeps each tensor's parameter id, which
 //! the Adam states are keyed by), both Adam states
 //! (`optim-actor.bpk`, `optim-critic.bpk`) and `state.json` (value normaliser, counters, seed,
 //! config). A checkpoint is written into a temporary folder, synced and renamed into place; only
 //! then does the `latest` file (itself replaced atomically) name it. A crash therefore leaves
-//! the previous checkpoint as `latest`, never a torn one. The last `keep` checkpoints are kept.
+//! the previous checkpoint as `latest`, never a torn one.
+//!
+//! Names carry the training run ([`Trainer::run`]), so a `--restart` beside an older run's
+//! checkpoints never replaces the folder `latest` names, versions of the two runs are never
+//! mixed up (`htp@<version>` and `GetWeights` serve this run's only), and pruning removes the
+//! other runs' checkpoints first, then this run's oldest: the last `keep` of this run stay.
+//! Folders from before run names (`ckpt-<update>`) count as another run's.
 
 use super::config::TrainConfig;
 use super::trainer::Trainer;
@@ -31,6 +37,9 @@ pub struct TrainerState {
     pub value_norm: ValueNorm,
     /// Settings.
     pub config: TrainConfig,
+    /// The training run (0 in checkpoints from before runs were recorded).
+    #[serde(default)]
+    pub run: u64,
 }
 
 const LATEST: &str = "latest";
@@ -51,7 +60,7 @@ impl Trainer {
     /// Writes a checkpoint under `root` and returns its folder; keeps the newest `keep`.
     pub fn save_checkpoint(&self, root: &Path, env_steps: u64, keep: usize) -> anyhow::Result<PathBuf> {
         std::fs::create_dir_all(root).with_context(|| format!("creating {}", root.display()))?;
-        let name = format!("ckpt-{:08}", self.updates);
+        let name = checkpoint_name(self.updates, self.run);
         let tmp = root.join(format!(".{name}.tmp-{}", std::process::id()));
         if tmp.exists() {
             std::fs::remove_dir_all(&tmp)?;
@@ -63,22 +72,30 @@ impl Trainer {
         let (actor, critic) = self.optimizer_records();
         write_synced(&tmp.join("optim-actor.bpk"), &actor.into_bytes().map_err(|e| anyhow::anyhow!("optimizer: {e:?}"))?)?;
         write_synced(&tmp.join("optim-critic.bpk"), &critic.into_bytes().map_err(|e| anyhow::anyhow!("optimizer: {e:?}"))?)?;
-        let state = TrainerState { updates: self.updates, env_steps, seed: self.seed(), value_norm: self.value_norm.clone(), config: self.config.clone() };
+        let state = TrainerState { updates: self.updates, env_steps, seed: self.seed(), value_norm: self.value_norm.clone(), config: self.config.clone(), run: self.run };
         write_synced(&tmp.join("state.json"), serde_json::to_string_pretty(&state)?.as_bytes())?;
         sync_dir(&tmp)?;
         let dest = root.join(&name);
-        if dest.exists() {
-            std::fs::remove_dir_all(&dest)?;
+        // A folder of the same name (written just before a crash, never named by `latest`)
+        // is moved aside, not deleted first, so a crash in between leaves it whole.
+        let aside = root.join(format!(".{name}.old-{}", std::process::id()));
+        let replaced = dest.exists();
+        if replaced {
+            std::fs::rename(&dest, &aside)?;
         }
         std::fs::rename(&tmp, &dest)?;
         sync_dir(root)?;
         weights::write_atomic(&root.join(LATEST), name.as_bytes())?;
-        let mut all: Vec<PathBuf> = std::fs::read_dir(root)?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("ckpt-")))
+        if replaced {
+            std::fs::remove_dir_all(&aside).with_context(|| format!("removing {}", aside.display()))?;
+        }
+        // Other runs' checkpoints go first, then this run's oldest; never the one just written.
+        let mut all: Vec<(bool, u64, PathBuf)> = checkpoints(root)
+            .filter(|(_, _, path)| *path != dest)
+            .map(|(version, run, path)| (run == Some(self.run), version, path))
             .collect();
         all.sort();
-        for old in all.iter().take(all.len().saturating_sub(keep.max(1))) {
+        for (_, _, old) in all.iter().take((all.len() + 1).saturating_sub(keep.max(1))) {
             std::fs::remove_dir_all(old).with_context(|| format!("removing {}", old.display()))?;
         }
         Ok(dest)
@@ -104,6 +121,10 @@ impl Trainer {
         trainer.load_optimizer_records(read("optim-actor.bpk")?, read("optim-critic.bpk")?);
         trainer.value_norm = state.value_norm;
         trainer.updates = state.updates;
+        // A checkpoint from before runs were recorded starts a run of its own.
+        if state.run != 0 {
+            trainer.run = state.run;
+        }
         Ok(Some((trainer, state.env_steps)))
     }
 }
@@ -131,21 +152,37 @@ fn read_model(dir: &Path, config: &TrainConfig, device: &Device) -> anyhow::Resu
     Ok(model)
 }
 
-/// Versions (update counts) of the checkpoints kept under `root`, oldest first.
-pub fn kept_versions(root: &Path) -> Vec<u64> {
-    let mut versions: Vec<u64> = std::fs::read_dir(root)
-        .into_iter()
-        .flatten()
-        .filter_map(|e| e.ok()?.file_name().to_str()?.strip_prefix("ckpt-")?.parse().ok())
-        .collect();
+/// The folder name of the checkpoint of `version` of training run `run`.
+fn checkpoint_name(version: u64, run: u64) -> String {
+    format!("ckpt-{version:08}-r{run:x}")
+}
+
+/// Every checkpoint folder under `root`: its version, its run (`None` for names from before
+/// runs were recorded) and its path.
+fn checkpoints(root: &Path) -> impl Iterator<Item = (u64, Option<u64>, PathBuf)> {
+    std::fs::read_dir(root).into_iter().flatten().filter_map(|e| {
+        let e = e.ok()?;
+        let name = e.file_name();
+        let rest = name.to_str()?.strip_prefix("ckpt-")?;
+        let (version, run) = match rest.split_once("-r") {
+            Some((v, r)) => (v.parse().ok()?, Some(u64::from_str_radix(r, 16).ok()?)),
+            None => (rest.parse().ok()?, None),
+        };
+        Some((version, run, e.path()))
+    })
+}
+
+/// Versions (update counts) of training run `run`'s checkpoints kept under `root`, oldest first.
+pub fn kept_versions(root: &Path, run: u64) -> Vec<u64> {
+    let mut versions: Vec<u64> = checkpoints(root).filter(|(_, r, _)| *r == Some(run)).map(|(v, _, _)| v).collect();
     versions.sort_unstable();
     versions
 }
 
-/// The inference weights and network config of the checkpoint of `version` under `root`, on
-/// `device`; `None` when it is not kept.
-pub fn load_version(root: &Path, version: u64, device: &Device) -> anyhow::Result<Option<(HtpModel, mantm_htp::HtpConfig)>> {
-    let dir = root.join(format!("ckpt-{version:08}"));
+/// The inference weights and network config of run `run`'s checkpoint of `version` under
+/// `root`, on `device`; `None` when it is not kept.
+pub fn load_version(root: &Path, run: u64, version: u64, device: &Device) -> anyhow::Result<Option<(HtpModel, mantm_htp::HtpConfig)>> {
+    let dir = root.join(checkpoint_name(version, run));
     if !dir.is_dir() {
         return Ok(None);
     }

@@ -1,6 +1,7 @@
 //! Trainer tests on real (small) episodes: resuming from a checkpoint continues exactly,
 //! checkpoints rotate, and a short run raises the mean reward.
 
+use super::checkpoint::{kept_versions, load_version};
 use super::config::TrainConfig;
 use super::trainer::Trainer;
 use burn::store::ModuleSnapshot;
@@ -74,10 +75,41 @@ fn checkpoints_are_pruned_and_latest_points_at_the_newest() {
     }
     let names: Vec<String> = std::fs::read_dir(dir.path()).expect("dir").filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
     assert_eq!(names.iter().filter(|n| n.starts_with("ckpt-")).count(), 2, "{names:?}");
-    assert_eq!(std::fs::read_to_string(dir.path().join("latest")).expect("latest"), "ckpt-00000002");
+    assert_eq!(std::fs::read_to_string(dir.path().join("latest")).expect("latest"), format!("ckpt-00000002-r{:x}", t.run));
     let (loaded, steps) = Trainer::load_latest(dir.path()).expect("load").expect("some");
-    assert_eq!((loaded.updates, steps), (2, 20));
+    assert_eq!((loaded.updates, steps, loaded.run), (2, 20, t.run), "a resumed trainer keeps its run");
     assert!(Trainer::load_latest(&dir.path().join("absent")).expect("no error").is_none());
+}
+
+#[test]
+fn a_restarted_run_beside_an_older_ones_checkpoints_keeps_its_own() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut old = Trainer::new(small_config(), 4).expect("trainer");
+    for u in [10, 15, 20] {
+        old.updates = u;
+        old.save_checkpoint(dir.path(), u * 10, 3).expect("save");
+    }
+    // `--restart`: a new run writes version 5, below the old run's numbers.
+    let mut new = Trainer::new(small_config(), 5).expect("trainer");
+    new.run = old.run + 1;
+    new.updates = 5;
+    new.save_checkpoint(dir.path(), 50, 3).expect("save");
+    let (loaded, _) = Trainer::load_latest(dir.path()).expect("load").expect("the new run's checkpoint is still there");
+    assert_eq!((loaded.updates, loaded.run), (5, new.run));
+    assert_eq!(kept_versions(dir.path(), new.run), vec![5]);
+    assert_eq!(kept_versions(dir.path(), old.run), vec![15, 20], "the other run's oldest went first");
+    assert!(load_version(dir.path(), new.run, 20, &Device::flex()).expect("read").is_none(), "the old run's version 20 is not this run's");
+    // The new run at version 20: its own checkpoint, beside the old run's folder of that number.
+    new.updates = 20;
+    new.save_checkpoint(dir.path(), 200, 3).expect("save");
+    assert_eq!(kept_versions(dir.path(), new.run), vec![5, 20]);
+    assert_eq!(kept_versions(dir.path(), old.run), vec![20]);
+    // A folder of the same name (a crash after writing it, before `latest`) is replaced whole.
+    new.save_checkpoint(dir.path(), 201, 3).expect("save again");
+    let (loaded, steps) = Trainer::load_latest(dir.path()).expect("load").expect("some");
+    assert_eq!((loaded.updates, steps), (20, 201));
+    let stray: Vec<_> = std::fs::read_dir(dir.path()).expect("dir").filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().starts_with('.')).collect();
+    assert!(stray.is_empty(), "no temporary folders left: {stray:?}");
 }
 
 /// The learning signal end to end: on one small procedural plan (12–16 m), one agent, the same

@@ -63,6 +63,9 @@ pub struct Trainer {
     pub config: TrainConfig,
     /// Updates done.
     pub updates: u64,
+    /// The training run: set when a trainer is made from weights, kept across resumes, so a
+    /// checkpoint of another run (`--restart`) never passes for one of this run's versions.
+    pub run: u64,
     device: Device,
     seed: u64,
 }
@@ -95,6 +98,7 @@ impl Trainer {
             model: Some(model),
             config,
             updates: 0,
+            run: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(1, |d| d.as_micros() as u64).max(1),
             device,
             seed,
         }

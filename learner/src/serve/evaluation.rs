@@ -4,6 +4,12 @@
 //! one message per finished episode, then the whole answer). Requests are checked
 //! before anything runs (agents, map names, an episode cap), and at most `concurrency`
 //! evaluations run at once; the rest wait their turn.
+//!
+//! The cap holds however clients behave: the slot is taken before any weights are read, and
+//! it is held by the blocking work itself, so a cancelled call keeps its slot until that work
+//! has stopped (it starts no further episodes once the caller has gone). Progress messages of
+//! `EvaluateStream` are never waited for: the channel has room for all of them, so a client
+//! that does not read cannot stall the shared worker pool that training evaluates on too.
 
 use super::state::Shared;
 use burn::tensor::Device;
@@ -84,8 +90,8 @@ impl EvaluationApi {
                     .strip_prefix("htp@")
                     .and_then(|v| v.parse().ok())
                     .ok_or_else(|| Status::not_found(format!("unknown planner `{other}`: ListPlanners lists the names")))?;
-                let dir = self.shared.checkpoint_dir.clone();
-                tokio::task::spawn_blocking(move || super::learner_api::kept_weights(&dir, version))
+                let (dir, run) = (self.shared.checkpoint_dir.clone(), self.shared.run);
+                tokio::task::spawn_blocking(move || super::learner_api::kept_weights(&dir, run, version))
                     .await
                     .map_err(|e| Status::internal(e.to_string()))??
             }
@@ -102,12 +108,38 @@ fn policy_of(choice: &Choice, seed: u64) -> Result<Box<dyn ActionPolicy + Send>,
     }
 }
 
-/// A checked request, ready to run.
+/// A checked request, ready to run, holding its evaluation slot.
 struct Job {
     request: v1::EvaluateRequest,
     spaces: Vec<Arc<PlanSpace>>,
     choice: Choice,
+    slot: tokio::sync::OwnedSemaphorePermit,
 }
+
+/// Sets its flag when dropped: the call that ran the evaluation has gone (or finished).
+struct CancelOnDrop(Arc<std::sync::atomic::AtomicBool>);
+
+impl Drop for CancelOnDrop {
+    fn drop(&mut self) {
+        self.0.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+/// Decrements `gauge` when dropped, however the work it counts ends.
+fn scopeguard_decrement(gauge: metrics::Gauge) -> impl Drop {
+    struct Decrement(metrics::Gauge);
+    impl Drop for Decrement {
+        fn drop(&mut self) {
+            self.0.decrement(1.0);
+        }
+    }
+    Decrement(gauge)
+}
+
+/// The episode error of an evaluation whose caller went away.
+#[derive(Debug, thiserror::Error)]
+#[error("the caller cancelled the evaluation")]
+struct Cancelled;
 
 impl EvaluationApi {
     /// Checks a request and loads what it runs, before anything is spent on it.
@@ -139,22 +171,38 @@ impl EvaluationApi {
             let space = self.maps.spaces.get(name).ok_or_else(|| Status::not_found(format!("unknown map `{name}`: ListMaps lists the names")))?;
             spaces.push(space.clone());
         }
+        // The slot comes before any checkpoint is read.
+        let slot = self.permits.clone().acquire_owned().await.map_err(|_| Status::unavailable("the learner is shutting down"))?;
         let choice = self.choose(&r.planner).await?;
-        Ok(Job { request: r, spaces, choice })
+        Ok(Job { request: r, spaces, choice, slot })
     }
 
     /// Runs a checked request when a slot is free; `on_done` sees each episode as it ends.
     async fn execute(&self, job: Job, on_done: impl Fn(&EpisodeOutcome) + Send + Sync + 'static) -> Result<v1::EvaluateResponse, Status> {
-        let _permit = self.permits.acquire().await.map_err(|_| Status::unavailable("the learner is shutting down"))?;
-        let Job { request: r, spaces, choice } = job;
+        let Job { request: r, spaces, choice, slot } = job;
         let specs: Vec<EpisodeSpec> = (0..spaces.len())
             .flat_map(|plan| (0..u64::from(r.episodes)).map(move |k| EpisodeSpec { plan, seed: r.seed.wrapping_add(k) }))
             .collect();
         let base = EnvConfig { n_agents: r.agents as usize, ..EnvConfig::default() };
         let horizon = (r.horizon > 0).then_some(r.horizon);
         let started = std::time::Instant::now();
-        let outcomes = tokio::task::spawn_blocking(move || run_episodes(&spaces, &specs, &|seed| policy_of(&choice, seed), base, horizon, &on_done))
-            .await
+        let cancelled = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let _cancel_on_drop = CancelOnDrop(cancelled.clone());
+        let outcomes = tokio::task::spawn_blocking(move || {
+            // The slot is given back when this work ends, not when the caller goes.
+            let _slot = slot;
+            let running = metrics::gauge!("mantm_evaluations_running");
+            running.increment(1.0);
+            let _running = scopeguard_decrement(running);
+            let make = |seed| {
+                if cancelled.load(std::sync::atomic::Ordering::Relaxed) {
+                    return Err(EpisodesError::Policy(Box::new(Cancelled)));
+                }
+                policy_of(&choice, seed)
+            };
+            run_episodes(&spaces, &specs, &make, base, horizon, &on_done)
+        })
+        .await
             .map_err(|e| Status::internal(format!("evaluation task: {e}")))?
             .map_err(|e| Status::internal(format!("evaluation failed: {e}")))?;
         metrics::counter!("mantm_evaluations_total", "planner" => planner_label(&r.planner)).increment(1);
@@ -193,17 +241,23 @@ impl Evaluation for EvaluationApi {
     async fn evaluate_stream(&self, request: Request<v1::EvaluateRequest>) -> Result<Response<Self::EvaluateStreamStream>, Status> {
         let job = self.prepare(request.into_inner()).await?;
         let total = job.request.episodes * job.request.maps.len() as u32;
-        let (tx, rx) = tokio::sync::mpsc::channel(16);
+        // Room for every progress message and the result, so sending never waits.
+        let (tx, rx) = tokio::sync::mpsc::channel(total as usize + 1);
         let api = self.clone();
         tokio::spawn(async move {
             let done = Arc::new(std::sync::atomic::AtomicU32::new(0));
             let progress = tx.clone();
             let on_done = move |o: &EpisodeOutcome| {
                 let done = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                // A client that went away only stops getting progress; the evaluation finishes.
-                let _ = progress.blocking_send(Ok(v1::EvaluateProgress { done, total, episode: Some(episode_result(o)), result: None }));
+                // Never blocks a worker: there is room for all. A client that went away only
+                // stops getting progress.
+                let _ = progress.try_send(Ok(v1::EvaluateProgress { done, total, episode: Some(episode_result(o)), result: None }));
             };
-            let last = api.execute(job, on_done).await.map(|result| v1::EvaluateProgress { done: total, total, episode: None, result: Some(result) });
+            let last = tokio::select! {
+                r = api.execute(job, on_done) => r.map(|result| v1::EvaluateProgress { done: total, total, episode: None, result: Some(result) }),
+                // The client went away: dropping the evaluation stops it starting episodes.
+                () = tx.closed() => return,
+            };
             let _ = tx.send(last).await;
         });
         Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
@@ -227,7 +281,7 @@ impl Evaluation for EvaluationApi {
         planners.push(SHIPPED_HTP.into());
         planners.push(LATEST.into());
         planners.push("htp:fresh".into());
-        planners.extend(crate::mappo::checkpoint::kept_versions(&self.shared.checkpoint_dir).into_iter().map(|v| format!("htp@{v}")));
+        planners.extend(crate::mappo::checkpoint::kept_versions(&self.shared.checkpoint_dir, self.shared.run).into_iter().map(|v| format!("htp@{v}")));
         Ok(Response::new(v1::ListPlannersResponse { planners }))
     }
 }

@@ -275,9 +275,9 @@ impl Learner for LearnerApi {
             None => current,
             Some(v) if v == current.version => current,
             Some(v) => {
-                let dir = self.shared.checkpoint_dir.clone();
+                let (dir, run) = (self.shared.checkpoint_dir.clone(), self.shared.run);
                 let _reading = self.shared.checkpoint_reads.acquire().await.map_err(|_| Status::unavailable("the learner is shutting down"))?;
-                let bytes = tokio::task::spawn_blocking(move || kept_weights(&dir, v))
+                let bytes = tokio::task::spawn_blocking(move || kept_weights(&dir, run, v))
                     .await
                     .map_err(|e| Status::internal(format!("loading checkpoint: {e}")))??;
                 Weights { version: v, bytes: bytes.into(), stopping: false, published_unix_micros: super::state::unix_micros() }
@@ -305,6 +305,7 @@ impl Learner for LearnerApi {
             queue_depth: s.queue_depth() as u32,
             connected_actors: s.connected_actors() as u32,
             env_steps: c.env_steps.load(Ordering::Relaxed),
+            trained_transitions: c.trained_transitions.load(Ordering::Relaxed),
         }))
     }
 }
@@ -315,14 +316,14 @@ fn too_many_weight_streams() -> Status {
     Status::resource_exhausted("as many weight streams are open as the learner serves: retry later")
 }
 
-/// The safetensors bytes of kept checkpoint `version`, or `NOT_FOUND`.
-pub fn kept_weights(root: &std::path::Path, version: u64) -> Result<Vec<u8>, Status> {
+/// The safetensors bytes of training run `run`'s kept checkpoint `version`, or `NOT_FOUND`.
+pub fn kept_weights(root: &std::path::Path, run: u64, version: u64) -> Result<Vec<u8>, Status> {
     let device = burn::tensor::Device::flex();
-    match crate::mappo::checkpoint::load_version(root, version, &device) {
+    match crate::mappo::checkpoint::load_version(root, run, version, &device) {
         Ok(Some((model, network))) => mantm_htp::checkpoint::to_bytes(&model, &network).map_err(Status::internal),
         Ok(None) => Err(Status::not_found(format!(
             "policy version {version} is not kept; kept: {:?}",
-            crate::mappo::checkpoint::kept_versions(root)
+            crate::mappo::checkpoint::kept_versions(root, run)
         ))),
         Err(e) => Err(Status::internal(format!("checkpoint {version}: {e:#}"))),
     }

@@ -258,7 +258,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         queue_kib: args.queue_mib.max(1).saturating_mul(1024),
         max_weight_streams: args.max_weight_streams,
     };
-    let shared = Arc::new(Shared::new(ingest, args.checkpoint_dir.clone(), rewards, weights_rx, queue_tx));
+    let shared = Arc::new(Shared::new(ingest, (args.checkpoint_dir.clone(), trainer.run), rewards, weights_rx, queue_tx));
     telemetry::install(args.metrics_listen)?;
     metrics::gauge!("mantm_policy_version").set(trainer.updates as f64);
     tokio::spawn(telemetry::sample(shared.clone()));

@@ -80,6 +80,8 @@ pub struct Counters {
     pub rejected_chunks: AtomicU64,
     /// Chunks received again (acknowledged, not re-added).
     pub duplicate_chunks: AtomicU64,
+    /// Samples the trainer has updated on (equal to `accepted_transitions` once stopped).
+    pub trained_transitions: AtomicU64,
 }
 
 /// One registered actor.
@@ -169,6 +171,8 @@ pub struct Shared {
     pub ingest: IngestSettings,
     /// Where trainer checkpoints are kept (`htp@<version>` reads them).
     pub checkpoint_dir: PathBuf,
+    /// The training run whose checkpoints those are (others' are never served).
+    pub run: u64,
     /// The reward settings every actor must use.
     pub rewards: RewardConfig,
     weights: watch::Receiver<Weights>,
@@ -189,12 +193,13 @@ pub struct Shared {
 
 impl Shared {
     /// State around the weights channel and the ingest queue.
-    pub fn new(ingest: IngestSettings, checkpoint_dir: PathBuf, rewards: RewardConfig, weights: watch::Receiver<Weights>, queue: mpsc::Sender<Work>) -> Self {
+    pub fn new(ingest: IngestSettings, (checkpoint_dir, run): (PathBuf, u64), rewards: RewardConfig, weights: watch::Receiver<Weights>, queue: mpsc::Sender<Work>) -> Self {
         // Sessions and versions from an earlier run of the learner must not match: this run is
         // named by its start time.
         let incarnation = unix_micros().max(1);
         Self {
             checkpoint_dir,
+            run,
             rewards,
             weights,
             queue,
@@ -356,7 +361,7 @@ mod tests {
         let (_weights_tx, weights_rx) = watch::channel(Weights { version: 0, bytes: Vec::new().into(), stopping: false, published_unix_micros: 0 });
         let (queue_tx, _queue_rx) = mpsc::channel(4);
         let ingest = IngestSettings { max_policy_lag: 4, push_timeout: Duration::from_millis(10), queue_capacity: 4, max_message_bytes: 1 << 20, queue_kib: 1024, max_weight_streams: 4 };
-        Shared::new(ingest, PathBuf::from("unused"), RewardConfig::default(), weights_rx, queue_tx)
+        Shared::new(ingest, (PathBuf::from("unused"), 1), RewardConfig::default(), weights_rx, queue_tx)
     }
 
     #[test]

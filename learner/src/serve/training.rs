@@ -2,9 +2,10 @@
 //! which takes accepted episodes from the ingest queue and hands over a batch whenever
 //! `episodes_per_update` episodes of one team size are waiting (updates never mix team sizes,
 //! as in `train --local`), and publishes each new version to every watcher. On stop the loop
-//! checkpoints and writes the report; the last version is then published marked `stopping`.
+//! closes the queue and trains on every episode it accepted (the partly filled groups too),
+//! then checkpoints and writes the report; the last version is published marked `stopping`.
 
-use super::state::{Shared, Weights, Work};
+use super::state::{Accepted, Shared, Weights, Work};
 use crate::mappo::trainer::{Trainer, UpdateStats};
 use crate::runlog::{Row, RunFolder, RunInfo};
 use crate::training::{self, UpdateSet, RolloutSource, Schedule};
@@ -52,34 +53,76 @@ pub struct QueueSource {
     weights: watch::Sender<Weights>,
     episodes_per_update: usize,
     pending: BTreeMap<usize, Vec<Rollout>>,
+    /// Stopping: the queue is closed and drained into `pending`.
+    draining: bool,
     seen_maps: BTreeMap<String, u64>,
     info: RunInfo,
 }
 
+/// Distinct map names the report lists; episodes of further names count under [`OTHER_MAPS`]
+/// (names come from clients, so they must not grow the table without bound).
+const MAX_MAP_NAMES: usize = 256;
+/// Where episodes of maps past [`MAX_MAP_NAMES`] are counted.
+const OTHER_MAPS: &str = "(other maps)";
+
+impl QueueSource {
+    /// Files an accepted episode under its team size; a full group is the next update.
+    fn file(&mut self, accepted: Accepted) -> Option<UpdateSet> {
+        let agents = accepted.rollout.agents();
+        tracing::trace!(version = accepted.version, agents, "episode queued for update");
+        if self.seen_maps.len() < MAX_MAP_NAMES || self.seen_maps.contains_key(&accepted.map) {
+            *self.seen_maps.entry(accepted.map).or_default() += 1;
+        } else {
+            *self.seen_maps.entry(OTHER_MAPS.to_string()).or_default() += 1;
+        }
+        // Its share of the queue's byte budget is given back here: pending groups are bounded
+        // by `episodes_per_update` per team size.
+        drop(accepted.memory);
+        let group = self.pending.entry(agents).or_default();
+        group.push(accepted.rollout);
+        (group.len() >= self.episodes_per_update).then(|| UpdateSet { agents, rollouts: std::mem::take(group) })
+    }
+
+    /// Once stopping: closes the queue (later pushes are refused, so their actors resend to
+    /// the next learner) and files what it still holds.
+    fn close_and_drain(&mut self) {
+        self.queue.close();
+        while let Some(work) = self.queue.blocking_recv() {
+            if let Work::Chunk(accepted) = work {
+                // A full group waits in `pending` like the others.
+                if let Some(set) = self.file(*accepted) {
+                    self.pending.entry(set.agents).or_default().extend(set.rollouts);
+                }
+            }
+        }
+        let left: usize = self.pending.values().map(Vec::len).sum();
+        tracing::info!(episodes = left, "stopping: training on the accepted episodes not trained on yet");
+        self.draining = true;
+    }
+}
+
 impl RolloutSource for QueueSource {
     fn next_update(&mut self, _trainer: &Trainer) -> anyhow::Result<Option<UpdateSet>> {
-        if self.shared.is_stopping() {
-            return Ok(None);
-        }
-        while let Some(work) = self.queue.blocking_recv() {
-            let accepted = match work {
-                Work::Stop => return Ok(None),
-                Work::Chunk(a) => a,
-            };
-            metrics::gauge!("mantm_queue_depth").set(self.shared.queue_depth() as f64);
-            let agents = accepted.rollout.agents();
-            tracing::trace!(version = accepted.version, agents, "episode queued for update");
-            *self.seen_maps.entry(accepted.map.clone()).or_default() += 1;
-            let group = self.pending.entry(agents).or_default();
-            group.push(accepted.rollout);
-            if group.len() >= self.episodes_per_update {
-                return Ok(Some(UpdateSet { agents, rollouts: std::mem::take(group) }));
+        if !self.draining {
+            while !self.shared.is_stopping() {
+                let Some(Work::Chunk(accepted)) = self.queue.blocking_recv() else { break };
+                metrics::gauge!("mantm_queue_depth").set(self.shared.queue_depth() as f64);
+                if let Some(set) = self.file(*accepted) {
+                    return Ok(Some(set));
+                }
             }
-            if self.shared.is_stopping() {
-                return Ok(None);
-            }
+            self.close_and_drain();
         }
-        Ok(None)
+        // Every accepted episode is trained on before the final checkpoint: the rest of each
+        // group, in updates of at most `episodes_per_update`.
+        let Some(mut entry) = self.pending.first_entry() else { return Ok(None) };
+        let agents = *entry.key();
+        let group = entry.get_mut();
+        let rest = group.split_off(group.len().saturating_sub(self.episodes_per_update));
+        if group.is_empty() {
+            entry.remove();
+        }
+        Ok(if rest.is_empty() { None } else { Some(UpdateSet { agents, rollouts: rest }) })
     }
 
     fn updated(&mut self, trainer: &Trainer, stats: &UpdateStats, update_secs: f64) -> anyhow::Result<()> {
@@ -90,6 +133,8 @@ impl RolloutSource for QueueSource {
             panic!("MANTM_TEST_PANIC_AFTER_UPDATE: injected panic after update {}", trainer.updates);
         }
         self.shared.updates.store(trainer.updates, Ordering::Relaxed);
+        self.shared.counters.trained_transitions.fetch_add(stats.samples as u64, Ordering::Relaxed);
+        metrics::counter!("mantm_trained_transitions_total").increment(stats.samples as u64);
         metrics::histogram!("mantm_update_seconds").record(update_secs);
         metrics::gauge!("mantm_policy_version").set(trainer.updates as f64);
         metrics::gauge!("mantm_policy_loss").set(stats.policy_loss);
@@ -140,11 +185,19 @@ pub fn run(
         weights,
         episodes_per_update: settings.episodes_per_update,
         pending: BTreeMap::new(),
+        draining: false,
         seen_maps: BTreeMap::new(),
         info: settings.info,
     };
     let done = training::run(&mut trainer, env_steps, started, &mut source, &schedule, folder.as_mut(), &eval_spaces)?;
     source.weights.send_replace(publish(&trainer, true)?);
-    tracing::info!(version = trainer.updates, env_steps = done.env_steps, "training stopped");
+    let c = &source.shared.counters;
+    tracing::info!(
+        version = trainer.updates,
+        env_steps = done.env_steps,
+        accepted_transitions = c.accepted_transitions.load(Ordering::Relaxed),
+        trained_transitions = c.trained_transitions.load(Ordering::Relaxed),
+        "training stopped"
+    );
     Ok(())
 }

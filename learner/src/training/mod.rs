@@ -112,7 +112,7 @@ pub fn run(
             f.record(row);
         }
     }
-    if trainer.updates > last_checkpoint || crate::mappo::checkpoint::kept_versions(&schedule.checkpoint_dir).is_empty() {
+    if trainer.updates > last_checkpoint || crate::mappo::checkpoint::kept_versions(&schedule.checkpoint_dir, trainer.run).is_empty() {
         checkpoint(trainer, schedule, env_steps, None);
     }
     let wall_s = started.elapsed().as_secs_f64();

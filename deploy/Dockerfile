@@ -20,4 +20,6 @@ WORKDIR /home/mantm
 EXPOSE 50051 9090
 HEALTHCHECK --interval=15s --timeout=6s --start-period=60s CMD ["mantm", "health", "--target", "http://127.0.0.1:50051"]
 ENTRYPOINT ["mantm"]
+# Binds every address, so it needs MANTM_AUTH_TOKEN (at least 16 bytes); without one the
+# learner refuses to start (or pass --insecure on a network you trust).
 CMD ["serve", "--listen", "0.0.0.0:50051", "--metrics-listen", "0.0.0.0:9090", "--checkpoint-dir", "/home/mantm/checkpoints"]

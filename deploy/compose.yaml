@@ -1,5 +1,5 @@
 # One machine: a learner and two actors. From the repository root:
-#   MANTM_AUTH_TOKEN=$(openssl rand -hex 16) docker compose -f deploy/compose.yaml up --build
+#   MANTM_AUTH_TOKEN=$(openssl rand -hex 32) docker compose -f deploy/compose.yaml up --build
 #   docker compose -f deploy/compose.yaml up --scale actor=4   # more actors
 name: mantm
 services:
@@ -20,9 +20,11 @@ services:
       - /data/run
     environment:
       MANTM_AUTH_TOKEN: ${MANTM_AUTH_TOKEN:?set MANTM_AUTH_TOKEN}
+      MANTM_EVAL_TOKEN: ${MANTM_EVAL_TOKEN:-}
     ports:
       - "50051:50051"
-      - "9090:9090"
+      # Metrics carry no credential: this host only.
+      - "127.0.0.1:9090:9090"
     volumes:
       - checkpoints:/data
     stop_grace_period: 3m

@@ -17,13 +17,22 @@ spec:
         app.kubernetes.io/name: mantm-actor
     spec:
       terminationGracePeriodSeconds: 10
+      automountServiceAccountToken: false
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001
+        runAsGroup: 10001
+        seccompProfile:
+          type: RuntimeDefault
       containers:
         - name: actor
           image: mantm
           imagePullPolicy: IfNotPresent
+          securityContext:
+            allowPrivilegeEscalation: false
+            readOnlyRootFilesystem: true
+            capabilities:
+              drop: ["ALL"]
           command: ["mantm-actor"]
           args:
             - --learner

@@ -11,6 +11,7 @@ resources:
   - secret.yaml
   - learner.yaml
   - actor.yaml
+  - network-policy.yaml
 configMapGenerator:
   - name: mantm-config
     files:

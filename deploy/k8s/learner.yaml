@@ -34,14 +34,23 @@ spec:
     spec:
       # SIGTERM lets the learner finish its update and write a checkpoint.
       terminationGracePeriodSeconds: 180
+      automountServiceAccountToken: false
       securityContext:
         runAsNonRoot: true
         runAsUser: 10001
+        runAsGroup: 10001
         fsGroup: 10001
+        seccompProfile:
+          type: RuntimeDefault
       containers:
         - name: learner
           image: mantm
           imagePullPolicy: IfNotPresent
+          securityContext:
+            allowPrivilegeEscalation: false
+            readOnlyRootFilesystem: true
+            capabilities:
+              drop: ["ALL"]
           command: ["mantm"]
           args:
             - serve
@@ -61,6 +70,13 @@ spec:
                 secretKeyRef:
                   name: mantm-auth
                   key: token
+            # Evaluation clients get this one: Evaluation and reflection only.
+            - name: MANTM_EVAL_TOKEN
+              valueFrom:
+                secretKeyRef:
+                  name: mantm-auth
+                  key: eval-token
+                  optional: true
             - name: MANTM_LOG_JSON
               value: "true"
           ports:
@@ -68,9 +84,12 @@ spec:
               containerPort: 50051
             - name: metrics
               containerPort: 9090
+          # Ready: the Learner service takes chunks (not while stopping). Alive: the whole
+          # server, which goes NOT_SERVING when the training thread has died.
           readinessProbe:
             grpc:
               port: 50051
+              service: mantm.v1.Learner
             initialDelaySeconds: 5
             periodSeconds: 10
           livenessProbe:
@@ -91,7 +110,12 @@ spec:
             - name: config
               mountPath: /etc/mantm
               readOnly: true
+            - name: tmp
+              mountPath: /tmp
       volumes:
+        - name: tmp
+          emptyDir:
+            sizeLimit: 64Mi
         - name: checkpoints
           persistentVolumeClaim:
             claimName: mantm-checkpoints

@@ -1,6 +1,10 @@
-# The bearer token every RPC but health needs. Replace it before deploying, e.g.
-#   kubectl -n mantm create secret generic mantm-auth --from-literal=token=$(openssl rand -hex 16) \
+# The bearer tokens. The learner refuses to start with these placeholders (and with any token
+# shorter than 16 bytes); replace them before deploying, e.g.
+#   kubectl -n mantm create secret generic mantm-auth \
+#     --from-literal=token=$(openssl rand -hex 32) --from-literal=eval-token=$(openssl rand -hex 32) \
 #     --dry-run=client -o yaml > deploy/k8s/secret.yaml
+# `token` is the actors' (every service); `eval-token` is for evaluation clients (Evaluation and
+# reflection only: PERMISSION_DENIED on the Learner service).
 apiVersion: v1
 kind: Secret
 metadata:
@@ -8,3 +12,4 @@ metadata:
 type: Opaque
 stringData:
   token: replace-me-before-deploying
+  eval-token: replace-me-before-deploying

@@ -119,6 +119,11 @@ impl RequireBearer {
     pub fn is_required(&self) -> bool {
         self.actor.is_some()
     }
+
+    /// Whether an evaluation token is accepted.
+    pub fn has_evaluator(&self) -> bool {
+        self.evaluator.is_some()
+    }
 }
 
 /// Compares without an early exit, so timing does not tell how much of a guess was right.

@@ -79,6 +79,8 @@ fn kubernetes_manifests_agree_with_the_binaries() {
     for probe in ["readinessProbe", "livenessProbe"] {
         assert_eq!(c[probe]["grpc"]["port"].as_u64(), Some(grpc), "{probe} must use gRPC health on the listen port");
     }
+    assert_eq!(c["readinessProbe"]["grpc"]["service"].as_str(), Some("mantm.v1.Learner"), "ready = taking chunks");
+    assert!(c["livenessProbe"]["grpc"]["service"].is_null(), "alive = the whole server (NOT_SERVING when training died)");
     let annotations = &pod["metadata"]["annotations"];
     assert_eq!(annotations["prometheus.io/scrape"].as_str(), Some("true"));
     assert_eq!(annotations["prometheus.io/port"].as_str().and_then(|p| p.parse().ok()), Some(metrics));
@@ -95,6 +97,30 @@ fn kubernetes_manifests_agree_with_the_binaries() {
     assert!(generated.iter().any(|g| Some(g.as_str()) == config_volume["configMap"]["name"].as_str()), "the ConfigMap is generated");
     let token = c["env"].as_sequence().expect("env").iter().find(|e| e["name"].as_str() == Some("MANTM_AUTH_TOKEN")).expect("token from a Secret");
     kind(&docs, "Secret", token["valueFrom"]["secretKeyRef"]["name"].as_str().expect("secret name"));
+
+    for deployment in ["mantm-learner", "mantm-actor"] {
+        let spec = &kind(&docs, "Deployment", deployment)["spec"]["template"]["spec"];
+        assert_eq!(spec["securityContext"]["runAsNonRoot"].as_bool(), Some(true), "{deployment}");
+        assert_eq!(spec["securityContext"]["seccompProfile"]["type"].as_str(), Some("RuntimeDefault"), "{deployment}");
+        for c in spec["containers"].as_sequence().expect("containers") {
+            let sc = &c["securityContext"];
+            assert_eq!(sc["allowPrivilegeEscalation"].as_bool(), Some(false), "{deployment}");
+            assert_eq!(sc["readOnlyRootFilesystem"].as_bool(), Some(true), "{deployment}");
+            assert_eq!(strings(&sc["capabilities"]["drop"]), ["ALL"], "{deployment}");
+        }
+    }
+    let deny = kind(&docs, "NetworkPolicy", "mantm-default-deny");
+    assert!(deny["spec"]["podSelector"].as_mapping().is_some_and(|m| m.is_empty()) && deny["spec"]["ingress"].is_null(), "every pod denied by default");
+    let allow = kind(&docs, "NetworkPolicy", "mantm-learner");
+    assert_eq!(allow["spec"]["podSelector"]["matchLabels"], pod["metadata"]["labels"], "the policy selects the learner pods");
+    let allowed: Vec<&str> = allow["spec"]["ingress"].as_sequence().expect("rules").iter().flat_map(|r| r["ports"].as_sequence().expect("ports")).filter_map(|p| p["port"].as_str()).collect();
+    let named: Vec<&str> = c["ports"].as_sequence().expect("ports").iter().filter_map(|p| p["name"].as_str()).collect();
+    assert_eq!(allowed, named, "the policy opens exactly the learner's ports");
+    // The committed Secret holds placeholders, which the learner refuses to start with.
+    let secret = kind(&docs, "Secret", "mantm-auth");
+    let placeholder = secret["stringData"]["token"].as_str().expect("token");
+    let o = run("mantm", &["serve", "--auth-token", placeholder, "--listen", "0.0.0.0:0"]);
+    assert!(!o.status.success() && stderr(&o).contains("placeholder"), "{}", stderr(&o));
 
     let service = kind(&docs, "Service", "mantm-learner");
     let service_ports = service["spec"]["ports"].as_sequence().expect("ports");
@@ -126,6 +152,8 @@ fn the_compose_file_agrees_with_the_binaries() {
     let grpc = port_of(after(&args, "--listen"));
     let published: Vec<String> = strings(&learner["ports"]);
     assert!(published.contains(&format!("{grpc}:{grpc}")), "{published:?}");
+    let metrics = port_of(after(&args, "--metrics-listen"));
+    assert!(published.contains(&format!("127.0.0.1:{metrics}:{metrics}")), "metrics on this host only: {published:?}");
     let health = strings(&learner["healthcheck"]["test"]);
     assert_eq!(&health[1..3], ["mantm", "health"]);
     flags_exist(&health[3..], "mantm", &["health"]);
@@ -134,4 +162,8 @@ fn the_compose_file_agrees_with_the_binaries() {
     flags_exist(&args, "mantm-actor", &[]);
     assert_eq!(after(&args, "--learner"), format!("http://learner:{grpc}"));
     assert!(deploy().join("Dockerfile").is_file());
+    let ignored = std::fs::read_to_string(deploy().join("../.dockerignore")).expect(".dockerignore");
+    for path in ["target/", ".git/", "checkpoints/"] {
+        assert!(ignored.lines().any(|l| l == path), "{path} is not sent to the image build");
+    }
 }

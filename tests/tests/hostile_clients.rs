@@ -347,3 +347,31 @@ async fn an_open_learner_on_the_network_starts_with_insecure_and_says_so() {
     assert_eq!(status.accepted_chunks, 0);
     assert!(std::fs::read_to_string(&log).expect("log").contains("serving without a token"), "an open learner says so");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn weight_streams_past_the_limit_are_refused_until_one_closes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut learner = Learner::start(dir.path(), &["--fresh", "--auth-token", TOKEN, "--eval-every", "0", "--max-weight-streams", "2"]);
+    let channel = learner.wait_healthy(Duration::from_secs(120)).await;
+    let mut client = learner_client(&channel, TOKEN);
+    // Two watchers that never read past the first piece hold both streams.
+    let first = client.watch_weights(v1::WatchWeightsRequest::default()).await.expect("first watcher").into_inner();
+    let _second = client.watch_weights(v1::WatchWeightsRequest::default()).await.expect("second watcher").into_inner();
+    assert_eq!(client.watch_weights(v1::WatchWeightsRequest::default()).await.expect_err("third").code(), Code::ResourceExhausted);
+    assert_eq!(client.get_weights(v1::GetWeightsRequest::default()).await.expect_err("a one-off read too").code(), Code::ResourceExhausted);
+    drop(first);
+    // The closed stream's permit comes back once the server notices.
+    let started = std::time::Instant::now();
+    let mut pieces = loop {
+        match client.get_weights(v1::GetWeightsRequest::default()).await {
+            Ok(r) => break r.into_inner(),
+            Err(e) => assert!(e.code() == Code::ResourceExhausted && started.elapsed() < Duration::from_secs(30), "{e:?}"),
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    let mut bytes = 0;
+    while let Some(piece) = pieces.message().await.expect("piece") {
+        bytes += piece.data.len();
+    }
+    assert!(bytes > 1000, "the weights came whole: {bytes} bytes");
+}

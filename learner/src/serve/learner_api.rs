@@ -257,8 +257,13 @@ impl Learner for LearnerApi {
                     }
                     have = Some(w.version);
                 }
-                if w.stopping || updates.changed().await.is_err() {
+                if w.stopping {
                     return;
+                }
+                // A watcher that went away gives its stream back at once, not at the next version.
+                tokio::select! {
+                    changed = updates.changed() => if changed.is_err() { return },
+                    () = tx.closed() => return,
                 }
             }
         });

@@ -225,7 +225,11 @@ async fn stop_signal() {
 /// The credentials check, refusing weak tokens and, without `--insecure`, an open learner on
 /// an address other hosts can reach.
 fn credentials(args: &ServeArgs) -> anyhow::Result<RequireBearer> {
-    let auth = RequireBearer::new(args.auth_token.as_deref(), args.eval_token.as_deref())?;
+    // An empty variable (compose's `${MANTM_EVAL_TOKEN:-}`) is no token.
+    fn token(t: &Option<String>) -> Option<&str> {
+        t.as_deref().filter(|t| !t.is_empty())
+    }
+    let auth = RequireBearer::new(token(&args.auth_token), token(&args.eval_token))?;
     anyhow::ensure!(
         auth.is_required() || args.listen.ip().is_loopback() || args.insecure,
         "refusing to serve {} without a token: anyone who reaches it could push episodes and read weights. Give --auth-token (`openssl rand -hex 32`), listen on loopback, or pass --insecure",
@@ -323,7 +327,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         builder = builder.tls_config(tonic::transport::ServerTlsConfig::new().identity(identity)).context("TLS config")?;
     }
     let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
-    tracing::info!(grpc = %listener.local_addr()?, metrics = %args.metrics_listen, tls = args.tls_cert.is_some(), auth = auth.is_required(), eval_token = args.eval_token.is_some(), "learner serving");
+    tracing::info!(grpc = %listener.local_addr()?, metrics = %args.metrics_listen, tls = args.tls_cert.is_some(), auth = auth.is_required(), eval_token = auth.has_evaluator(), "learner serving");
 
     let stop_shared = shared.clone();
     let (hard_tx, hard_rx) = tokio::sync::oneshot::channel::<()>();
@@ -333,10 +337,11 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
             _ = async { while !stop_shared.is_stopping() { tokio::time::sleep(Duration::from_millis(200)).await } } => {}
         }
         stop_shared.begin_stop();
+        // Not ready for chunks from now on (the readiness probe checks this service) ...
+        health.set_not_serving::<LearnerServer<LearnerApi>>().await;
         // The trainer may be mid-update with a full queue; it checks the stop flag after each item.
         let _ = stop_shared.queue().try_send(Work::Stop);
         let _ = done_rx.await;
-        health.set_not_serving::<LearnerServer<LearnerApi>>().await;
         health.set_not_serving::<EvaluationServer<EvaluationApi>>().await;
         // The whole-server status that probes check ("").
         health.set_service_status("", tonic_health::ServingStatus::NotServing).await;

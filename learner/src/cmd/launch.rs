@@ -191,7 +191,11 @@ async fn watch(args: &TrainArgs, mut client: Client, learner: &mut Child) -> any
         }
         if let Some(status) = learner.try_wait()? {
             bar.finish_and_clear();
-            anyhow::bail!("the learner exited early with {status}");
+            // Stopped from outside (a SIGTERM to the learner alone): it trained on everything it
+            // accepted and checkpointed, so the run ends as if its budget were spent.
+            anyhow::ensure!(status.success(), "the learner exited early with {status}");
+            tracing::warn!("the learner stopped by itself; stopping the actors");
+            break;
         }
         if let Ok(s) = client.status(v1::StatusRequest {}).await {
             last = s.into_inner();

@@ -1,6 +1,9 @@
 //! Faults with real processes on loopback: an actor killed with SIGKILL and started again picks
 //! up its sequence; a learner killed with SIGKILL leaves a whole checkpoint behind, and the
-//! actor that kept running reconnects by itself to the restarted learner, which resumed.
+//! actor that kept running reconnects by itself to the restarted learner, which resumed. A
+//! learner stopped with SIGTERM trains on every episode it accepted; a `--restart` beside an
+//! older run's checkpoints resumes its own; an unwritable run folder and a dead training
+//! thread are survived or reported.
 
 use mantm_proto::v1;
 use mantm_proto::v1::learner_client::LearnerClient;
@@ -213,4 +216,48 @@ async fn a_stopped_learner_trains_on_every_episode_it_accepted() {
     assert_eq!(field(stopped, "version"), 3, "one update per team size: {stopped}");
     let kept = std::fs::read_dir(dir.path().join("checkpoints")).expect("checkpoints").count();
     assert!(kept >= 1, "the final checkpoint holds them");
+}
+
+/// Pushes `n` one-episode chunks from a fresh actor (each is one update with
+/// `--episodes-per-update 1`) and waits until the learner has made them all.
+async fn updates(channel: &tonic::transport::Channel, actor_id: &str, n: u64) {
+    let mut client = LearnerClient::new(channel.clone());
+    let reg = client.register(v1::RegisterRequest { actor_id: actor_id.into(), envs: 1, ..Default::default() }).await.expect("register").into_inner();
+    let target = status(channel).await.updates + n;
+    for sequence in 0..n {
+        client.push_chunk(synthetic_chunk(&reg, actor_id, sequence, 2)).await.expect("accepted");
+    }
+    let start = Instant::now();
+    while status(channel).await.updates < target {
+        assert!(start.elapsed() < WAIT, "updates did not come");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restarted_run_beside_an_older_runs_checkpoints_resumes_its_own() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let flags = ["--fresh", "--eval-every", "0", "--episodes-per-update", "1", "--checkpoint-every", "1", "--keep-checkpoints", "3"];
+    // The old run reaches version 4 (checkpoints 2, 3 and 4 kept).
+    let mut old = Learner::start(dir.path(), &flags);
+    let channel = old.wait_healthy(WAIT).await;
+    updates(&channel, "old", 4).await;
+    old.signal(Signal::SIGTERM);
+    assert!(old.wait_exit(Duration::from_secs(60)).expect("stopped").success());
+    // `--restart`: a new run whose version 1 sorts below the old run's 2, 3, 4.
+    let restart: Vec<&str> = flags.iter().copied().chain(["--restart"]).collect();
+    let mut new = Learner::start(dir.path(), &restart);
+    let channel = new.wait_healthy(WAIT).await;
+    updates(&channel, "new", 1).await;
+    new.signal(Signal::SIGTERM);
+    assert!(new.wait_exit(Duration::from_secs(60)).expect("stopped").success(), "{}", new.log_text());
+    // Started again without --restart, it resumes the new run, not a crash loop.
+    let mut again = Learner::start(dir.path(), &flags);
+    let channel = again.wait_healthy(WAIT).await;
+    assert_eq!(status(&channel).await.policy_version, 1, "resumed the new run's checkpoint");
+    let mut client = LearnerClient::new(channel.clone());
+    let e = client.get_weights(v1::GetWeightsRequest { version: Some(4) }).await.expect_err("version 4 is the old run's");
+    assert_eq!(e.code(), tonic::Code::NotFound, "{e:?}");
+    let kept: Vec<String> = std::fs::read_dir(dir.path().join("checkpoints")).expect("dir").filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.starts_with("ckpt-")).collect();
+    assert_eq!(kept.len(), 3, "the old run's oldest went first: {kept:?}");
 }

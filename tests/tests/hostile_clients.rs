@@ -287,6 +287,13 @@ async fn an_evaluation_credential_is_refused_on_every_learner_rpc() {
     denied(evaluator.get_weights(v1::GetWeightsRequest::default()).await.map(|_| Code::Ok));
     denied(evaluator.status(v1::StatusRequest {}).await.map(|_| Code::Ok));
 
+    // With the actor token: a far-off sequence is refused, and cannot make later chunks duplicates.
+    for far in [1u64 << 63, u64::MAX] {
+        let mut bad = chunk.clone();
+        bad.sequence = far;
+        let e = actor.push_chunk(bad).await.expect_err("far sequence");
+        assert_eq!((e.code(), Refusal::of(&e)), (Code::InvalidArgument, Some(Refusal::SequenceWindow)), "{far}: {e:?}");
+    }
     // The evaluation token evaluates; the actor's session and place are untouched.
     let planners = EvaluationClient::with_interceptor(channel.clone(), bearer(Some(EVAL_TOKEN))).list_planners(v1::ListPlannersRequest {}).await.expect("list planners");
     assert!(planners.into_inner().planners.iter().any(|p| p == "htp"));

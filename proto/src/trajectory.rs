@@ -174,6 +174,7 @@ pub fn chunk_from_rollout(rollout: &Rollout, header: &ChunkHeader, map: &str, se
             .collect(),
         metrics: Some((&EpisodeRecord { map: map.to_string(), seed, metrics: rollout.metrics() }).into()),
         env_steps: rollout.env_steps(),
+        tail: rollout.tail().map(Into::into),
     }
 }
 
@@ -206,6 +207,13 @@ pub fn rollout_from_chunk(chunk: &v1::TrajectoryChunk) -> Result<(ChunkHeader, E
         policy_incarnation: chunk.policy_incarnation,
     };
     let rollout = Rollout::try_new(decisions, samples, record.metrics, chunk.env_steps).map_err(rollout_error)?;
+    let rollout = match &chunk.tail {
+        Some(tail) => {
+            let tail = HtpObservation::try_from(tail).map_err(|e| err(M, "tail", e.to_string()))?;
+            rollout.with_tail(tail).map_err(rollout_error)?
+        }
+        None => rollout,
+    };
     Ok((header, record, rollout))
 }
 
@@ -240,11 +248,12 @@ mod tests {
         for agent in 0..2 {
             for (i, d) in decisions.iter().enumerate().filter(|(_, d)| d.acting[agent]) {
                 let terms = RewardTerms { individual: 0.1 * i as f64, team: 0.2, bonus: 0.0, time: -0.01, proximity: 0.0 };
-                samples.push(Sample { decision: i, agent, action: d.actions[agent], log_prob: d.log_probs[agent], terms, done: false });
+                samples.push(Sample { decision: i, agent, action: d.actions[agent], log_prob: d.log_probs[agent], terms, done: i == 2 });
             }
         }
         let metrics = EpisodeMetrics { steps: 40, coverage: 0.5, mutual_overlap: 0.1, reached_target: false };
-        Rollout::try_new(decisions, samples, metrics, 40).expect("a valid rollout")
+        let tail = HtpObservation::synthetic(sizes, 9);
+        Rollout::try_new(decisions, samples, metrics, 40).and_then(|r| r.with_tail(tail)).expect("a valid rollout")
     }
 
     fn header() -> ChunkHeader {
@@ -262,6 +271,8 @@ mod tests {
         assert_eq!(back.decisions(), r.decisions());
         assert_eq!(back.samples(), r.samples());
         assert_eq!(back.env_steps(), 40);
+        assert_eq!(back.tail(), r.tail(), "the tail observation too");
+        assert!(back.tail().is_some());
     }
 
     #[test]
@@ -279,7 +290,9 @@ mod tests {
     fn every_kind_of_damage_is_refused_with_its_field() {
         let good = chunk_from_rollout(&rollout(), &header(), "m", 0);
         type Damage = (&'static str, fn(&mut v1::TrajectoryChunk));
-        let cases: [Damage; 9] = [
+        let cases: [Damage; 11] = [
+            ("done", |c| c.samples[0].done = true),
+            ("tail", |c| c.tail.as_mut().expect("tail").agents = 3),
             ("shape", |c| c.decisions[0].observation.as_mut().expect("obs").nodes[3] = f32::NAN),
             ("nodes", |c| c.decisions[1].observation.as_mut().expect("obs").nodes.truncate(3)),
             ("actions", |c| c.decisions[0].actions[0] = 999),

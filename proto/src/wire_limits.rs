@@ -165,6 +165,8 @@ pub fn check_chunk(buf: &[u8]) -> Result<usize, WireLimitError> {
                 }
                 decoded += std::mem::size_of::<v1::Sample>();
             }
+            // The tail observation.
+            (10, Value::Bytes(b)) => decoded += observation_bytes(b)?,
             // actor_id, and the metrics' map name.
             (1 | 7, Value::Bytes(b)) => decoded += b.len(),
             _ => {}

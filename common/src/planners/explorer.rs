@@ -52,6 +52,17 @@ impl Explorer {
     pub fn name(&self) -> &'static str {
         self.planner.name()
     }
+
+    /// Lets the global planner see the episode as it is now and plan, without acting on its
+    /// goals: a planner that records what it saw (the HTP's rollouts) then holds the state the
+    /// episode ended in.
+    pub fn plan_now(&mut self, env: &Env) {
+        self.planner.observe(env);
+        let poses: Vec<Pose2> = env.agents().iter().map(|a| a.estimated_pose).collect();
+        let previous = if self.goals.len() == poses.len() { self.goals.clone() } else { vec![None; poses.len()] };
+        let mut ctx = PlanContext::new(env.maps(), poses, &previous, &mut self.solver);
+        let _ = self.planner.plan(&mut ctx);
+    }
 }
 
 impl ActionPolicy for Explorer {

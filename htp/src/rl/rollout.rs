@@ -1,11 +1,13 @@
 //! One HTP episode with sampled actions, turned into training samples: each agent's decisions
 //! in time order, each with the reward earned until that agent's next decision (the official
 //! runner sums the 15 per-step rewards of a global step the same way), the goal-proximity
-//! penalty of full-team decisions, and a done flag on the agent's last decision.
+//! penalty of full-team decisions, and a done flag on the agent's last decision. A rollout
+//! also keeps the team's observation of the state the episode ended in (its tail), so the
+//! trainer may bootstrap at the horizon.
 
 use super::reward::{RewardConfig, RewardShaper, RewardTerms};
 use crate::batcher::Batcher;
-use crate::{ActionMode, Decision, Htp, HtpPlanner, Recorder};
+use crate::{ActionMode, Decision, Htp, HtpObservation, HtpPlanner, Recorder};
 use mantm_common::metrics::EpisodeMetrics;
 use mantm_common::planners::Explorer;
 use mantm_common::policy::ActionPolicy;
@@ -39,7 +41,8 @@ pub struct Sample {
     pub log_prob: f32,
     /// Reward terms until the agent's next decision.
     pub terms: RewardTerms,
-    /// The agent made no later decision in this episode.
+    /// The agent made no later decision in this episode (set on exactly each agent's last
+    /// sample): its return ends at the episode's end, bootstrapped from the tail or not.
     pub done: bool,
 }
 
@@ -55,6 +58,7 @@ pub struct Rollout {
     samples: Vec<Sample>,
     metrics: EpisodeMetrics,
     env_steps: u64,
+    tail: Option<HtpObservation>,
 }
 
 /// Why a set of decisions and samples is no rollout: the item (`decisions`, `Decision`,
@@ -133,6 +137,10 @@ impl Rollout {
             if let Some((field, _)) = s.terms.out_of_bounds(f64::INFINITY) {
                 return Err(fault("Sample", field, format!("sample {i}: reward term `{field}` is not finite")));
             }
+            let last_of_agent = samples.get(i + 1).is_none_or(|next| next.agent != agent);
+            if s.done != last_of_agent {
+                return Err(fault("Sample", "done", format!("sample {i}: done must mark exactly each agent's last sample")));
+            }
             last_decision[agent] = Some(decision);
             last_agent = agent;
         }
@@ -142,7 +150,23 @@ impl Rollout {
         if env_steps == 0 || env_steps > u64::from(MAX_HORIZON_STEPS) {
             return Err(fault("Rollout", "env_steps", format!("{env_steps} env steps (1..={MAX_HORIZON_STEPS} allowed)")));
         }
-        Ok(Self { decisions, samples, metrics, env_steps })
+        Ok(Self { decisions, samples, metrics, env_steps, tail: None })
+    }
+
+    /// The rollout with `tail`, the team's observation of the state the episode ended in
+    /// (valid, of the rollout's team size).
+    pub fn with_tail(mut self, tail: HtpObservation) -> Result<Self, RolloutError> {
+        tail.validate().map_err(|e| fault("Rollout", "tail", e.to_string()))?;
+        if tail.n_agents() != self.agents() {
+            return Err(fault("Rollout", "tail", format!("{} agents in a rollout of {}", tail.n_agents(), self.agents())));
+        }
+        self.tail = Some(tail);
+        Ok(self)
+    }
+
+    /// The observation of the state the episode ended in, when known (older actors send none).
+    pub fn tail(&self) -> Option<&HtpObservation> {
+        self.tail.as_ref()
     }
 
     /// Every recorded decision (observations shared by the agents that chose together).
@@ -221,8 +245,16 @@ fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, re
             last.done = true;
         }
     }
-    Rollout::try_new(decisions, per_agent.into_iter().flatten().collect(), env.metrics(), env_steps)
-        .map_err(|e| SimError::Config(format!("the episode made no valid rollout: {e}")))
+    // One more look at the state the episode ended in: the HTP records it as a decision,
+    // whose observation is the tail (its goals are never acted on).
+    explorer.plan_now(&env);
+    let tail = crate::planner::drain(&recorder).pop().map(|d| d.observation);
+    let rollout = Rollout::try_new(decisions, per_agent.into_iter().flatten().collect(), env.metrics(), env_steps)
+        .map_err(|e| SimError::Config(format!("the episode made no valid rollout: {e}")))?;
+    match tail {
+        Some(t) => rollout.with_tail(t).map_err(|e| SimError::Config(format!("the episode's tail: {e}"))),
+        None => Ok(rollout),
+    }
 }
 
 /// Runs one episode driven by `teacher` and returns its labelled decisions (behaviour cloning
@@ -271,7 +303,6 @@ impl Rollout {
     /// benchmarks and load tests; the same seed gives the same episode. An error for sizes no
     /// rollout can have (no decisions, or more env steps than the longest horizon).
     pub fn synthetic(sizes: crate::observation::SyntheticSizes, decisions: usize, seed: u64) -> Result<Self, RolloutError> {
-        use crate::HtpObservation;
         let a = sizes.agents;
         let decisions: Vec<Decision> = (0..decisions)
             .map(|k| {
@@ -296,7 +327,7 @@ impl Rollout {
             .collect();
         let env_steps = (decisions.len() * 15) as u64;
         let metrics = EpisodeMetrics { steps: env_steps as u32, coverage: 0.5, mutual_overlap: 0.2, reached_target: false };
-        Self::try_new(decisions, samples, metrics, env_steps)
+        Self::try_new(decisions, samples, metrics, env_steps)?.with_tail(HtpObservation::synthetic(sizes, seed.wrapping_add(u64::MAX / 2)))
     }
 }
 
@@ -332,5 +363,22 @@ mod tests {
         let (taught, _, _) = teacher_episode(space, cfg, 3, teacher()).expect("teacher episode");
         assert_eq!(labelled[0].observation, taught[0].observation);
         assert_eq!(labelled[0].actions, taught[0].actions);
+    }
+
+    /// A rollout's tail is the state after its last env step: a valid observation of the
+    /// team, with the episode's progress at the horizon, taken without changing the episode.
+    #[test]
+    fn a_rollout_ends_with_the_observation_of_its_last_state() {
+        let space = Arc::new(PlanSpace::new(generate(22, &ProceduralConfig::default()).expect("plan")).expect("space"));
+        let cfg = EnvConfig { n_agents: 2, horizon: 50, ..EnvConfig::default() };
+        let run = || rollout(space.clone(), cfg, 4, fresh_model().actor.clone(), Device::flex(), &RewardConfig::default()).expect("rollout");
+        let r = run();
+        let tail = r.tail().expect("a tail");
+        assert_eq!(tail.n_agents(), 2);
+        let last = &r.decisions().last().expect("decisions").observation;
+        assert!(tail.globals[1] > last.globals[1], "later progress than the last decision's");
+        assert!((f64::from(tail.globals[1]) - 1.0).abs() < 1e-6, "progress at the horizon is 1: {}", tail.globals[1]);
+        let again = run();
+        assert_eq!((again.decisions(), again.samples(), again.tail()), (r.decisions(), r.samples(), r.tail()), "the same seed gives the same rollout");
     }
 }

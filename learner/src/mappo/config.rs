@@ -47,6 +47,12 @@ pub struct PpoConfig {
     /// ([`super::parallel`]; 1 = one thread). Results depend on it only through float rounding;
     /// a fixed number rather than the core count, so a run reproduces on any machine.
     pub grad_shards: usize,
+    /// Bootstrap each agent's return at the horizon with the critic's value of the episode's
+    /// last state (time-limit truncation) instead of 0 (termination). Off, as in the official
+    /// code (`use_proper_time_limits` false): the critic sees the episode's progress, so the
+    /// horizon is a true end of this finite-horizon task, and the paired ablation recorded in
+    /// `models/README.md` found no gain from bootstrapping.
+    pub bootstrap_at_horizon: bool,
 }
 
 impl Default for PpoConfig {
@@ -68,6 +74,7 @@ impl Default for PpoConfig {
             critic_warmup_updates: 0,
             target_kl: None,
             grad_shards: 2,
+            bootstrap_at_horizon: false,
         }
     }
 }

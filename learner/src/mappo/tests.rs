@@ -175,3 +175,20 @@ fn imitation_fits_the_teachers_labels() {
     assert!(loss < 0.85 * first_loss, "loss {first_loss:.3} → {loss:.3} on {} decisions", decisions.len());
     assert!(accuracy > first_accuracy, "accuracy {first_accuracy:.3} → {accuracy:.3}, loss {first_loss:.3} → {loss:.3}");
 }
+
+#[test]
+fn bootstrapping_at_the_horizon_changes_returns_only_where_a_tail_is_known() {
+    let sizes = mantm_htp::observation::SyntheticSizes { agents: 2, main: 5, ghosts_per_main: 2, history_steps: 3 };
+    let with_tail = Rollout::synthetic(sizes, 4, 7).expect("synthetic");
+    assert!(with_tail.tail().is_some());
+    let without = Rollout::try_new(with_tail.decisions().to_vec(), with_tail.samples().to_vec(), with_tail.metrics(), with_tail.env_steps()).expect("same rollout");
+    let trainer = |bootstrap: bool| {
+        let mut c = small_config();
+        c.ppo.bootstrap_at_horizon = bootstrap;
+        Trainer::new(c, 11).expect("trainer")
+    };
+    let mean_return = |bootstrap: bool, r: &Rollout| trainer(bootstrap).update(std::slice::from_ref(r)).expect("update").mean_return;
+    assert_ne!(mean_return(false, &with_tail), mean_return(true, &with_tail), "the tail's value enters the returns");
+    assert_eq!(mean_return(false, &without), mean_return(true, &without), "no tail: every end is a termination");
+    assert_eq!(mean_return(false, &with_tail), mean_return(false, &without), "without bootstrapping the tail is unused");
+}

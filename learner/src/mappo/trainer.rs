@@ -152,18 +152,34 @@ impl Trainer {
             offsets.push(observations.len());
             observations.extend(r.decisions().iter().map(|d| &d.observation));
         }
+        // The tails go after every decision, valued in the same pass but never trained on.
+        let bootstrap = self.config.ppo.bootstrap_at_horizon;
+        let tails: Vec<Option<usize>> = rollouts
+            .iter()
+            .map(|r| {
+                let tail = r.tail().filter(|_| bootstrap)?;
+                observations.push(tail);
+                Some(observations.len() - 1)
+            })
+            .collect();
         let values = self.old_values(&observations)?;
         let ppo = &self.config.ppo;
         let mut prepared = Vec::new();
         let mut returns_all = Vec::new();
-        for (r, &offset) in rollouts.iter().zip(&offsets) {
+        for ((r, &offset), &tail) in rollouts.iter().zip(&offsets).zip(&tails) {
             let n = r.agents();
             for agent in 0..n {
                 let seq: Vec<_> = r.samples().iter().filter(|s| s.agent == agent).collect();
                 let rewards: Vec<f64> = seq.iter().map(|s| s.terms.total()).collect();
                 let raw: Vec<f32> = seq.iter().map(|s| values[offset + s.decision][s.agent]).collect();
                 let denorm: Vec<f64> = raw.iter().map(|&v| self.value_norm.denormalise(f64::from(v))).collect();
-                let (adv, ret) = gae(&rewards, &denorm, 0.0, ppo.gamma, ppo.gae_lambda);
+                // An agent's return ends with the episode: at 0 (a termination), or at the
+                // critic's value of the last state (a truncation) with `bootstrap_at_horizon`.
+                let tail_value = match (tail, seq.last()) {
+                    (Some(t), Some(last)) if last.done => self.value_norm.denormalise(f64::from(values[t][agent])),
+                    _ => 0.0,
+                };
+                let (adv, ret) = gae(&rewards, &denorm, tail_value, ppo.gamma, ppo.gae_lambda);
                 for (k, s) in seq.iter().enumerate() {
                     prepared.push(Prepared {
                         observation: offset + s.decision,

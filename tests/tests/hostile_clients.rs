@@ -126,6 +126,15 @@ fn learner_client(channel: &Channel, token: &str) -> LearnerClient<tonic::servic
     LearnerClient::with_interceptor(channel.clone(), bearer(Some(token)))
 }
 
+/// A learner with the actor token, `extra` flags and no in-training evaluations, once healthy.
+async fn serving(dir: &std::path::Path, extra: &[&str]) -> (Learner, Channel) {
+    let mut flags = vec!["--fresh", "--auth-token", TOKEN, "--eval-every", "0"];
+    flags.extend_from_slice(extra);
+    let mut learner = Learner::start(dir, &flags);
+    let channel = learner.wait_healthy(Duration::from_secs(120)).await;
+    (learner, channel)
+}
+
 /// Runs `attack`, then checks the learner's peak memory grew by less than the budget and
 /// prints the figures.
 async fn within_budget<F: std::future::Future<Output = ()>>(learner: &Learner, name: &str, attack: F) {
@@ -139,8 +148,7 @@ async fn within_budget<F: std::future::Future<Output = ()>>(learner: &Learner, n
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn memory_attacks_stay_within_budget_and_lose_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut learner = Learner::start(dir.path(), &["--fresh", "--auth-token", TOKEN, "--eval-every", "0", "--episodes-per-update", "1000"]);
-    let channel = learner.wait_healthy(Duration::from_secs(120)).await;
+    let (learner, channel) = serving(dir.path(), &["--episodes-per-update", "1000"]).await;
     let mut client = learner_client(&channel, TOKEN);
     let reg = client.register(v1::RegisterRequest { actor_id: "honest".into(), envs: 1, ..Default::default() }).await.expect("register").into_inner();
     client.push_chunk(legit_chunk(&reg, "honest", 0)).await.expect("a real chunk before");
@@ -201,8 +209,7 @@ async fn ten_thousand_connections_and_a_hundred_thousand_registers_stay_within_b
     let (_, hard) = nix::sys::resource::getrlimit(nix::sys::resource::Resource::RLIMIT_NOFILE).expect("getrlimit");
     nix::sys::resource::setrlimit(nix::sys::resource::Resource::RLIMIT_NOFILE, hard.min(65_536), hard).expect("setrlimit");
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut learner = Learner::start(dir.path(), &["--fresh", "--auth-token", TOKEN, "--eval-every", "0", "--episodes-per-update", "1000"]);
-    let channel = learner.wait_healthy(Duration::from_secs(120)).await;
+    let (learner, channel) = serving(dir.path(), &["--episodes-per-update", "1000"]).await;
     let mut client = learner_client(&channel, TOKEN);
     let reg = client.register(v1::RegisterRequest { actor_id: "honest".into(), envs: 1, ..Default::default() }).await.expect("register").into_inner();
     client.push_chunk(legit_chunk(&reg, "honest", 0)).await.expect("a real chunk");
@@ -272,8 +279,7 @@ async fn ten_thousand_connections_and_a_hundred_thousand_registers_stay_within_b
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_evaluation_credential_is_refused_on_every_learner_rpc() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut learner = Learner::start(dir.path(), &["--fresh", "--auth-token", TOKEN, "--eval-token", EVAL_TOKEN, "--eval-every", "0"]);
-    let channel = learner.wait_healthy(Duration::from_secs(120)).await;
+    let (_learner, channel) = serving(dir.path(), &["--eval-token", EVAL_TOKEN]).await;
     let mut actor = learner_client(&channel, TOKEN);
     let reg = actor.register(v1::RegisterRequest { actor_id: "honest".into(), envs: 1, ..Default::default() }).await.expect("register").into_inner();
 
@@ -358,8 +364,7 @@ async fn an_open_learner_on_the_network_starts_with_insecure_and_says_so() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn weight_streams_past_the_limit_are_refused_until_one_closes() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut learner = Learner::start(dir.path(), &["--fresh", "--auth-token", TOKEN, "--eval-every", "0", "--max-weight-streams", "2"]);
-    let channel = learner.wait_healthy(Duration::from_secs(120)).await;
+    let (_learner, channel) = serving(dir.path(), &["--max-weight-streams", "2"]).await;
     let mut client = learner_client(&channel, TOKEN);
     // Two watchers that never read past the first piece hold both streams.
     let first = client.watch_weights(v1::WatchWeightsRequest::default()).await.expect("first watcher").into_inner();

@@ -387,3 +387,29 @@ async fn weight_streams_past_the_limit_are_refused_until_one_closes() {
     }
     assert!(bytes > 1000, "the weights came whole: {bytes} bytes");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn clients_that_never_finish_their_push_cannot_hold_the_ingest_permits() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (_learner, channel) = serving(dir.path(), &["--ingest-concurrency", "2", "--push-deadline-ms", "1500"]).await;
+    // Four pushes whose body never comes: two hold the permits, two wait for them.
+    let mut stalled = tokio::task::JoinSet::new();
+    for _ in 0..4 {
+        let channel = channel.clone();
+        stalled.spawn(async move {
+            let mut grpc = tonic::client::Grpc::new(channel);
+            grpc.ready().await.map_err(|e| Status::unavailable(e.to_string()))?;
+            let never = tokio_stream::pending::<Bytes>();
+            grpc.client_streaming(authorized(never), PathAndQuery::from_static("/mantm.v1.Learner/PushChunk"), RawBytes).await.map(tonic::Response::into_inner)
+        });
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut client = learner_client(&channel, TOKEN);
+    let reg = client.register(v1::RegisterRequest { actor_id: "honest".into(), envs: 1, ..Default::default() }).await.expect("register").into_inner();
+    let ack = client.push_chunk(legit_chunk(&reg, "honest", 0)).await.expect("the honest push gets a permit once the stalled ones time out").into_inner();
+    assert!(!ack.duplicate && ack.accepted_transitions > 0, "{ack:?}");
+    while let Some(r) = stalled.join_next().await {
+        let e = r.expect("task").expect_err("never completes");
+        assert_eq!(e.code(), Code::DeadlineExceeded, "{e:?}");
+    }
+}

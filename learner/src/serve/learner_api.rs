@@ -219,7 +219,12 @@ impl Learner for LearnerApi {
         actor_only(&request)?;
         let mut stream = request.into_inner();
         let mut summary = v1::StreamChunksResponse::default();
-        while let Some(chunk) = stream.message().await? {
+        let deadline = self.shared.ingest.message_deadline;
+        // A stream that goes quiet gives its permit back.
+        while let Some(chunk) = tokio::time::timeout(deadline, stream.message())
+            .await
+            .map_err(|_| Status::deadline_exceeded(format!("no chunk for {} ms on this stream", deadline.as_millis())))??
+        {
             let r = self.ingest(chunk).await?;
             summary.chunks += 1;
             summary.accepted_transitions += r.accepted_transitions;

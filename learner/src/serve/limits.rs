@@ -110,21 +110,24 @@ const PUSH_CHUNK: &str = "/mantm.v1.Learner/PushChunk";
 const STREAM_CHUNKS: &str = "/mantm.v1.Learner/StreamChunks";
 
 /// Wraps the `Learner` service: a `PushChunk` waits (up to `wait`) for one of `pushes` permits
-/// before its body is read and decoded, and a `StreamChunks` call holds one of `streams`
-/// permits for its life (none free: refused at once). Either way a refusal is
-/// `RESOURCE_EXHAUSTED` with reason `INGEST_BUSY`, and the actor retries.
+/// before its body is read and decoded, and must then arrive whole and be answered within
+/// `deadline` (`DEADLINE_EXCEEDED` otherwise: a client sending its body slowly cannot hold a
+/// permit); a `StreamChunks` call holds one of `streams` permits for its life (none free:
+/// refused at once). Either way a refusal is `RESOURCE_EXHAUSTED` with reason `INGEST_BUSY`,
+/// and the actor retries.
 #[derive(Clone)]
 pub struct IngestLimit<S> {
     inner: S,
     pushes: Arc<Semaphore>,
     streams: Arc<Semaphore>,
     wait: Duration,
+    deadline: Duration,
 }
 
 impl<S> IngestLimit<S> {
     /// `pushes` unary and `streams` streaming ingest calls at once around `inner`.
-    pub fn new(inner: S, pushes: usize, streams: usize, wait: Duration) -> Self {
-        Self { inner, pushes: Arc::new(Semaphore::new(pushes.max(1))), streams: Arc::new(Semaphore::new(streams.max(1))), wait }
+    pub fn new(inner: S, (pushes, streams): (usize, usize), wait: Duration, deadline: Duration) -> Self {
+        Self { inner, pushes: Arc::new(Semaphore::new(pushes.max(1))), streams: Arc::new(Semaphore::new(streams.max(1))), wait, deadline }
     }
 }
 
@@ -157,7 +160,7 @@ where
         let clone = self.inner.clone();
         let mut inner = std::mem::replace(&mut self.inner, clone);
         let path = request.uri().path();
-        let (pushes, streams, wait) = (self.pushes.clone(), self.streams.clone(), self.wait);
+        let (pushes, streams, wait, deadline) = (self.pushes.clone(), self.streams.clone(), self.wait, self.deadline);
         let kind = if path == PUSH_CHUNK { Some(true) } else if path == STREAM_CHUNKS { Some(false) } else { None };
         Box::pin(async move {
             let permit = match kind {
@@ -171,7 +174,18 @@ where
                     Err(_) => return Ok(busy("chunk streams")),
                 },
             };
-            let response = inner.call(request).await;
+            let response = if kind == Some(true) {
+                // Dropping the call on time-out releases its sequence reservation too.
+                match tokio::time::timeout(deadline, inner.call(request)).await {
+                    Ok(r) => r,
+                    Err(_) => {
+                        metrics::counter!("mantm_chunks_rejected_total", "reason" => "push_deadline").increment(1);
+                        Ok(tonic::Status::deadline_exceeded(format!("the chunk did not arrive whole within {} ms", deadline.as_millis())).into_http())
+                    }
+                }
+            } else {
+                inner.call(request).await
+            };
             drop(permit);
             response
         })

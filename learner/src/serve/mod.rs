@@ -118,6 +118,11 @@ pub struct ServeArgs {
     /// `WatchWeights` and `GetWeights` streams open at once.
     #[arg(long, env = "MANTM_MAX_WEIGHT_STREAMS", default_value_t = 256)]
     pub max_weight_streams: usize,
+    /// A `PushChunk` must arrive whole and be answered within this once it is being received,
+    /// milliseconds (DEADLINE_EXCEEDED otherwise); a `StreamChunks` call may wait this long for
+    /// each next chunk.
+    #[arg(long, env = "MANTM_PUSH_DEADLINE_MS", default_value_t = 60_000)]
+    pub push_deadline_ms: u64,
     /// How long a push waits for room in a full queue before RESOURCE_EXHAUSTED, milliseconds.
     #[arg(long, env = "MANTM_PUSH_TIMEOUT_MS", default_value_t = 5000)]
     pub push_timeout_ms: u64,
@@ -260,6 +265,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         queue_capacity: args.queue_capacity,
         max_message_bytes,
         queue_kib: args.queue_mib.max(1).saturating_mul(1024),
+        message_deadline: Duration::from_millis(args.push_deadline_ms),
         max_weight_streams: args.max_weight_streams,
     };
     let shared = Arc::new(Shared::new(ingest, (args.checkpoint_dir.clone(), trainer.run), rewards, weights_rx, queue_tx));
@@ -312,7 +318,12 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let learner = LearnerServer::new(LearnerApi::new(shared.clone()))
         .max_decoding_message_size(max_message_bytes)
         .max_encoding_message_size(max_message_bytes);
-    let learner = limits::IngestLimit::new(learner, args.ingest_concurrency, args.ingest_streams, Duration::from_millis(args.push_timeout_ms));
+    let learner = limits::IngestLimit::new(
+        learner,
+        (args.ingest_concurrency, args.ingest_streams),
+        Duration::from_millis(args.push_timeout_ms),
+        Duration::from_millis(args.push_deadline_ms),
+    );
     let evaluation = EvaluationServer::new(EvaluationApi::new(shared.clone(), maps, args.eval_concurrency, args.max_eval_episodes))
         .max_decoding_message_size(max_message_bytes);
 

@@ -63,6 +63,8 @@ pub struct IngestSettings {
     pub max_message_bytes: usize,
     /// Bytes of accepted chunks the queue may hold, KiB.
     pub queue_kib: u32,
+    /// How long a `StreamChunks` call may wait for its next chunk.
+    pub message_deadline: Duration,
     /// `WatchWeights` and `GetWeights` streams open at once.
     pub max_weight_streams: usize,
 }
@@ -360,7 +362,7 @@ mod tests {
     fn shared() -> Shared {
         let (_weights_tx, weights_rx) = watch::channel(Weights { version: 0, bytes: Vec::new().into(), stopping: false, published_unix_micros: 0 });
         let (queue_tx, _queue_rx) = mpsc::channel(4);
-        let ingest = IngestSettings { max_policy_lag: 4, push_timeout: Duration::from_millis(10), queue_capacity: 4, max_message_bytes: 1 << 20, queue_kib: 1024, max_weight_streams: 4 };
+        let ingest = IngestSettings { max_policy_lag: 4, push_timeout: Duration::from_millis(10), queue_capacity: 4, max_message_bytes: 1 << 20, queue_kib: 1024, message_deadline: Duration::from_secs(1), max_weight_streams: 4 };
         Shared::new(ingest, (PathBuf::from("unused"), 1), RewardConfig::default(), weights_rx, queue_tx)
     }
 

@@ -91,6 +91,26 @@ impl Overlay {
     }
 }
 
+impl Overlay {
+    /// What a planner-driven episode shows: the team's topological map (when the planner keeps
+    /// one), the merged map's frontier cells in orange, and each agent's current goal as a cross.
+    pub fn of_explorer(env: &Env, explorer: &crate::planners::Explorer) -> Self {
+        let mut overlay = Self::default();
+        if let Some(topo) = explorer.topo_map() {
+            overlay.add_topo(topo);
+        }
+        for cluster in crate::frontier::clusters(env.maps().merged()) {
+            overlay.dots.extend(cluster.cells.iter().map(|&c| (c, RGBColor(255, 120, 0))));
+        }
+        for (i, goal) in explorer.goals().iter().enumerate() {
+            if let Some(g) = goal {
+                overlay.crosses.push((*g, AGENT_COLOURS[i % AGENT_COLOURS.len()]));
+            }
+        }
+        overlay
+    }
+}
+
 /// Registers the bundled font for all plotters text (idempotent).
 pub fn register_fonts() {
     REGISTER_FONT.call_once(|| {
@@ -123,6 +143,16 @@ pub fn render_rgb(env: &Env, title: &str, overlay: &Overlay) -> Result<(u32, u32
         root.present().map_err(draw_err)?;
     }
     Ok((width, height, buf))
+}
+
+/// Renders `env` to PNG bytes in memory (the learner's dashboard serves them).
+pub fn render_png_bytes(env: &Env, title: &str, overlay: &Overlay) -> Result<Vec<u8>, RenderError> {
+    let (w, h, buf) = render_rgb(env, title, overlay)?;
+    let write_err = |reason: String| RenderError::Write { path: "(memory)".into(), reason };
+    let image = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| write_err("buffer size mismatch".into()))?;
+    let mut png = Vec::new();
+    image.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).map_err(|e| write_err(e.to_string()))?;
+    Ok(png)
 }
 
 /// Renders `env` to a PNG file.

@@ -12,6 +12,7 @@ resources:
   - learner.yaml
   - actor.yaml
   - network-policy.yaml
+  - ../grafana
 configMapGenerator:
   - name: mantm-config
     files:

@@ -4,6 +4,7 @@
 use burn::tensor::Device;
 use mantm_common::planners::Explorer;
 use mantm_common::policy::run_to_horizon;
+use mantm_common::render::Overlay;
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
 use mantm_htp::{ActionMode, Htp, HtpPlanner};
 use rayon::prelude::*;
@@ -34,20 +35,40 @@ pub fn episode_config(space: &PlanSpace, agents: usize, horizon: u32) -> EnvConf
 /// Greedy episodes of `actor` on the fixed evaluation set (`episodes` seeded episodes cycling
 /// through `spaces`, [`EVAL_TEAM_SIZE`] agents), averaged.
 pub fn evaluate(actor: &Htp, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32) -> anyhow::Result<Evaluation> {
+    Ok(run_set(actor, spaces, episodes, horizon, false)?.0)
+}
+
+/// [`evaluate`], with a PNG of the set's first episode at its end as `mantm render` draws it
+/// (none when drawing failed: the failure is logged, the evaluation stands).
+pub fn evaluate_with_picture(actor: &Htp, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32) -> anyhow::Result<(Evaluation, Option<Vec<u8>>)> {
+    run_set(actor, spaces, episodes, horizon, true)
+}
+
+fn run_set(actor: &Htp, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32, picture: bool) -> anyhow::Result<(Evaluation, Option<Vec<u8>>)> {
     let agents = EVAL_TEAM_SIZE;
-    let results: Vec<Evaluation> = (0..episodes)
+    let results: Vec<(Evaluation, Option<Vec<u8>>)> = (0..episodes)
         .into_par_iter()
-        .map(|i| -> anyhow::Result<Evaluation> {
+        .map(|i| -> anyhow::Result<(Evaluation, Option<Vec<u8>>)> {
             let space = spaces[i as usize % spaces.len()].clone();
             let cfg = episode_config(&space, agents, horizon);
             let mut env = Env::new(space, cfg, EVAL_SEED + i)?;
             let mut explorer = Explorer::new(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::EVALUATION)));
             let m = run_to_horizon(&mut env, &mut explorer, |_| {})?;
-            Ok(Evaluation { steps: f64::from(m.steps), coverage: m.coverage, horizon: f64::from(cfg.horizon) })
+            let png = (picture && i == 0).then(|| draw(&env, &explorer, EVAL_SEED + i)).flatten();
+            Ok((Evaluation { steps: f64::from(m.steps), coverage: m.coverage, horizon: f64::from(cfg.horizon) }, png))
         })
         .collect::<anyhow::Result<_>>()?;
     let n = results.len().max(1) as f64;
-    let mean = |f: fn(&Evaluation) -> f64| results.iter().map(f).sum::<f64>() / n;
-    Ok(Evaluation { steps: mean(|e| e.steps), coverage: mean(|e| e.coverage), horizon: mean(|e| e.horizon) })
+    let mean = |f: fn(&Evaluation) -> f64| results.iter().map(|(e, _)| f(e)).sum::<f64>() / n;
+    let evaluation = Evaluation { steps: mean(|e| e.steps), coverage: mean(|e| e.coverage), horizon: mean(|e| e.horizon) };
+    Ok((evaluation, results.into_iter().find_map(|(_, png)| png)))
 }
 
+/// The episode's picture, titled like `mantm render`'s.
+fn draw(env: &Env, explorer: &Explorer, seed: u64) -> Option<Vec<u8>> {
+    let name: String = env.space().plan().name().chars().take(8).collect();
+    let title = format!("{name} · {EVAL_TEAM_SIZE} agents · seed {seed} · greedy evaluation");
+    mantm_common::render::render_png_bytes(env, &title, &Overlay::of_explorer(env, explorer))
+        .map_err(|e| tracing::warn!(error = %e, "the evaluation episode was not drawn"))
+        .ok()
+}

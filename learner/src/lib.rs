@@ -2,12 +2,13 @@
 //! unit-tested and the binary stays a thin dispatcher.
 //!
 //! Layers, each module importing only from those before it (checked by
-//! `tests/tests/module_layers.rs`): `chart`, `greedy` → `mappo` → `runlog` → `training` →
+//! `tests/tests/module_layers.rs`): `chart`, `event_log`, `greedy` → `mappo` → `runlog` → `training` →
 //! `serve` → `cmd`.
 //!
 //! | module | holds |
 //! |---|---|
 //! | [`chart`] | PNG charts: the canvas and grids of line panels |
+//! | [`event_log`] | a run's TensorBoard event file |
 //! | [`greedy`] | the fixed greedy evaluation set of a training run |
 //! | [`mappo`] | MAPPO: config, losses, the trainer, checkpoints, behaviour cloning and DAgger |
 //! | [`runlog`] | a run's folder: config, CSV rows, weights, curves and report |
@@ -17,6 +18,7 @@
 
 pub mod chart;
 pub mod cmd;
+pub mod event_log;
 pub mod greedy;
 pub mod mappo;
 pub mod runlog;

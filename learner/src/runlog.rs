@@ -1,12 +1,14 @@
 //! A training run's folder, shared by `mantm train --local` and the learner server:
 //! `config.json`, `metrics.csv` (one row per update, through the `csv` crate, columns in
-//! [`Row`]'s order), `htp.safetensors`, `curves.png` and `report.md`.
+//! [`Row`]'s order), the same rows as TensorBoard scalars (`events.out.tfevents.*`),
+//! `htp.safetensors`, `curves.png` and `report.md`.
 //!
 //! The folder is a record, not the training: a failed write (disk full, read-only folder) is
 //! logged and counted in `mantm_run_folder_failures_total`, and training goes on (the rows stay
 //! in memory, so the next successful report still covers them).
 
 use crate::chart::draw_panels;
+use crate::event_log::EventLog;
 use crate::greedy::Evaluation;
 use crate::mappo::config::TrainConfig;
 use crate::mappo::trainer::{Trainer, UpdateStats};
@@ -178,6 +180,7 @@ impl CsvLog {
 pub struct RunFolder {
     dir: PathBuf,
     csv: Option<CsvLog>,
+    events: Option<EventLog>,
     rows: Vec<Row>,
 }
 
@@ -206,12 +209,17 @@ impl RunFolder {
             // Unreadable: train on without a CSV rather than overwrite the rows it holds.
             Err(e) if e.downcast_ref::<std::io::Error>().is_some() => {
                 failed("metrics.csv (unreadable)", dir, &e);
-                return Ok(Self { dir: dir.to_path_buf(), csv: None, rows: Vec::new() });
+                return Ok(Self { dir: dir.to_path_buf(), csv: None, events: Self::event_log(dir), rows: Vec::new() });
             }
             Err(e) => return Err(e),
         };
         let csv = CsvLog::create(&path, &rows).map_err(|e| failed("metrics.csv", dir, &e)).ok();
-        Ok(Self { dir: dir.to_path_buf(), csv, rows })
+        Ok(Self { dir: dir.to_path_buf(), csv, events: Self::event_log(dir), rows })
+    }
+
+    /// A new event file, or none when it cannot be created (logged and counted).
+    fn event_log(dir: &Path) -> Option<EventLog> {
+        EventLog::create(dir).map_err(|e| failed("the TensorBoard event file", dir, &e)).ok()
     }
 
     /// Every row of the run so far (resumed ones included).
@@ -230,6 +238,11 @@ impl RunFolder {
             && let Err(e) = csv.write(&row)
         {
             failed("metrics.csv row", &self.dir, &e);
+        }
+        if let Some(events) = self.events.as_mut()
+            && let Err(e) = events.write_row(&row, "update")
+        {
+            failed("TensorBoard event", &self.dir, &e);
         }
         self.rows.push(row);
     }

@@ -75,8 +75,8 @@ pub enum TokenError {
     EvalOnly,
 }
 
-/// Checks one token a server is to require; `which` names it in the error.
-fn check_token(token: &str, which: &'static str) -> Result<(), TokenError> {
+/// Checks one token a server is to require: refuses a token that is too short or a known placeholder; `which` names it in the error.
+pub fn check_token(token: &str, which: &'static str) -> Result<(), TokenError> {
     if !token.bytes().all(|b| b.is_ascii_graphic()) {
         return Err(TokenError::NotAscii(which));
     }
@@ -127,7 +127,7 @@ impl RequireBearer {
 }
 
 /// Compares without an early exit, so timing does not tell how much of a guess was right.
-fn same(a: &[u8], b: &[u8]) -> bool {
+pub fn same(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 

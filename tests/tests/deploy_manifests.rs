@@ -55,9 +55,23 @@ fn kubernetes_manifests_agree_with_the_binaries() {
     let k8s = deploy().join("k8s");
     let kustomization = &documents(&k8s.join("kustomization.yaml"))[0];
     let mut docs = Vec::new();
+    let mut bases = Vec::new();
     for r in strings(&kustomization["resources"]) {
-        docs.extend(documents(&k8s.join(&r)));
+        if k8s.join(&r).is_dir() {
+            bases.push(k8s.join(&r));
+        } else {
+            docs.extend(documents(&k8s.join(&r)));
+        }
     }
+    // The Grafana board is a base of its own (kustomize loads files only below a kustomization).
+    let grafana = deploy().join("grafana");
+    assert!(bases.iter().any(|b| b.canonicalize().ok() == grafana.canonicalize().ok()), "the kustomization includes ../grafana: {bases:?}");
+    let board_kustomization = &documents(&grafana.join("kustomization.yaml"))[0];
+    let board_map = &board_kustomization["configMapGenerator"][0];
+    assert_eq!(strings(&board_map["files"]), ["mantm.json"]);
+    assert_eq!(board_map["options"]["labels"]["grafana_dashboard"].as_str(), Some("1"), "Grafana's sidecar finds boards by this label");
+    let board: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(grafana.join("mantm.json")).expect("board")).expect("the board is JSON");
+    assert!(board["panels"].as_array().is_some_and(|p| p.len() >= 8), "the board has its panels");
     let generated: Vec<String> = kustomization["configMapGenerator"].as_sequence().expect("generator").iter().map(|g| g["name"].as_str().expect("name").to_string()).collect();
     for g in kustomization["configMapGenerator"].as_sequence().expect("generator") {
         for f in strings(&g["files"]) {

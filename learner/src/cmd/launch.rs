@@ -46,6 +46,15 @@ fn run_token() -> anyhow::Result<String> {
     Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
 }
 
+/// Writes `text` to `path`, readable and writable by this user only.
+fn write_private(path: &Path, text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    let _ = std::fs::remove_file(path);
+    let mut f = std::fs::OpenOptions::new().create_new(true).write(true).mode(0o600).open(path).with_context(|| format!("creating {}", path.display()))?;
+    f.write_all(text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+}
+
 fn terminate(child: &Child) {
     if let Ok(pid) = i32::try_from(child.id()) {
         let _ = kill(Pid::from_raw(pid), Signal::SIGTERM);
@@ -75,7 +84,11 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let mut maps = args.maps.clone();
     maps.extend((0..args.procedural).map(|i| format!("proc:{}", 1000 + i)));
     let token = run_token()?;
-    let (grpc, metrics) = (format!("127.0.0.1:{}", free_port()?), format!("127.0.0.1:{}", free_port()?));
+    let grpc = format!("127.0.0.1:{}", free_port()?);
+    let metrics = match args.dashboard_listen {
+        Some(addr) => addr.to_string(),
+        None => format!("127.0.0.1:{}", free_port()?),
+    };
     let mut serve = Command::new(std::env::current_exe()?);
     serve
         .arg("serve")
@@ -129,7 +142,11 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         }
         actors.push(cmd.stdout(log_file(&log)?).stderr(log_file(&log)?).spawn().context("starting an actor")?);
     }
-    tracing::info!(learner = url, actors = args.actors, run = %dir.display(), "training started");
+    // The dashboard opens with the run's token once (it then lives in a cookie); the file is
+    // readable by this user only, like the token it holds.
+    let dashboard = format!("http://{metrics}/?token={token}");
+    write_private(&dir.join("dashboard.url"), &format!("{dashboard}\n"))?;
+    tracing::info!(learner = url, actors = args.actors, run = %dir.display(), dashboard, "training started");
     let outcome = runtime.block_on(watch(args, client, &mut learner));
     terminate(&learner);
     let learner_status = reap(&mut learner, STOP_TIMEOUT, "learner");

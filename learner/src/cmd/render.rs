@@ -4,12 +4,10 @@ use mantm_common::floorplan::catalog::resolve_one;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use mantm_common::floorplan::LoadOptions;
-use mantm_common::frontier::clusters;
 use mantm_common::planners::Explorer;
 use mantm_common::policy::{ActionPolicy, run_to_horizon};
 use mantm_htp::registry::{self, PlannerError, SHIPPED_HTP, policy_by_name as by_name};
-use plotters::style::RGBColor;
-use mantm_common::render::{AGENT_COLOURS, Overlay, render_png};
+use mantm_common::render::{Overlay, render_png};
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -74,20 +72,7 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let short: String = name.chars().take(8).collect();
     let title = format!("{short} · {} agents · seed {} · {}", args.agents, args.seed, args.policy);
-    let mut overlay = Overlay::default();
-    if let Some(e) = &explorer {
-        if let Some(topo) = e.topo_map() {
-            overlay.add_topo(topo);
-        }
-        for cluster in clusters(env.maps().merged()) {
-            overlay.dots.extend(cluster.cells.iter().map(|&c| (c, RGBColor(255, 120, 0))));
-        }
-        for (i, goal) in e.goals().iter().enumerate() {
-            if let Some(g) = goal {
-                overlay.crosses.push((*g, AGENT_COLOURS[i % AGENT_COLOURS.len()]));
-            }
-        }
-    }
+    let overlay = explorer.as_ref().map_or_else(Overlay::default, |e| Overlay::of_explorer(&env, e));
     render_png(&env, &title, &overlay, &args.out).with_context(|| format!("writing {}", args.out.display()))?;
     tracing::info!(
         out = %args.out.display(),

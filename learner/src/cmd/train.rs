@@ -66,6 +66,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         eval_episodes: args.eval_episodes,
         eval_horizon: args.horizon,
         row_horizon: args.horizon,
+        eval_picture: false,
     };
     let done = training::run(&mut trainer, env_steps, started, &mut source, &schedule, Some(&mut folder), &spaces)?;
     println!("trained {} updates, {} env steps in {:.0} s → {}", trainer.updates, done.env_steps, done.wall_s, dir.display());

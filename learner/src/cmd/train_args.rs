@@ -18,6 +18,10 @@ pub struct TrainArgs {
     /// Actor processes to start (without `--local`).
     #[arg(long, default_value_t = 2)]
     pub actors: usize,
+    /// Address of the learner's live dashboard and `/metrics` (default: a free loopback port;
+    /// the URL, with the run's token, is printed and kept in `<run>/dashboard.url`).
+    #[arg(long)]
+    pub dashboard_listen: Option<std::net::SocketAddr>,
     /// Envs per actor process (without `--local`).
     #[arg(long, default_value_t = 1)]
     pub envs_per_actor: usize,

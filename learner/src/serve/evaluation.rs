@@ -209,10 +209,13 @@ impl EvaluationApi {
         metrics::histogram!("mantm_evaluation_seconds").record(started.elapsed().as_secs_f64());
         tracing::info!(planner = r.planner, maps = r.maps.len(), episodes = outcomes.len(), secs = started.elapsed().as_secs_f64(), "evaluation done");
         let summary = Summary::of(&outcomes);
+        let horizon = outcomes.iter().map(|o| o.horizon).max().unwrap_or(0);
+        let result = super::board::ServiceResult { summary, episodes: outcomes.len(), horizon, t_s: self.shared.board.uptime_s() };
+        self.shared.board.service_result(planner_label(&r.planner), r.agents, result);
         Ok(v1::EvaluateResponse {
             planner: r.planner,
             agents: r.agents,
-            horizon: outcomes.iter().map(|o| o.horizon).max().unwrap_or(0),
+            horizon,
             episodes: outcomes.iter().map(episode_result).collect(),
             summary: Some(v1::Summary {
                 steps: Some(summary.steps.into()),

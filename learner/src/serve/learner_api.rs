@@ -9,7 +9,7 @@
 //! the queue: a full queue makes the call wait up to `push_timeout`, then `RESOURCE_EXHAUSTED`.
 //! Every refusal is counted by reason in `mantm_chunks_rejected_total`.
 
-use super::state::{Accepted, Claim, SEQUENCE_WINDOW, Shared, Weights, Work};
+use super::state::{Accepted, Claim, PushOutcome, SEQUENCE_WINDOW, Shared, Weights, Work};
 use mantm_proto::auth::Role;
 use mantm_proto::refusal::Refusal;
 use mantm_proto::trajectory::rollout_from_chunk;
@@ -64,8 +64,21 @@ impl LearnerApi {
         status
     }
 
-    /// Checks one chunk and queues it.
+    /// Checks one chunk and queues it, counting a refusal against its actor when it is known.
     async fn ingest(&self, chunk: v1::TrajectoryChunk) -> Result<v1::PushChunkResponse, Status> {
+        // Ids longer than any registered one's are not copied.
+        let actor_id = if chunk.actor_id.len() <= 128 { chunk.actor_id.clone() } else { String::new() };
+        let result = self.ingest_checked(chunk).await;
+        if let Err(status) = &result
+            && let Some(refusal) = Refusal::of(status)
+        {
+            self.shared.note_push(&actor_id, PushOutcome::Refused(refusal.reason()));
+        }
+        result
+    }
+
+    /// [`Self::ingest`]'s checks and queueing.
+    async fn ingest_checked(&self, chunk: v1::TrajectoryChunk) -> Result<v1::PushChunkResponse, Status> {
         let shared = &self.shared;
         if shared.is_stopping() {
             return Err(self.reject(Refusal::Stopping, "the learner is shutting down"));
@@ -109,6 +122,7 @@ impl LearnerApi {
             Claim::Duplicate => {
                 shared.counters.duplicate_chunks.fetch_add(1, Ordering::Relaxed);
                 metrics::counter!("mantm_chunks_duplicate_total").increment(1);
+                shared.note_push(&header.actor_id, PushOutcome::Duplicate);
                 return Ok(v1::PushChunkResponse { accepted_transitions: 0, duplicate: true, policy_version: current });
             }
             Claim::InFlight => {
@@ -136,6 +150,7 @@ impl LearnerApi {
         match sent {
             Ok(()) => {
                 reservation.taken();
+                shared.note_push(&header.actor_id, PushOutcome::Accepted { lag: current - header.policy_version });
                 let c = &shared.counters;
                 c.accepted_chunks.fetch_add(1, Ordering::Relaxed);
                 c.accepted_transitions.fetch_add(transitions, Ordering::Relaxed);

@@ -9,6 +9,8 @@
 //! run report are written, the final version is sent to watching actors marked
 //! `learner_stopping`, and the server exits.
 
+pub mod board;
+pub mod dashboard;
 pub mod evaluation;
 pub mod learner_api;
 pub mod limits;
@@ -52,9 +54,13 @@ pub struct ServeArgs {
     /// gRPC address.
     #[arg(long, env = "MANTM_LISTEN", default_value = "127.0.0.1:50051")]
     pub listen: SocketAddr,
-    /// Prometheus `/metrics` address.
+    /// HTTP address of Prometheus `/metrics` and the live dashboard (`/`).
     #[arg(long, env = "MANTM_METRICS_LISTEN", default_value = "127.0.0.1:9090")]
     pub metrics_listen: SocketAddr,
+    /// A read-only credential for the dashboard alone (at least 16 bytes); the actor and
+    /// evaluation tokens open it too. Without any token the dashboard is open.
+    #[arg(long, env = "MANTM_DASHBOARD_TOKEN", hide_env_values = true)]
+    pub dashboard_token: Option<String>,
     /// Trainer checkpoints: resumed from on start, `htp@<version>` evaluations read them.
     #[arg(long, env = "MANTM_CHECKPOINT_DIR", default_value = "checkpoints")]
     pub checkpoint_dir: PathBuf,
@@ -235,6 +241,9 @@ fn credentials(args: &ServeArgs) -> anyhow::Result<RequireBearer> {
         t.as_deref().filter(|t| !t.is_empty())
     }
     let auth = RequireBearer::new(token(&args.auth_token), token(&args.eval_token))?;
+    if let Some(t) = token(&args.dashboard_token) {
+        mantm_proto::auth::check_token(t, "dashboard")?;
+    }
     anyhow::ensure!(
         auth.is_required() || args.listen.ip().is_loopback() || args.insecure,
         "refusing to serve {} without a token: anyone who reaches it could push episodes and read weights. Give --auth-token (`openssl rand -hex 32`), listen on loopback, or pass --insecure",
@@ -269,9 +278,11 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         max_weight_streams: args.max_weight_streams,
     };
     let shared = Arc::new(Shared::new(ingest, (args.checkpoint_dir.clone(), trainer.run), rewards, weights_rx, queue_tx));
-    telemetry::install(args.metrics_listen)?;
+    let metrics_handle = telemetry::install()?;
     metrics::gauge!("mantm_policy_version").set(trainer.updates as f64);
-    tokio::spawn(telemetry::sample(shared.clone()));
+    tokio::spawn(telemetry::sample(shared.clone(), metrics_handle.clone()));
+    let dashboard_auth = dashboard::DashboardAuth::new([args.auth_token.as_deref(), args.eval_token.as_deref(), args.dashboard_token.as_deref()]);
+    let http = dashboard::start(args.metrics_listen, shared.clone(), metrics_handle, dashboard_auth, args.name.clone()).await?;
 
     let settings = TrainingSettings {
         episodes_per_update: args.episodes_per_update,
@@ -338,7 +349,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         builder = builder.tls_config(tonic::transport::ServerTlsConfig::new().identity(identity)).context("TLS config")?;
     }
     let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
-    tracing::info!(grpc = %listener.local_addr()?, metrics = %args.metrics_listen, tls = args.tls_cert.is_some(), auth = auth.is_required(), eval_token = auth.has_evaluator(), "learner serving");
+    tracing::info!(grpc = %listener.local_addr()?, metrics = %http, dashboard = %format!("http://{http}/"), tls = args.tls_cert.is_some(), auth = auth.is_required(), eval_token = auth.has_evaluator(), "learner serving");
 
     let stop_shared = shared.clone();
     let (hard_tx, hard_rx) = tokio::sync::oneshot::channel::<()>();

@@ -3,7 +3,7 @@
 
 use mantm_htp::rl::reward::RewardConfig;
 use mantm_htp::rl::rollout::Rollout;
-use std::collections::{BTreeSet, HashMap, HashSet};
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -96,6 +96,34 @@ struct ActorEntry {
     taken_above: BTreeSet<u64>,
     in_flight: HashSet<u64>,
     last_seen: Instant,
+    stats: ActorStats,
+}
+
+/// Reasons kept per actor in [`ActorStats::refused`]; more are counted under `other`.
+const MAX_REASONS_PER_ACTOR: usize = 16;
+
+/// What an actor's pushes came to, for the dashboard's actors table.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ActorStats {
+    /// Chunks taken into the queue.
+    pub accepted: u64,
+    /// Chunks received again and acknowledged.
+    pub duplicates: u64,
+    /// Chunks refused, by refusal reason (`STALE_VERSION`).
+    pub refused: BTreeMap<&'static str, u64>,
+    /// Versions between the learner's policy and the one that acted, on the last accepted chunk.
+    pub last_lag: Option<u64>,
+}
+
+/// One row of the actors table.
+#[derive(Debug, Clone)]
+pub struct ActorRow {
+    /// The actor's id.
+    pub id: String,
+    /// Since its last call.
+    pub last_seen: Duration,
+    /// Its pushes.
+    pub stats: ActorStats,
 }
 
 /// Sequences are accepted only this far above an actor's `next_sequence`: an actor never has
@@ -162,6 +190,20 @@ pub const MAX_ACTORS: usize = 4096;
 /// can never overflow.
 const MAX_FIRST_SEQUENCE: u64 = 1 << 62;
 
+/// What one push came to, for [`Shared::note_push`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PushOutcome {
+    /// Taken into the queue, from a policy this many versions behind.
+    Accepted {
+        /// Versions behind the learner's current one.
+        lag: u64,
+    },
+    /// Received again and acknowledged.
+    Duplicate,
+    /// Refused, with the refusal's reason.
+    Refused(&'static str),
+}
+
 /// A `Register` the actor table has no room for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[error("the learner already serves {MAX_ACTORS} actors, each heard from within the last {} s", CONNECTED_WINDOW.as_secs())]
@@ -191,6 +233,8 @@ pub struct Shared {
     pub counters: Counters,
     /// Updates done.
     pub updates: AtomicU64,
+    /// What the dashboard shows beyond the counters.
+    pub board: super::board::Board,
 }
 
 impl Shared {
@@ -214,6 +258,7 @@ impl Shared {
             next_session: AtomicU64::new(1),
             counters: Counters::default(),
             updates: AtomicU64::new(0),
+            board: super::board::Board::default(),
             ingest,
         }
     }
@@ -298,6 +343,7 @@ impl Shared {
             taken_above: BTreeSet::new(),
             in_flight: HashSet::new(),
             last_seen: Instant::now(),
+            stats: ActorStats::default(),
         });
         entry.session = session;
         entry.last_seen = Instant::now();
@@ -347,6 +393,36 @@ impl Shared {
                 }
             }
         }
+    }
+
+    /// Counts what a push of registered actor `actor_id` came to: accepted at `lag` versions
+    /// behind, a duplicate, or refused for `reason`. Unknown ids are ignored, so the table
+    /// stays bounded by [`MAX_ACTORS`] whatever clients name.
+    pub fn note_push(&self, actor_id: &str, outcome: PushOutcome) {
+        let mut actors = self.lock();
+        let Some(entry) = actors.get_mut(actor_id) else { return };
+        let stats = &mut entry.stats;
+        match outcome {
+            PushOutcome::Accepted { lag } => {
+                stats.accepted += 1;
+                stats.last_lag = Some(lag);
+            }
+            PushOutcome::Duplicate => stats.duplicates += 1,
+            PushOutcome::Refused(reason) => {
+                let reason = if stats.refused.len() < MAX_REASONS_PER_ACTOR || stats.refused.contains_key(reason) { reason } else { "other" };
+                *stats.refused.entry(reason).or_default() += 1;
+            }
+        }
+    }
+
+    /// The actors table: the `limit` most recently heard-from actors (most recent first) and
+    /// how many entries there are in all.
+    pub fn actor_rows(&self, limit: usize) -> (Vec<ActorRow>, usize) {
+        let actors = self.lock();
+        let mut rows: Vec<ActorRow> = actors.iter().map(|(id, e)| ActorRow { id: id.clone(), last_seen: e.last_seen.elapsed(), stats: e.stats.clone() }).collect();
+        rows.sort_by(|a, b| a.last_seen.cmp(&b.last_seen).then_with(|| a.id.cmp(&b.id)));
+        rows.truncate(limit);
+        (rows, actors.len())
     }
 
     /// Actors heard from within the last 30 s.
@@ -412,6 +488,22 @@ mod tests {
         let Claim::New(r1) = s.claim("a", session, 1) else { panic!("1 is new") };
         r1.taken();
         assert_eq!(s.register("a", 0).expect("room").1, 3, "0, 1 and 2 are done");
+    }
+
+    #[test]
+    fn pushes_are_counted_per_known_actor_only() {
+        let s = shared();
+        s.register("a", 0).expect("room");
+        s.note_push("a", PushOutcome::Accepted { lag: 1 });
+        s.note_push("a", PushOutcome::Duplicate);
+        s.note_push("a", PushOutcome::Refused("STALE_VERSION"));
+        s.note_push("a", PushOutcome::Refused("STALE_VERSION"));
+        s.note_push("nobody", PushOutcome::Accepted { lag: 0 });
+        let (rows, total) = s.actor_rows(10);
+        assert_eq!(total, 1, "an unregistered id makes no entry");
+        let stats = &rows[0].stats;
+        assert_eq!((stats.accepted, stats.duplicates, stats.last_lag), (1, 1, Some(1)));
+        assert_eq!(stats.refused.get("STALE_VERSION"), Some(&2));
     }
 
     #[test]

@@ -6,6 +6,7 @@
 //! then checkpoints and writes the report; the last version is published marked `stopping`.
 
 use super::state::{Accepted, Shared, Weights, Work};
+use crate::greedy::Evaluation;
 use crate::mappo::trainer::{Trainer, UpdateStats};
 use crate::runlog::{Row, RunFolder, RunInfo};
 use crate::training::{self, UpdateSet, RolloutSource, Schedule};
@@ -141,8 +142,21 @@ impl RolloutSource for QueueSource {
         metrics::gauge!("mantm_value_loss").set(stats.value_loss);
         metrics::gauge!("mantm_entropy").set(stats.entropy);
         metrics::gauge!("mantm_approx_kl").set(stats.approx_kl);
+        self.shared.board.published(trainer.updates, update_secs, stats.samples);
         tracing::info!(version = trainer.updates, samples = stats.samples, update_secs, entropy = stats.entropy, value_loss = stats.value_loss, "update published");
         Ok(())
+    }
+
+    fn recorded(&mut self, row: &Row) {
+        metrics::gauge!("mantm_reward").set(row.reward);
+        metrics::gauge!("mantm_train_coverage").set(row.train_coverage);
+        self.shared.board.row(row);
+    }
+
+    fn evaluated(&mut self, update: u64, evaluation: &Evaluation, picture: Option<Vec<u8>>) {
+        metrics::gauge!("mantm_eval_steps").set(evaluation.steps);
+        metrics::gauge!("mantm_eval_coverage").set(evaluation.coverage);
+        self.shared.board.greedy(update, *evaluation, picture);
     }
 
     fn info(&self, rows: &[Row]) -> RunInfo {
@@ -178,6 +192,7 @@ pub fn run(
         eval_episodes: settings.eval_episodes,
         eval_horizon: settings.eval_horizon,
         row_horizon: settings.info.horizon,
+        eval_picture: true,
     };
     let mut source = QueueSource {
         queue,

@@ -10,7 +10,7 @@
 
 pub mod local;
 
-use crate::greedy::evaluate;
+use crate::greedy::{Evaluation, evaluate_with_picture};
 use crate::mappo::trainer::{Trainer, UpdateStats};
 use crate::runlog::{Row, RunFolder, RunInfo};
 use mantm_common::sim::PlanSpace;
@@ -41,6 +41,10 @@ pub trait RolloutSource {
     /// After each update's row is recorded (progress display).
     fn recorded(&mut self, _row: &Row) {}
 
+    /// After each greedy evaluation, with the picture of its first episode when the schedule
+    /// asks for one (the server's dashboard shows it).
+    fn evaluated(&mut self, _update: u64, _evaluation: &Evaluation, _picture: Option<Vec<u8>>) {}
+
     /// What the report says about the run whose rows (resumed ones included) are `rows`.
     fn info(&self, rows: &[Row]) -> RunInfo;
 }
@@ -62,6 +66,8 @@ pub struct Schedule {
     pub eval_horizon: u32,
     /// The training episodes' length the rows record (0: per plan).
     pub row_horizon: u32,
+    /// Draw the first episode of each greedy evaluation for [`RolloutSource::evaluated`].
+    pub eval_picture: bool,
 }
 
 /// What a finished loop did.
@@ -101,7 +107,14 @@ pub fn run(
             last_checkpoint = trainer.updates;
         }
         let eval = if schedule.eval_every > 0 && trainer.updates % schedule.eval_every == 0 && !eval_spaces.is_empty() {
-            Some(evaluate(&trainer.inference_model().actor, eval_spaces, schedule.eval_episodes, schedule.eval_horizon)?)
+            let actor = trainer.inference_model().actor;
+            let (evaluation, picture) = if schedule.eval_picture {
+                evaluate_with_picture(&actor, eval_spaces, schedule.eval_episodes, schedule.eval_horizon)?
+            } else {
+                (crate::greedy::evaluate(&actor, eval_spaces, schedule.eval_episodes, schedule.eval_horizon)?, None)
+            };
+            source.evaluated(trainer.updates, &evaluation, picture);
+            Some(evaluation)
         } else {
             None
         };

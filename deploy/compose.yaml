@@ -21,6 +21,7 @@ services:
     environment:
       MANTM_AUTH_TOKEN: ${MANTM_AUTH_TOKEN:?set MANTM_AUTH_TOKEN}
       MANTM_EVAL_TOKEN: ${MANTM_EVAL_TOKEN:-}
+      MANTM_DASHBOARD_TOKEN: ${MANTM_DASHBOARD_TOKEN:-}
     ports:
       - "50051:50051"
       # Metrics carry no credential: this host only.

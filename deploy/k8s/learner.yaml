@@ -64,6 +64,10 @@ spec:
             - /data/run
             - --config
             - /etc/mantm/train.yaml
+            # Four updates' worth of episodes: queued episodes stay within a few versions of
+            # the acting policy, and the drain on SIGTERM fits the 180 s grace period.
+            - --queue-capacity
+            - "16"
           env:
             - name: MANTM_AUTH_TOKEN
               valueFrom:
@@ -76,6 +80,13 @@ spec:
                 secretKeyRef:
                   name: mantm-auth
                   key: eval-token
+                  optional: true
+            # People who watch the dashboard get this one: the dashboard only.
+            - name: MANTM_DASHBOARD_TOKEN
+              valueFrom:
+                secretKeyRef:
+                  name: mantm-auth
+                  key: dashboard-token
                   optional: true
             - name: MANTM_LOG_JSON
               value: "true"

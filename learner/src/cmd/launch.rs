@@ -17,8 +17,21 @@ use std::time::{Duration, Instant};
 
 /// How long the learner may take to start answering.
 const START_TIMEOUT: Duration = Duration::from_secs(120);
-/// How long the learner may take to finish its update and checkpoint after SIGTERM.
+/// How long the learner may take to finish its update and checkpoint after SIGTERM, at least
+/// (it first trains on every queued episode: [`stop_timeout`]).
 const STOP_TIMEOUT: Duration = Duration::from_secs(180);
+/// Updates' worth of episodes the learner's queue holds: enough that the next update is always
+/// ready, few enough that a queued episode is trained on within a few versions of the policy
+/// that acted and the drain on stop is short.
+const QUEUED_UPDATES: u64 = 2;
+
+/// Time for the learner to drain and stop: twice the updates its queue holds at the observed
+/// seconds per update, and never less than [`STOP_TIMEOUT`].
+fn stop_timeout(last: &v1::StatusResponse, episodes_per_update: u64, run_secs: f64) -> Duration {
+    let secs_per_update = run_secs / last.updates.max(1) as f64;
+    let updates_left = u64::from(last.queue_depth).div_ceil(episodes_per_update.max(1)) + 2;
+    STOP_TIMEOUT.max(Duration::from_secs_f64(2.0 * updates_left as f64 * secs_per_update))
+}
 
 /// A free loopback port (the OS picks it; the learner binds it right after).
 fn free_port() -> anyhow::Result<u16> {
@@ -98,6 +111,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         .arg("--run-dir")
         .arg(&dir)
         .args(["--episodes-per-update", &args.episodes_per_update.to_string()])
+        .args(["--queue-capacity", &(QUEUED_UPDATES * args.episodes_per_update).max(4).to_string()])
         .args(["--eval-every", &args.eval_every.to_string(), "--eval-episodes", &args.eval_episodes.to_string()])
         .args(["--eval-horizon", &(if args.horizon == 0 { 300 } else { args.horizon }).to_string()])
         .args(["--keep-checkpoints", &args.keep_checkpoints.to_string(), "--seed", &args.seed.to_string()])
@@ -147,9 +161,11 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let dashboard = format!("http://{metrics}/?token={token}");
     write_private(&dir.join("dashboard.url"), &format!("{dashboard}\n"))?;
     tracing::info!(learner = url, actors = args.actors, run = %dir.display(), dashboard, "training started");
+    let started = Instant::now();
     let outcome = runtime.block_on(watch(args, client, &mut learner));
     terminate(&learner);
-    let learner_status = reap(&mut learner, STOP_TIMEOUT, "learner");
+    let timeout = outcome.as_ref().map_or(STOP_TIMEOUT, |last| stop_timeout(last, args.episodes_per_update, started.elapsed().as_secs_f64()));
+    let learner_status = reap(&mut learner, timeout, "learner");
     for a in &actors {
         terminate(a);
     }
@@ -232,4 +248,18 @@ async fn watch(args: &TrainArgs, mut client: Client, learner: &mut Child) -> any
     }
     bar.finish_and_clear();
     Ok(last)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_stop_timeout_covers_the_drain_of_the_queue() {
+        let status = |updates, queue_depth| v1::StatusResponse { updates, queue_depth, ..Default::default() };
+        // 10 updates in 300 s: 30 s each; 8 queued episodes at 4 per update → 4 updates to go.
+        assert_eq!(stop_timeout(&status(10, 8), 4, 300.0), Duration::from_secs(240));
+        assert_eq!(stop_timeout(&status(100, 0), 4, 300.0), STOP_TIMEOUT, "never below the floor");
+        assert_eq!(stop_timeout(&status(0, 0), 4, 10.0), STOP_TIMEOUT);
+    }
 }

@@ -10,6 +10,26 @@ use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::Instant;
 
+/// Charted ingest rates are averaged over this window, seconds (a chunk is a whole episode, so
+/// a 2 s rate jumps between 0 and hundreds).
+pub const RATE_WINDOW_S: f64 = 30.0;
+
+/// `(t_s, per second)` of the counts `total` over [`RATE_WINDOW_S`] windows ending at each sample.
+pub fn windowed_rates(samples: &[Sample], total: fn(&Sample) -> u64) -> Vec<(f64, f64)> {
+    let mut start = 0;
+    let mut out = Vec::with_capacity(samples.len());
+    for (i, s) in samples.iter().enumerate().skip(1) {
+        while start + 1 < i && samples[start + 1].t_s <= s.t_s - RATE_WINDOW_S {
+            start += 1;
+        }
+        let (a, dt) = (&samples[start], s.t_s - samples[start].t_s);
+        if dt > 0.0 {
+            out.push((s.t_s, total(s).saturating_sub(total(a)) as f64 / dt));
+        }
+    }
+    out
+}
+
 /// Points a series keeps before it thins itself.
 pub const SERIES_POINTS: usize = 2048;
 /// Published versions listed.
@@ -61,10 +81,11 @@ impl<T> Thinned<T> {
 pub struct Sample {
     /// Seconds since the learner started.
     pub t_s: f64,
-    /// Transitions accepted per second over the last period.
-    pub transitions_per_s: f64,
-    /// Env steps accepted per second over the last period.
-    pub env_steps_per_s: f64,
+    /// Transitions accepted since the learner started.
+    pub transitions_total: u64,
+    /// Env steps accepted since the learner started (episodes arrive whole, so rates are
+    /// charted over [`RATE_WINDOW_S`]).
+    pub env_steps_total: u64,
     /// Chunks waiting in the queue.
     pub queue_depth: f64,
     /// Resident memory, MiB.
@@ -232,6 +253,19 @@ mod tests {
         assert_eq!(p[0], 0, "the first point stays");
         assert!(*p.last().expect("points") > SERIES_POINTS as u64 * 9, "the latest points are kept");
         assert!(p.windows(2).all(|w| w[0] < w[1]), "in order");
+    }
+
+    #[test]
+    fn rates_are_averaged_over_the_window() {
+        // 300 env steps arrive every 10 s, sampled every 2 s.
+        let samples: Vec<Sample> = (0..60)
+            .map(|i| Sample { t_s: f64::from(i) * 2.0, transitions_total: 0, env_steps_total: u64::from(i as u32 / 5) * 300, queue_depth: 0.0, rss_mib: 0.0, connected_actors: 0.0 })
+            .collect();
+        let rates = windowed_rates(&samples, |s| s.env_steps_total);
+        assert_eq!(rates.len(), 59);
+        for &(t, r) in rates.iter().filter(|(t, _)| *t >= 40.0) {
+            assert!((r - 30.0).abs() <= 10.0, "{r} env steps/s at {t} s, about 30");
+        }
     }
 
     #[test]

@@ -81,8 +81,8 @@ pub async fn sample(shared: Arc<Shared>, handle: PrometheusHandle) {
         }
         shared.board.sample(Sample {
             t_s: shared.board.uptime_s(),
-            transitions_per_s: rate,
-            env_steps_per_s: env_rate,
+            transitions_total: now.1,
+            env_steps_total: now.2,
             queue_depth: queue,
             rss_mib: rss.map_or(f64::NAN, |b| b as f64 / f64::from(1u32 << 20)),
             connected_actors: connected,

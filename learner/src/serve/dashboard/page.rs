@@ -4,7 +4,7 @@
 //! picture of the latest evaluation episode. Nothing is loaded from outside the binary.
 
 use super::svg::{Series, escape, line_chart};
-use crate::serve::board::Snapshot;
+use crate::serve::board::{Snapshot, windowed_rates};
 use crate::serve::state::ActorRow;
 use std::fmt::Write;
 
@@ -78,8 +78,10 @@ pub fn fragment(v: &View) -> String {
     stat(&mut out, "env steps", "env-steps", env_steps);
     stat(&mut out, "refused / duplicate", "refused", format!("{refused} / {duplicates}"));
     stat(&mut out, "queue depth", "queue", v.queue_depth);
+    if let Some((_, rate)) = windowed_rates(&v.board.samples, |s| s.transitions_total).last() {
+        stat(&mut out, "transitions/s (30 s)", "tps", format!("{rate:.0}"));
+    }
     if let Some(s) = v.board.samples.last() {
-        stat(&mut out, "transitions/s", "tps", format!("{:.0}", s.transitions_per_s));
         stat(&mut out, "RSS", "rss", format!("{:.0} MiB", s.rss_mib));
     }
     out.push_str("</div>");
@@ -102,6 +104,7 @@ pub fn fragment(v: &View) -> String {
 fn charts(out: &mut String, b: &Snapshot) {
     let by_update = |f: fn(&crate::runlog::Row) -> Option<f64>| b.rows.iter().filter_map(|r| Some((r.update as f64, f(r)?))).collect::<Vec<_>>();
     let by_time = |f: fn(&crate::serve::board::Sample) -> f64| b.samples.iter().map(|s| (s.t_s / 60.0, f(s))).collect::<Vec<_>>();
+    let rate = |total| windowed_rates(&b.samples, total).into_iter().map(|(t, r)| (t / 60.0, r)).collect::<Vec<_>>();
     let one = |name, colour, points| vec![Series { name, colour, points }];
     out.push_str(r#"<h2>training</h2><div class="g">"#);
     let panels = [
@@ -121,8 +124,8 @@ fn charts(out: &mut String, b: &Snapshot) {
     }
     out.push_str(r#"</div><h2>service</h2><div class="g">"#);
     let panels = [
-        line_chart("transitions/s accepted", "minutes", &one("transitions/s", "#36c", by_time(|s| s.transitions_per_s))),
-        line_chart("env steps/s accepted", "minutes", &one("env steps/s", "#3a3", by_time(|s| s.env_steps_per_s))),
+        line_chart("transitions/s accepted (30 s mean)", "minutes", &one("transitions/s", "#36c", rate(|s| s.transitions_total))),
+        line_chart("env steps/s accepted (30 s mean)", "minutes", &one("env steps/s", "#3a3", rate(|s| s.env_steps_total))),
         line_chart("queue depth, chunks", "minutes", &one("queue", "#c80", by_time(|s| s.queue_depth))),
         line_chart("connected actors", "minutes", &one("actors", "#a3a", by_time(|s| s.connected_actors))),
         line_chart("learner RSS, MiB", "minutes", &one("RSS", "#c33", by_time(|s| s.rss_mib))),

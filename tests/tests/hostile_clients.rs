@@ -415,3 +415,42 @@ async fn clients_that_never_finish_their_push_cannot_hold_the_ingest_permits() {
         assert_eq!(e.code(), Code::DeadlineExceeded, "{e:?}");
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn idle_clients_cannot_hold_the_http_port_and_the_dashboard_needs_the_token() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (learner, _channel) = serving(dir.path(), &["--eval-token", EVAL_TOKEN]).await;
+    let addr = format!("127.0.0.1:{}", learner.metrics_port);
+    // More idle connections than the port keeps: they say nothing, and are never closed by us.
+    let idle: Vec<std::net::TcpStream> = (0..80).map(|_| std::net::TcpStream::connect(&addr).expect("connect")).collect();
+    let started = std::time::Instant::now();
+    // Idle connections are dropped after 10 s, so scrapes get through again.
+    let answer = loop {
+        let addr = addr.clone();
+        let got = tokio::task::spawn_blocking(move || std::panic::catch_unwind(|| mantm_tests::http_get(&addr, "/metrics", &[])).ok()).await.expect("join");
+        if let Some((200, body)) = got {
+            break body;
+        }
+        assert!(started.elapsed() < Duration::from_secs(40), "/metrics never answered while idle clients held the port");
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    };
+    assert!(answer.contains("mantm_policy_version"), "{answer:.300}");
+    eprintln!("/metrics answered {:.1} s after 80 idle connections were opened", started.elapsed().as_secs_f64());
+    drop(idle);
+    let get = |path: &'static str, headers: Vec<(&'static str, String)>| {
+        let addr = addr.clone();
+        async move {
+            tokio::task::spawn_blocking(move || {
+                let h: Vec<(&str, &str)> = headers.iter().map(|(k, v)| (*k, v.as_str())).collect();
+                mantm_tests::http_get(&addr, path, &h).0
+            })
+            .await
+            .expect("join")
+        }
+    };
+    assert_eq!(get("/live", vec![]).await, 401);
+    assert_eq!(get("/live", vec![("Authorization", "Bearer not-the-token-at-all".into())]).await, 401);
+    assert_eq!(get("/?token=not-the-token-at-all", vec![]).await, 401);
+    assert_eq!(get("/live", vec![("Authorization", format!("Bearer {EVAL_TOKEN}"))]).await, 200, "the evaluation token opens the dashboard");
+    assert_eq!(get("/?token=hostile-eval-token-0123", vec![]).await, 303, "a right token in the URL becomes a cookie");
+}

@@ -10,6 +10,7 @@ use mantm_proto::v1;
 use mantm_proto::v1::evaluation_client::EvaluationClient;
 use mantm_tests::{bearer, binary, http_get};
 use std::path::{Path, PathBuf};
+use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -71,11 +72,15 @@ fn metric_names(expr: &str) -> Vec<String> {
     names
 }
 
+/// `mantm train` in a process group of its own, so that a failing test takes its learner and
+/// actors down with it (a killed launcher cannot stop its children).
 struct Train(Child);
 
 impl Drop for Train {
     fn drop(&mut self) {
-        let _ = self.0.kill();
+        if let Ok(pid) = i32::try_from(self.0.id()) {
+            let _ = nix::sys::signal::killpg(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL);
+        }
         let _ = self.0.wait();
     }
 }
@@ -113,6 +118,7 @@ fn a_live_run_shows_on_its_dashboard_in_a_browser_to_grafana_and_in_tensorboard_
         .args(["--episodes-per-update", "2", "--eval-every", "2", "--eval-episodes", "1", "--minutes", "20"])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
+        .process_group(0)
         .spawn()
         .expect("mantm train");
     let mut train = Train(child);

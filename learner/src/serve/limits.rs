@@ -98,6 +98,59 @@ pub fn limited_incoming(listener: TcpListener, max: usize) -> ReceiverStream<std
     ReceiverStream::new(rx)
 }
 
+/// A connection closed when it makes no progress for `idle` or has lived for `lifetime`
+/// (the HTTP port's: plain HTTP/1 has no keepalive pings, so idle or dripping clients would
+/// otherwise hold its few connection permits for ever).
+pub struct TimedConnection<T> {
+    inner: T,
+    idle: Duration,
+    idle_timer: Pin<Box<tokio::time::Sleep>>,
+    end: Pin<Box<tokio::time::Sleep>>,
+}
+
+impl<T> TimedConnection<T> {
+    /// Wraps `inner`.
+    pub fn new(inner: T, idle: Duration, lifetime: Duration) -> Self {
+        Self { inner, idle, idle_timer: Box::pin(tokio::time::sleep(idle)), end: Box::pin(tokio::time::sleep(lifetime)) }
+    }
+
+    /// Resets the idle timer on progress, or fails the call once a timer has run out.
+    fn check<R>(&mut self, cx: &mut Context<'_>, polled: Poll<std::io::Result<R>>) -> Poll<std::io::Result<R>> {
+        if polled.is_ready() {
+            let next = tokio::time::Instant::now() + self.idle;
+            self.idle_timer.as_mut().reset(next);
+            return polled;
+        }
+        if self.idle_timer.as_mut().poll(cx).is_ready() || self.end.as_mut().poll(cx).is_ready() {
+            return Poll::Ready(Err(std::io::Error::new(std::io::ErrorKind::TimedOut, "connection idle or too old")));
+        }
+        Poll::Pending
+    }
+}
+
+impl<T: AsyncRead + Unpin> AsyncRead for TimedConnection<T> {
+    fn poll_read(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<std::io::Result<()>> {
+        let polled = Pin::new(&mut self.inner).poll_read(cx, buf);
+        self.check(cx, polled)
+    }
+}
+
+impl<T: AsyncWrite + Unpin> AsyncWrite for TimedConnection<T> {
+    fn poll_write(mut self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<std::io::Result<usize>> {
+        let polled = Pin::new(&mut self.inner).poll_write(cx, buf);
+        self.check(cx, polled)
+    }
+
+    fn poll_flush(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        let polled = Pin::new(&mut self.inner).poll_flush(cx);
+        self.check(cx, polled)
+    }
+
+    fn poll_shutdown(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        Pin::new(&mut self.inner).poll_shutdown(cx)
+    }
+}
+
 /// Accept errors that concern only the one connection.
 fn is_per_connection(e: &std::io::Error) -> bool {
     use std::io::ErrorKind::{ConnectionAborted, ConnectionRefused, ConnectionReset};

@@ -3,12 +3,13 @@
 //! episode at `/episode.png`). When the learner has a token the dashboard asks for one: any of
 //! the actor, evaluation or `--dashboard-token` credentials, as `Authorization: Bearer`, or
 //! once as `/?token=` which sets an `HttpOnly` cookie and redirects. Connections are capped
-//! like the gRPC port's, and the page's policy forbids loading anything from elsewhere.
+//! ([`MAX_HTTP_CONNECTIONS`]) and closed when idle or old, and the page's policy forbids
+//! loading anything from elsewhere.
 
 pub mod page;
 pub mod svg;
 
-use super::limits::{CountedConnection, limited_incoming};
+use super::limits::{CountedConnection, TimedConnection, limited_incoming};
 use super::state::Shared;
 use axum::extract::{Query, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
@@ -22,6 +23,10 @@ use tonic::transport::server::Connected;
 
 /// Connections the HTTP port keeps open at once (one more is closed when accepted).
 pub const MAX_HTTP_CONNECTIONS: usize = 64;
+/// An HTTP connection that moves no byte for this long is closed ...
+pub const HTTP_IDLE: std::time::Duration = std::time::Duration::from_secs(10);
+/// ... and any after this long (browsers and scrapers reconnect).
+pub const HTTP_LIFETIME: std::time::Duration = std::time::Duration::from_secs(120);
 /// The cookie that carries the dashboard credential (hex of the token).
 const COOKIE: &str = "mantm_token";
 /// Nothing but this page's own inline script and style, its own fragment and picture.
@@ -86,7 +91,7 @@ struct Capped {
 }
 
 impl axum::serve::Listener for Capped {
-    type Io = CountedConnection;
+    type Io = TimedConnection<CountedConnection>;
     type Addr = SocketAddr;
 
     async fn accept(&mut self) -> (Self::Io, Self::Addr) {
@@ -95,7 +100,7 @@ impl axum::serve::Listener for Capped {
             match self.incoming.next().await {
                 Some(Ok(c)) => {
                     let peer = c.connect_info().remote_addr().unwrap_or(self.addr);
-                    return (c, peer);
+                    return (TimedConnection::new(c, HTTP_IDLE, HTTP_LIFETIME), peer);
                 }
                 Some(Err(_)) => tokio::time::sleep(std::time::Duration::from_millis(10)).await,
                 None => std::future::pending::<()>().await,

@@ -3,6 +3,7 @@
 //! step is the update number), so `tensorboard --logdir runs/` shows a run while it trains.
 //! Each process that opens the run folder starts a new file, as TensorFlow's writers do.
 
+use crate::clock::unix_secs;
 use anyhow::Context;
 use mantm_proto::tfevents;
 use std::io::Write;
@@ -14,17 +15,13 @@ pub struct EventLog {
     file: std::fs::File,
 }
 
-/// Seconds since the Unix epoch.
-fn now_s() -> f64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
-}
 
 impl EventLog {
     /// Creates a new event file in `dir` and writes its version record.
     pub fn create(dir: &Path) -> anyhow::Result<Self> {
         let host = std::fs::read_to_string("/proc/sys/kernel/hostname").map_or_else(|_| "localhost".to_string(), |h| h.trim().to_string());
         let host: String = host.chars().filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '.').collect();
-        let wall = now_s();
+        let wall = unix_secs();
         let path = dir.join(format!("events.out.tfevents.{}.{host}.{}", wall as u64, std::process::id()));
         let mut file = std::fs::OpenOptions::new().create_new(true).append(true).open(&path).with_context(|| format!("creating {}", path.display()))?;
         file.write_all(&tfevents::file_version_record(wall)).with_context(|| format!("writing {}", path.display()))?;
@@ -42,7 +39,7 @@ impl EventLog {
         let serde_json::Value::Object(fields) = serde_json::to_value(row)? else { anyhow::bail!("a row is a struct") };
         let step = fields.get(step_field).and_then(serde_json::Value::as_i64).with_context(|| format!("no integer `{step_field}`"))?;
         let scalars: Vec<(&str, f64)> = fields.iter().filter(|(k, _)| k.as_str() != step_field).filter_map(|(k, v)| Some((k.as_str(), v.as_f64()?))).collect();
-        self.file.write_all(&tfevents::scalars_record(now_s(), step, &scalars)).with_context(|| format!("writing {}", self.path.display()))?;
+        self.file.write_all(&tfevents::scalars_record(unix_secs(), step, &scalars)).with_context(|| format!("writing {}", self.path.display()))?;
         self.file.flush()?;
         Ok(())
     }

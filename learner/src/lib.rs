@@ -2,12 +2,13 @@
 //! unit-tested and the binary stays a thin dispatcher.
 //!
 //! Layers, each module importing only from those before it (checked by
-//! `tests/tests/module_layers.rs`): `chart`, `event_log`, `greedy` → `mappo` → `runlog` → `training` →
+//! `tests/tests/module_layers.rs`): `chart`, `clock`, `event_log`, `greedy` → `mappo` → `runlog` → `training` →
 //! `serve` → `cmd`.
 //!
 //! | module | holds |
 //! |---|---|
 //! | [`chart`] | PNG charts: the canvas and grids of line panels |
+//! | [`clock`] | wall-clock time since the Unix epoch |
 //! | [`event_log`] | a run's TensorBoard event file |
 //! | [`greedy`] | the fixed greedy evaluation set of a training run |
 //! | [`mappo`] | MAPPO: config, losses, the trainer, checkpoints, behaviour cloning and DAgger |
@@ -17,6 +18,7 @@
 //! | [`cmd`] | one module per `mantm` subcommand |
 
 pub mod chart;
+pub mod clock;
 pub mod cmd;
 pub mod event_log;
 pub mod greedy;

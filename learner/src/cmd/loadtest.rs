@@ -268,7 +268,7 @@ async fn watcher(args: Arc<LoadtestArgs>, token: BearerToken, run: Arc<Run>) -> 
         let Some(piece) = piece? else { break };
         if piece.last {
             if !first {
-                let now = crate::serve::state::unix_micros();
+                let now = crate::clock::unix_micros();
                 let _ = broadcast.micros.record(now.saturating_sub(piece.published_unix_micros).max(1));
             }
             first = false;

@@ -98,7 +98,7 @@ impl Trainer {
             model: Some(model),
             config,
             updates: 0,
-            run: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(1, |d| d.as_micros() as u64).max(1),
+            run: crate::clock::unix_micros().max(1),
             device,
             seed,
         }

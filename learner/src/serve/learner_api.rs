@@ -305,7 +305,7 @@ impl Learner for LearnerApi {
                 let bytes = tokio::task::spawn_blocking(move || kept_weights(&dir, run, v))
                     .await
                     .map_err(|e| Status::internal(format!("loading checkpoint: {e}")))??;
-                Weights { version: v, bytes: bytes.into(), stopping: false, published_unix_micros: super::state::unix_micros() }
+                Weights { version: v, bytes: bytes.into(), stopping: false, published_unix_micros: crate::clock::unix_micros() }
             }
         };
         // The permit goes with the stream and is given back when the client has it all.

@@ -1,6 +1,7 @@
 //! What the learner's services share: the published weights, the ingest queue, the actor
 //! registry and the counters. The training thread is the only writer of weights.
 
+use crate::clock::unix_micros;
 use mantm_htp::rl::reward::RewardConfig;
 use mantm_htp::rl::rollout::Rollout;
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
@@ -23,10 +24,6 @@ pub struct Weights {
     pub published_unix_micros: u64,
 }
 
-/// Now, microseconds since the Unix epoch.
-pub fn unix_micros() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_micros() as u64)
-}
 
 /// A chunk that passed every check, waiting for the trainer.
 #[derive(Debug)]

@@ -44,7 +44,7 @@ pub struct TrainingSettings {
 /// The weights of the trainer's current model as a published version.
 pub fn publish(trainer: &Trainer, stopping: bool) -> anyhow::Result<Weights> {
     let bytes = checkpoint::to_bytes(&trainer.inference_model(), &trainer.config.network).map_err(|e| anyhow::anyhow!("serialising weights: {e}"))?;
-    Ok(Weights { version: trainer.updates, bytes: bytes.into(), stopping, published_unix_micros: super::state::unix_micros() })
+    Ok(Weights { version: trainer.updates, bytes: bytes.into(), stopping, published_unix_micros: crate::clock::unix_micros() })
 }
 
 /// Episodes from the ingest queue, grouped by team size.

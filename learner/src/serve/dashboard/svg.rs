@@ -116,13 +116,18 @@ pub fn line_chart(title: &str, x_name: &str, series: &[Series<'_>]) -> String {
         if points.is_empty() {
             continue;
         }
-        svg.push_str(r#"<polyline fill="none" stroke-width="1.5" stroke=""#);
-        svg.push_str(&escape(s.colour));
-        svg.push_str(r#"" points=""#);
-        for &(x, y) in points {
-            let _ = write!(svg, "{:.1},{:.1} ", px(x), py(y));
+        if let [(x, y)] = points[..] {
+            // One point draws no line: a dot.
+            let _ = write!(svg, r#"<circle r="2.5" cx="{:.1}" cy="{:.1}" fill="{}"/>"#, px(x), py(y), escape(s.colour));
+        } else {
+            svg.push_str(r#"<polyline fill="none" stroke-width="1.5" stroke=""#);
+            svg.push_str(&escape(s.colour));
+            svg.push_str(r#"" points=""#);
+            for &(x, y) in points {
+                let _ = write!(svg, "{:.1},{:.1} ", px(x), py(y));
+            }
+            svg.push_str(r#""/>"#);
         }
-        svg.push_str(r#""/>"#);
         if drawn.len() > 1 {
             let _ = write!(svg, r#"<text x="{legend_x}" y="13" class="l" fill="{}">{}</text>"#, escape(s.colour), escape(s.name));
             legend_x -= 7.0 * s.name.chars().count() as f64 + 10.0;
@@ -145,7 +150,8 @@ mod tests {
         ]);
         assert!(svg.starts_with("<svg") && svg.ends_with("</svg>"));
         assert!(svg.contains("loss &lt;&amp;&gt;"), "the title is escaped");
-        assert_eq!(svg.matches("<polyline").count(), 2);
+        assert_eq!(svg.matches("<polyline").count(), 1);
+        assert_eq!(svg.matches("<circle").count(), 1, "the series with one finite point is a dot");
         assert!(svg.len() < 8_000, "{} bytes", svg.len());
         assert!(!svg.contains("NaN"));
     }

@@ -145,6 +145,12 @@ pub fn render_rgb(env: &Env, title: &str, overlay: &Overlay) -> Result<(u32, u32
     Ok((width, height, buf))
 }
 
+/// The title of an episode's picture: the plan's short name, team size, seed and policy.
+pub fn episode_title(env: &Env, seed: u64, policy: &str) -> String {
+    let short: String = env.space().plan().name().chars().take(8).collect();
+    format!("{short} · {} agents · seed {seed} · {policy}", env.config().n_agents)
+}
+
 /// Renders `env` to PNG bytes in memory (the learner's dashboard serves them).
 pub fn render_png_bytes(env: &Env, title: &str, overlay: &Overlay) -> Result<Vec<u8>, RenderError> {
     let (w, h, buf) = render_rgb(env, title, overlay)?;

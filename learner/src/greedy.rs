@@ -35,16 +35,12 @@ pub fn episode_config(space: &PlanSpace, agents: usize, horizon: u32) -> EnvConf
 /// Greedy episodes of `actor` on the fixed evaluation set (`episodes` seeded episodes cycling
 /// through `spaces`, [`EVAL_TEAM_SIZE`] agents), averaged.
 pub fn evaluate(actor: &Htp, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32) -> anyhow::Result<Evaluation> {
-    Ok(run_set(actor, spaces, episodes, horizon, false)?.0)
+    Ok(evaluate_drawing(actor, spaces, episodes, horizon, false)?.0)
 }
 
-/// [`evaluate`], with a PNG of the set's first episode at its end as `mantm render` draws it
-/// (none when drawing failed: the failure is logged, the evaluation stands).
-pub fn evaluate_with_picture(actor: &Htp, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32) -> anyhow::Result<(Evaluation, Option<Vec<u8>>)> {
-    run_set(actor, spaces, episodes, horizon, true)
-}
-
-fn run_set(actor: &Htp, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32, picture: bool) -> anyhow::Result<(Evaluation, Option<Vec<u8>>)> {
+/// [`evaluate`], and with `picture` a PNG of the set's first episode at its end as `mantm
+/// render` draws it (none when drawing failed: the failure is logged, the evaluation stands).
+pub fn evaluate_drawing(actor: &Htp, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32, picture: bool) -> anyhow::Result<(Evaluation, Option<Vec<u8>>)> {
     let agents = EVAL_TEAM_SIZE;
     let results: Vec<(Evaluation, Option<Vec<u8>>)> = (0..episodes)
         .into_par_iter()
@@ -66,8 +62,7 @@ fn run_set(actor: &Htp, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32, 
 
 /// The episode's picture, titled like `mantm render`'s.
 fn draw(env: &Env, explorer: &Explorer, seed: u64) -> Option<Vec<u8>> {
-    let name: String = env.space().plan().name().chars().take(8).collect();
-    let title = format!("{name} · {EVAL_TEAM_SIZE} agents · seed {seed} · greedy evaluation");
+    let title = mantm_common::render::episode_title(env, seed, "greedy evaluation");
     mantm_common::render::render_png_bytes(env, &title, &Overlay::of_explorer(env, explorer))
         .map_err(|e| tracing::warn!(error = %e, "the evaluation episode was not drawn"))
         .ok()

@@ -126,6 +126,11 @@ impl RequireBearer {
     }
 }
 
+/// Lower-case hex of `bytes` (tokens are made and carried in it).
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
 /// Compares without an early exit, so timing does not tell how much of a guess was right.
 pub fn same(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0

@@ -178,12 +178,15 @@ pub fn chunk_from_rollout(rollout: &Rollout, header: &ChunkHeader, map: &str, se
     }
 }
 
+/// Longest actor id the learner takes, bytes (in `Register` and in every chunk).
+pub const MAX_ACTOR_ID_BYTES: usize = 128;
+
 /// A chunk's header and the episode it carries, after every check: the wire conversions here
 /// (identity, reward terms' bounds, metrics), then [`Rollout::try_new`]'s.
 pub fn rollout_from_chunk(chunk: &v1::TrajectoryChunk) -> Result<(ChunkHeader, EpisodeRecord, Rollout), ConversionError> {
     const M: &str = "TrajectoryChunk";
-    if chunk.actor_id.is_empty() || chunk.actor_id.len() > 128 {
-        return Err(err(M, "actor_id", "must be 1 to 128 bytes"));
+    if chunk.actor_id.is_empty() || chunk.actor_id.len() > MAX_ACTOR_ID_BYTES {
+        return Err(err(M, "actor_id", format!("must be 1 to {MAX_ACTOR_ID_BYTES} bytes")));
     }
     if chunk.decisions.is_empty() || chunk.decisions.len() > MAX_DECISIONS {
         return Err(err(M, "decisions", format!("{} decisions (1..={MAX_DECISIONS} allowed)", chunk.decisions.len())));

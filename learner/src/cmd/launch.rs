@@ -56,7 +56,7 @@ fn log_file(path: &Path) -> anyhow::Result<Stdio> {
 fn run_token() -> anyhow::Result<String> {
     let mut bytes = [0u8; 16];
     getrandom::fill(&mut bytes).map_err(|e| anyhow::anyhow!("the OS random source: {e}"))?;
-    Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
+    Ok(mantm_proto::auth::hex(&bytes))
 }
 
 /// Writes `text` to `path`, readable and writable by this user only.

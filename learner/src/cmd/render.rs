@@ -7,7 +7,7 @@ use mantm_common::floorplan::LoadOptions;
 use mantm_common::planners::Explorer;
 use mantm_common::policy::{ActionPolicy, run_to_horizon};
 use mantm_htp::registry::{self, PlannerError, SHIPPED_HTP, policy_by_name as by_name};
-use mantm_common::render::{Overlay, render_png};
+use mantm_common::render::{Overlay, episode_title, render_png};
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -39,7 +39,6 @@ pub struct RenderArgs {
 /// Runs the episode and writes the picture.
 pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     let plan = resolve_one(&args.plan, &LoadOptions::default())?;
-    let name = plan.name().to_string();
     let space = Arc::new(PlanSpace::new(plan)?);
     let cfg = EnvConfig {
         n_agents: args.agents,
@@ -70,8 +69,7 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
         bar.set_message(format!("coverage {:.1}%", e.tracker().coverage() * 100.0));
     })?;
     bar.finish_and_clear();
-    let short: String = name.chars().take(8).collect();
-    let title = format!("{short} · {} agents · seed {} · {}", args.agents, args.seed, args.policy);
+    let title = episode_title(&env, args.seed, &args.policy);
     let overlay = explorer.as_ref().map_or_else(Overlay::default, |e| Overlay::of_explorer(&env, e));
     render_png(&env, &title, &overlay, &args.out).with_context(|| format!("writing {}", args.out.display()))?;
     tracing::info!(

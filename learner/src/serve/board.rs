@@ -114,8 +114,6 @@ pub struct ServiceResult {
     pub summary: Summary,
     /// Episodes in it.
     pub episodes: usize,
-    /// Its horizon, env steps.
-    pub horizon: u32,
     /// Seconds since the learner started.
     pub t_s: f64,
 }
@@ -219,9 +217,9 @@ impl Board {
         }
     }
 
-    /// The latest evaluation picture with the update it shows.
-    pub fn picture(&self) -> Option<(u64, Arc<Vec<u8>>)> {
-        self.lock().greedy.as_ref().and_then(|g| Some((g.update, g.picture.clone()?)))
+    /// The latest evaluation picture.
+    pub fn picture(&self) -> Option<Arc<Vec<u8>>> {
+        self.lock().greedy.as_ref().and_then(|g| g.picture.clone())
     }
 
     /// A copy of everything, for one page.
@@ -274,7 +272,7 @@ mod tests {
         let m = mantm_common::metrics::MeanCi { mean: 1.0, ci95: 0.0 };
         let summary = Summary { steps: m, coverage: m, mutual_overlap: m };
         for i in 0..(SERVICE_RESULTS_KEPT + 5) {
-            board.service_result(format!("p{i}"), 3, ServiceResult { summary, episodes: 1, horizon: 300, t_s: i as f64 });
+            board.service_result(format!("p{i}"), 3, ServiceResult { summary, episodes: 1, t_s: i as f64 });
         }
         let snap = board.snapshot();
         assert_eq!(snap.service.len(), SERVICE_RESULTS_KEPT);

@@ -209,13 +209,12 @@ impl EvaluationApi {
         metrics::histogram!("mantm_evaluation_seconds").record(started.elapsed().as_secs_f64());
         tracing::info!(planner = r.planner, maps = r.maps.len(), episodes = outcomes.len(), secs = started.elapsed().as_secs_f64(), "evaluation done");
         let summary = Summary::of(&outcomes);
-        let horizon = outcomes.iter().map(|o| o.horizon).max().unwrap_or(0);
-        let result = super::board::ServiceResult { summary, episodes: outcomes.len(), horizon, t_s: self.shared.board.uptime_s() };
+        let result = super::board::ServiceResult { summary, episodes: outcomes.len(), t_s: self.shared.board.uptime_s() };
         self.shared.board.service_result(planner_label(&r.planner), r.agents, result);
         Ok(v1::EvaluateResponse {
             planner: r.planner,
             agents: r.agents,
-            horizon,
+            horizon: outcomes.iter().map(|o| o.horizon).max().unwrap_or(0),
             episodes: outcomes.iter().map(episode_result).collect(),
             summary: Some(v1::Summary {
                 steps: Some(summary.steps.into()),

@@ -12,7 +12,7 @@
 use super::state::{Accepted, Claim, PushOutcome, SEQUENCE_WINDOW, Shared, Weights, Work};
 use mantm_proto::auth::Role;
 use mantm_proto::refusal::Refusal;
-use mantm_proto::trajectory::rollout_from_chunk;
+use mantm_proto::trajectory::{MAX_ACTOR_ID_BYTES, rollout_from_chunk};
 use mantm_proto::v1;
 use mantm_proto::v1::learner_server::Learner;
 use std::pin::Pin;
@@ -67,7 +67,7 @@ impl LearnerApi {
     /// Checks one chunk and queues it, counting a refusal against its actor when it is known.
     async fn ingest(&self, chunk: v1::TrajectoryChunk) -> Result<v1::PushChunkResponse, Status> {
         // Ids longer than any registered one's are not copied.
-        let actor_id = if chunk.actor_id.len() <= 128 { chunk.actor_id.clone() } else { String::new() };
+        let actor_id = if chunk.actor_id.len() <= MAX_ACTOR_ID_BYTES { chunk.actor_id.clone() } else { String::new() };
         let result = self.ingest_checked(chunk).await;
         if let Err(status) = &result
             && let Some(refusal) = Refusal::of(status)
@@ -203,8 +203,8 @@ impl Learner for LearnerApi {
             return Err(Status::unavailable("the learner is shutting down"));
         }
         let r = request.into_inner();
-        if r.actor_id.is_empty() || r.actor_id.len() > 128 {
-            return Err(Status::invalid_argument("actor_id must be 1 to 128 bytes"));
+        if r.actor_id.is_empty() || r.actor_id.len() > MAX_ACTOR_ID_BYTES {
+            return Err(Status::invalid_argument(format!("actor_id must be 1 to {MAX_ACTOR_ID_BYTES} bytes")));
         }
         if r.envs == 0 || r.envs > 1024 {
             return Err(Status::invalid_argument(format!("envs must be 1..=1024, got {}", r.envs)));

@@ -10,7 +10,7 @@
 
 pub mod local;
 
-use crate::greedy::{Evaluation, evaluate_with_picture};
+use crate::greedy::{Evaluation, evaluate_drawing};
 use crate::mappo::trainer::{Trainer, UpdateStats};
 use crate::runlog::{Row, RunFolder, RunInfo};
 use mantm_common::sim::PlanSpace;
@@ -108,11 +108,7 @@ pub fn run(
         }
         let eval = if schedule.eval_every > 0 && trainer.updates % schedule.eval_every == 0 && !eval_spaces.is_empty() {
             let actor = trainer.inference_model().actor;
-            let (evaluation, picture) = if schedule.eval_picture {
-                evaluate_with_picture(&actor, eval_spaces, schedule.eval_episodes, schedule.eval_horizon)?
-            } else {
-                (crate::greedy::evaluate(&actor, eval_spaces, schedule.eval_episodes, schedule.eval_horizon)?, None)
-            };
+            let (evaluation, picture) = evaluate_drawing(&actor, eval_spaces, schedule.eval_episodes, schedule.eval_horizon, schedule.eval_picture)?;
             source.evaluated(trainer.updates, &evaluation, picture);
             Some(evaluation)
         } else {

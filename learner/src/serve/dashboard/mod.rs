@@ -12,6 +12,7 @@ pub mod svg;
 use super::limits::{CountedConnection, TimedConnection, limited_incoming};
 use super::state::Shared;
 use axum::extract::{Query, State};
+use mantm_proto::auth::hex;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
@@ -36,16 +37,21 @@ const CSP: &str = "default-src 'none'; script-src 'unsafe-inline'; style-src 'un
 #[derive(Debug, Clone, Default)]
 pub struct DashboardAuth {
     tokens: Vec<Vec<u8>>,
+    /// The same tokens as the cookie carries them (hex).
+    cookies: Vec<Vec<u8>>,
 }
 
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
+/// Whether `candidate` is one of `known`, each compared in full.
+fn one_of(known: &[Vec<u8>], candidate: &[u8]) -> bool {
+    known.iter().fold(false, |ok, t| mantm_proto::auth::same(candidate, t) | ok)
 }
 
 impl DashboardAuth {
     /// Accepts any of `tokens` (empty strings are no token).
     pub fn new<'a>(tokens: impl IntoIterator<Item = Option<&'a str>>) -> Self {
-        Self { tokens: tokens.into_iter().flatten().filter(|t| !t.is_empty()).map(|t| t.as_bytes().to_vec()).collect() }
+        let tokens: Vec<Vec<u8>> = tokens.into_iter().flatten().filter(|t| !t.is_empty()).map(|t| t.as_bytes().to_vec()).collect();
+        let cookies = tokens.iter().map(|t| hex(t).into_bytes()).collect();
+        Self { tokens, cookies }
     }
 
     /// Whether a credential is needed.
@@ -53,9 +59,9 @@ impl DashboardAuth {
         !self.tokens.is_empty()
     }
 
-    /// Whether `candidate` is one of the tokens (each compared in full).
+    /// Whether `candidate` is one of the tokens.
     fn accepts(&self, candidate: &[u8]) -> bool {
-        self.tokens.iter().fold(false, |ok, t| mantm_proto::auth::same(candidate, t) | ok)
+        one_of(&self.tokens, candidate)
     }
 
     /// Whether the request carries an accepted bearer header or cookie.
@@ -73,7 +79,7 @@ impl DashboardAuth {
             .filter_map(|v| v.to_str().ok())
             .flat_map(|v| v.split(';'))
             .filter_map(|c| c.trim().strip_prefix(COOKIE)?.strip_prefix('='))
-            .any(|value| self.tokens.iter().fold(false, |ok, t| mantm_proto::auth::same(value.as_bytes(), hex(t).as_bytes()) | ok))
+            .any(|value| one_of(&self.cookies, value.as_bytes()))
     }
 }
 
@@ -214,7 +220,7 @@ async fn episode(State(app): State<Arc<App>>, headers: HeaderMap) -> Response {
     }
     let response = match app.shared.board.picture() {
         // The page names the picture by its update, so a cached copy is never stale.
-        Some((_, png)) => ([(header::CONTENT_TYPE, "image/png"), (header::CACHE_CONTROL, "private, max-age=86400")], png.as_ref().clone()).into_response(),
+        Some(png) => ([(header::CONTENT_TYPE, "image/png"), (header::CACHE_CONTROL, "private, max-age=86400")], png.as_ref().clone()).into_response(),
         None => (StatusCode::NOT_FOUND, "no evaluation episode yet").into_response(),
     };
     counted("episode", response)

@@ -4,6 +4,9 @@
 #[derive(Debug, clap::Parser)]
 #[command(name = "mantm-actor", version, about)]
 pub struct Args {
+    /// burn backend the HTP runs on in this actor's episodes.
+    #[command(flatten)]
+    pub device: mantm_htp::device::DeviceArgs,
     /// Learner URL (`http://host:port`, or `https://` with `--tls-ca`); without it, run locally.
     #[arg(long, env = "MANTM_LEARNER")]
     pub learner: Option<String>,

@@ -20,7 +20,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let base = EnvConfig { n_agents: agents, ..EnvConfig::default() };
     let start = Instant::now();
     let outcomes = pool.install(|| {
-        run_named(&spaces, &specs, &args.policy, base, args.horizon, &|o| {
+        run_named(&spaces, &specs, &args.policy, &args.device.device(), base, args.horizon, &|o| {
             tracing::info!(map = %o.map, seed = o.seed, steps = o.metrics.steps, coverage = o.metrics.coverage, mutual_overlap = o.metrics.mutual_overlap, "episode done");
         })
     })?;

@@ -13,7 +13,6 @@ use crate::link::{Backoff, Client, LinkError, Target};
 use crate::weights::{Policy, WatchEnd, follow};
 use crate::args::Args;
 use anyhow::Context;
-use burn::tensor::Device;
 use mantm_common::floorplan::LoadOptions;
 use mantm_common::floorplan::catalog::resolve_all;
 use mantm_htp::rl::reward::RewardConfig;
@@ -87,7 +86,7 @@ async fn train(args: &Args, url: &str) -> anyhow::Result<()> {
         None => None,
     };
     let target = Target { url: url.to_string(), token: args.auth_token.clone(), tls_ca };
-    let mut register = v1::RegisterRequest { actor_id: actor_id.clone(), envs: args.envs as u32, capabilities: vec!["htp".into(), "backend=flex".into()], first_unacknowledged: 0 };
+    let mut register = v1::RegisterRequest { actor_id: actor_id.clone(), envs: args.envs as u32, capabilities: vec!["htp".into(), format!("backend={}", args.device.backend.name())], first_unacknowledged: 0 };
     let mut backoff = Backoff::new(Duration::from_secs_f64(args.max_backoff_s.max(0.2)), args.seed);
     let mut place = Place { episodes: 0, sequence: 0, batches: 0, unsent: VecDeque::new() };
     let (latest_tx, mut latest) = watch::channel::<Option<Arc<Policy>>>(None);
@@ -108,7 +107,7 @@ async fn train(args: &Args, url: &str) -> anyhow::Result<()> {
             None => serde_json::from_str(&reg.reward_config_json).context("the learner's reward config (JSON)")?,
         };
         tracing::info!(actor = actor_id, session = reg.session, version = reg.policy_version, next_sequence = place.sequence, "registered with the learner");
-        let watcher = tokio::spawn(follow(client.clone(), latest_tx.clone()));
+        let watcher = tokio::spawn(follow(client.clone(), latest_tx.clone(), args.device.device()));
         let got_weights = matches!(
             tokio::time::timeout(FIRST_WEIGHTS_TIMEOUT, latest.wait_for(|p| p.as_ref().is_some_and(|p| p.incarnation == reg.incarnation && p.version >= reg.policy_version))).await,
             Ok(Ok(_))
@@ -245,16 +244,17 @@ async fn run_envs(
         .collect();
     let (pool, rewards, policy) = (pool.clone(), rewards.clone(), policy.clone());
     let wait = Duration::from_secs_f64(args.batch_wait_ms.max(0.0) / 1e3);
+    let device = args.device.device();
     tokio::task::spawn_blocking(move || {
         // With several envs, their decisions share one forward (the batcher stops with the batch).
-        let batcher = (k > 1).then(|| Batcher::spawn(policy.actor.clone(), Device::flex(), k as usize, wait).map(Arc::new)).transpose()?;
+        let batcher = (k > 1).then(|| Batcher::spawn(policy.actor.clone(), device.clone(), k as usize, wait).map(Arc::new)).transpose()?;
         pool.install(|| {
             jobs.into_par_iter()
                 .map(|(space, cfg, seed)| {
                     let map = space.plan().name().to_string();
                     let r = match &batcher {
                         Some(b) => rollout_batched(space, cfg, seed, b.clone(), &rewards)?,
-                        None => rollout(space, cfg, seed, policy.actor.clone(), Device::flex(), &rewards)?,
+                        None => rollout(space, cfg, seed, policy.actor.clone(), device.clone(), &rewards)?,
                     };
                     Ok((r, map, seed))
                 })

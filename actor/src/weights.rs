@@ -63,8 +63,8 @@ pub enum WatchEnd {
     Lost(String),
 }
 
-/// Streams versions into `latest` until the stream ends.
-pub async fn follow(mut client: Client, latest: watch::Sender<Option<Arc<Policy>>>) -> WatchEnd {
+/// Streams versions into `latest`, decoded onto `device`, until the stream ends.
+pub async fn follow(mut client: Client, latest: watch::Sender<Option<Arc<Policy>>>, device: Device) -> WatchEnd {
     let (have_version, have_incarnation) = latest.borrow().as_ref().map(|p| (p.version, p.incarnation)).unzip();
     let mut stream = match client.watch_weights(v1::WatchWeightsRequest { have_version, have_incarnation }).await {
         Ok(r) => r.into_inner(),
@@ -83,7 +83,8 @@ pub async fn follow(mut client: Client, latest: watch::Sender<Option<Arc<Policy>
             Err(e) => return WatchEnd::Lost(e),
         };
         let (version, incarnation) = (piece.version, piece.incarnation);
-        let decoded = tokio::task::spawn_blocking(move || checkpoint::from_bytes(std::path::Path::new("<learner weights>"), bytes, &Device::flex())).await;
+        let on = device.clone();
+        let decoded = tokio::task::spawn_blocking(move || checkpoint::from_bytes(std::path::Path::new("<learner weights>"), bytes, &on)).await;
         match decoded {
             Ok(Ok((model, _))) => {
                 tracing::info!(version, incarnation, "new policy version");

@@ -145,3 +145,55 @@ impl HtpBatch {
         self.agents.mask.dims()[0]
     }
 }
+
+/// The fixed cost of one more padded batch in a training step, in padded nodes: its few
+/// hundred tensor ops and their autodiff steps cost about as much as this many nodes of
+/// work, so [`size_buckets`] only splits where that saves more padding than it costs.
+/// Measured on `mantm bench update --real` (2 cores): 400 → 14.4 s, 1500 → 13.9 s, 5000 →
+/// 15.8 s; one bucket per set of graphs (no split) 19.0 s, a split at every 25 % of padding
+/// (about 45 batches of 1–3 graphs per shard) 21.4 s.
+pub const BATCH_COST_NODES: usize = 1500;
+
+/// Node counts of an observation's six sets (an empty history counts its start token).
+pub fn set_sizes(o: &HtpObservation) -> [usize; 6] {
+    [o.agents.len(), o.main.len(), o.ghosts.len(), o.agent_history.len(), o.main_history.len(), o.ghost_history.len()].map(|n| n.max(1))
+}
+
+/// Groups `observations` (indices into the slice) into buckets of similar size, so that one
+/// [`HtpBatch`] per bucket pads less than one batch of them all: graphs grow over an episode
+/// (a few ghosts and no history at the start, dozens of each later), and a batch pads every set
+/// to its largest member. Observations are ordered by node count and cut into consecutive runs
+/// that minimise padded nodes plus [`BATCH_COST_NODES`] per batch (exactly, by dynamic
+/// programming over the cut points). Each bucket's indices are ascending. The batches compute
+/// what the single batch would, up to float rounding.
+pub fn size_buckets(observations: &[&HtpObservation]) -> Vec<Vec<usize>> {
+    let sizes: Vec<[usize; 6]> = observations.iter().map(|o| set_sizes(o)).collect();
+    let mut order: Vec<usize> = (0..observations.len()).collect();
+    order.sort_by_key(|&i| (sizes[i].iter().sum::<usize>(), sizes[i][2], i));
+    let n = order.len();
+    // best[j]: the least cost of the first j observations; cut[j]: where its last run starts.
+    let (mut best, mut cut) = (vec![0usize; n + 1], vec![0usize; n + 1]);
+    for j in 1..=n {
+        let mut max = [0usize; 6];
+        best[j] = usize::MAX;
+        for i in (0..j).rev() {
+            for (m, s) in max.iter_mut().zip(sizes[order[i]]) {
+                *m = (*m).max(s);
+            }
+            let cost = best[i] + (j - i) * max.iter().sum::<usize>() + BATCH_COST_NODES;
+            if cost < best[j] {
+                (best[j], cut[j]) = (cost, i);
+            }
+        }
+    }
+    let mut buckets = Vec::new();
+    let mut j = n;
+    while j > 0 {
+        let mut bucket = order[cut[j]..j].to_vec();
+        bucket.sort_unstable();
+        buckets.push(bucket);
+        j = cut[j];
+    }
+    buckets.reverse();
+    buckets
+}

@@ -1,7 +1,9 @@
-//! Which burn backend runs the HTP. `flex` (pure-Rust eager CPU) is the default and what the
-//! planners and trainer use: measured fastest among the CPU backends that build here (see
-//! README, Benchmarks). `ndarray` (deprecated in burn 0.22) and the GPU backends are cargo
-//! features; burn's CubeCL `cpu` backend is left out because its build downloads LLVM.
+//! Which burn backend runs the HTP: a run-time choice ([`DeviceArgs`], `--device` or
+//! `MANTM_DEVICE`) of every command that runs the network. `flex` (pure-Rust eager CPU) is the
+//! default: measured fastest among the CPU backends that build here (see README, Benchmarks).
+//! `ndarray` (deprecated in burn 0.22) and the GPU backends `wgpu` and `cuda` are cargo
+//! features, off by default; burn's CubeCL `cpu` backend is left out because its build
+//! downloads LLVM.
 
 /// A burn backend choice.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -48,5 +50,23 @@ impl Backend {
             #[cfg(feature = "cuda")]
             Self::Cuda => "cuda",
         }
+    }
+}
+
+/// The `--device` flag, shared by every command that runs the network.
+#[cfg(feature = "clap")]
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct DeviceArgs {
+    /// burn backend of the network: flex (CPU); wgpu and cuda when built with the cargo feature
+    /// of that name.
+    #[arg(long = "device", value_enum, env = "MANTM_DEVICE", default_value = "flex")]
+    pub backend: Backend,
+}
+
+#[cfg(feature = "clap")]
+impl DeviceArgs {
+    /// The chosen backend's default device.
+    pub fn device(&self) -> burn::tensor::Device {
+        self.backend.device()
     }
 }

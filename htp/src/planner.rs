@@ -19,6 +19,7 @@ use mantm_common::planners::nearest::{fallback_goal, nearest_goal};
 use mantm_common::planners::{GlobalPlanner, PlanContext};
 use mantm_common::sim::Env;
 use mantm_common::topo::TopoMap;
+use burn::module::Module;
 use burn::tensor::Device;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -131,24 +132,24 @@ impl HtpPlanner {
         Self { net: Net::Batched(batcher), mode, view: EpisodeView::default(), record: None, teacher: None }
     }
 
-    /// An evaluation planner ([`ActionMode::EVALUATION`]) with weights from a file, on the CPU.
-    pub fn from_file(path: &Path) -> Result<Self, CheckpointError> {
-        let device = Device::flex();
-        let (model, _) = checkpoint::load(path, &device)?;
-        Ok(Self::new(model.actor, device, ActionMode::EVALUATION))
+    /// An evaluation planner ([`ActionMode::EVALUATION`]) with weights from a file, on `device`.
+    pub fn from_file(path: &Path, device: &Device) -> Result<Self, CheckpointError> {
+        let (model, _) = checkpoint::load(path, device)?;
+        Ok(Self::new(model.actor, device.clone(), ActionMode::EVALUATION))
     }
 
-    /// An evaluation planner with the shipped weights ([`shipped_weights`]), on the CPU.
-    pub fn shipped() -> Result<Self, CheckpointError> {
-        let device = Device::flex();
-        let (model, _) = shipped_model(&device)?;
-        Ok(Self::new(model.actor, device, ActionMode::EVALUATION))
+    /// An evaluation planner with the shipped weights ([`shipped_weights`]), on `device`.
+    pub fn shipped(device: &Device) -> Result<Self, CheckpointError> {
+        let (model, _) = shipped_model(device)?;
+        Ok(Self::new(model.actor, device.clone(), ActionMode::EVALUATION))
     }
 
-    /// An evaluation planner with the untrained network of [`fresh_model`] (explores poorly; the
-    /// end-to-end check that needs no weight file).
-    pub fn fresh() -> Self {
-        Self::new(fresh_model().actor.clone(), Device::flex(), ActionMode::EVALUATION)
+    /// An evaluation planner with the untrained network of [`fresh_model`] on `device`
+    /// (explores poorly; the end-to-end check that needs no weight file).
+    pub fn fresh(device: &Device) -> Self {
+        let actor = fresh_model().actor.clone();
+        let actor = if *device == Device::flex() { actor } else { actor.to_device(device) };
+        Self::new(actor, device.clone(), ActionMode::EVALUATION)
     }
 
     /// Appends every decision to `recorder`.

@@ -8,6 +8,7 @@ use mantm_common::episodes::{EpisodesError, EpisodeOutcome, EpisodeSpec, run_epi
 use mantm_common::planners::{Explorer, GlobalPlanner, baseline, on_ghosts};
 use mantm_common::policy::{ActionPolicy, BounceWalker, RandomActions};
 use mantm_common::sim::{EnvConfig, PlanSpace};
+use burn::tensor::Device;
 use std::sync::Arc;
 
 /// The planner name that loads the shipped HTP weights (the learned planner `eval --planner all`
@@ -33,46 +34,58 @@ pub enum PlannerError {
 /// Builds a global planner by name, seeded: a baseline, `htp` (the shipped weights, see
 /// [`crate::planner::shipped_weights`]), `htp:PATH` (HTP with weights from a safetensors file,
 /// greedy), `htp:fresh` (HTP with the fixed untrained weights of
-/// [`crate::planner::fresh_model`]) or `ghosts:<name>` (that planner on ghost nodes).
+/// [`crate::planner::fresh_model`]) or `ghosts:<name>` (that planner on ghost nodes). The HTP
+/// runs on the CPU ([`planner_on`] picks the device).
 pub fn planner_by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, PlannerError> {
+    planner_on(name, seed, &Device::flex())
+}
+
+/// [`planner_by_name`] with the HTP's network on `device`.
+pub fn planner_on(name: &str, seed: u64, device: &Device) -> Result<Box<dyn GlobalPlanner>, PlannerError> {
     let weights = |source| PlannerError::Weights { name: name.to_string(), source };
     if name == SHIPPED_HTP {
-        return Ok(Box::new(HtpPlanner::shipped().map_err(weights)?));
+        return Ok(Box::new(HtpPlanner::shipped(device).map_err(weights)?));
     }
     if let Some(inner) = name.strip_prefix(on_ghosts::PREFIX) {
-        return Ok(Box::new(on_ghosts::OnGhosts::new(planner_by_name(inner, seed)?)));
+        return Ok(Box::new(on_ghosts::OnGhosts::new(planner_on(inner, seed, device)?)));
     }
     if let Some(rest) = name.strip_prefix("htp:") {
         return Ok(Box::new(match rest {
-            "fresh" => HtpPlanner::fresh(),
-            path => HtpPlanner::from_file(std::path::Path::new(path)).map_err(weights)?,
+            "fresh" => HtpPlanner::fresh(device),
+            path => HtpPlanner::from_file(std::path::Path::new(path), device).map_err(weights)?,
         }));
     }
     baseline(name, seed).ok_or_else(|| PlannerError::Unknown(name.to_string()))
 }
 
 /// Builds an action policy by name, seeded: `walker`, `random-actions`, or any planner of
-/// [`planner_by_name`] driving FMM local planners ([`Explorer`]).
+/// [`planner_by_name`] driving FMM local planners ([`Explorer`]), the HTP on the CPU.
 pub fn policy_by_name(name: &str, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, PlannerError> {
+    policy_on(name, seed, &Device::flex())
+}
+
+/// [`policy_by_name`] with the HTP's network on `device`.
+pub fn policy_on(name: &str, seed: u64, device: &Device) -> Result<Box<dyn ActionPolicy + Send>, PlannerError> {
     Ok(match name {
         "walker" => Box::new(BounceWalker::new(seed)),
         "random-actions" => Box::new(RandomActions::new(seed)),
-        other => Box::new(Explorer::new(planner_by_name(other, seed)?)),
+        other => Box::new(Explorer::new(planner_on(other, seed, device)?)),
     })
 }
 
-/// Runs every spec with the named policy (checked once before any episode starts);
-/// `horizon` `None` picks the paper's horizon per plan. `on_done` is called once per finished
-/// episode (from worker threads).
+/// Runs every spec with the named policy (checked once before any episode starts), its
+/// network on `device`; `horizon` `None` picks the paper's horizon per plan. `on_done` is
+/// called once per finished episode (from worker threads).
 pub fn run_named(
     spaces: &[Arc<PlanSpace>],
     specs: &[EpisodeSpec],
     policy: &str,
+    device: &Device,
     base: EnvConfig,
     horizon: Option<u32>,
     on_done: &(dyn Fn(&EpisodeOutcome) + Sync),
 ) -> Result<Vec<EpisodeOutcome>, EpisodesError> {
-    let make = |seed| policy_by_name(policy, seed).map_err(|e| EpisodesError::Policy(Box::new(e)));
+    let make = |seed| policy_on(policy, seed, device).map_err(|e| EpisodesError::Policy(Box::new(e)));
     make(0)?;
     run_episodes(spaces, specs, &make, base, horizon, on_done)
 }

@@ -169,3 +169,46 @@ fn invalid_observations_name_their_fault() {
     obs.agent_ghost_distance.clear();
     assert!(HtpBatch::new(&[&obs], &device).is_err());
 }
+
+/// Size buckets hold every observation once, keep equal graphs together, split small from
+/// large graphs when that saves more padding than a batch costs, and each bucket's batch scores
+/// its graphs as the one big batch does.
+#[test]
+fn size_buckets_cover_everything_split_by_size_and_score_as_one_batch() {
+    use crate::batch::{BATCH_COST_NODES, set_sizes, size_buckets};
+    let observations: Vec<HtpObservation> = (0..24u64)
+        .map(|seed| if seed % 2 == 0 { HtpObservation::synthetic(sizes(3, 20, 6, 20), seed) } else { HtpObservation::synthetic(sizes(2, 2, 1, 0), seed) })
+        .collect();
+    let refs: Vec<&HtpObservation> = observations.iter().collect();
+    let buckets = size_buckets(&refs);
+    let mut seen: Vec<usize> = buckets.iter().flatten().copied().collect();
+    seen.sort_unstable();
+    assert_eq!(seen, (0..refs.len()).collect::<Vec<_>>(), "every observation exactly once");
+    assert_eq!(buckets.len(), 2, "small and large graphs apart: {buckets:?}");
+    assert!(buckets.iter().all(|b| b.windows(2).all(|w| w[0] < w[1]) && b.iter().all(|&i| i % 2 == b[0] % 2)), "one size per bucket, ascending: {buckets:?}");
+    let cost = |bucket: &[usize]| bucket.len() * (0..6).map(|k| bucket.iter().map(|&i| set_sizes(refs[i])[k]).max().unwrap_or(0)).sum::<usize>() + BATCH_COST_NODES;
+    let all: Vec<usize> = (0..refs.len()).collect();
+    assert!(buckets.iter().map(|b| cost(b)).sum::<usize>() < cost(&all), "the split costs less than one batch");
+    let same: Vec<&HtpObservation> = (0..5).map(|_| refs[0]).collect();
+    assert_eq!(size_buckets(&same).len(), 1, "equal graphs share one bucket");
+    assert!(size_buckets(&[]).is_empty());
+    let device = Device::flex();
+    let m = model(&device, 3);
+    let whole = m.actor.forward(&HtpBatch::new(&refs, &device).expect("batch")).log_probs;
+    let [_, a_max, g_max] = whole.dims();
+    let whole = values(whole);
+    for bucket in &buckets {
+        let part: Vec<&HtpObservation> = bucket.iter().map(|&i| refs[i]).collect();
+        let out = m.actor.forward(&HtpBatch::new(&part, &device).expect("batch")).log_probs;
+        let [_, a_b, g_b] = out.dims();
+        let out = values(out);
+        for (row, &i) in bucket.iter().enumerate() {
+            for agent in 0..refs[i].n_agents() {
+                for ghost in 0..refs[i].n_ghosts() {
+                    let (x, y) = (out[(row * a_b + agent) * g_b + ghost], whole[(i * a_max + agent) * g_max + ghost]);
+                    assert!((x - y).abs() < 1e-4, "graph {i}, agent {agent}, ghost {ghost}: {x} vs {y}");
+                }
+            }
+        }
+    }
+}

@@ -5,7 +5,8 @@
 //! mapper update per agent-step, replayed over recorded episodes. `update`: transitions per
 //! second through one MAPPO update (all epochs) on `--episodes` synthetic episodes of
 //! `--decisions` full-team decisions, the chunk shape `mantm loadtest` sends (the in-process
-//! side of the ingest ratio).
+//! side of the ingest ratio); with `--real`, on a fixed, seeded batch of real episodes of the
+//! shipped HTP, whose graphs grow over each episode as in training (so padding shows).
 
 use crate::mappo::config::PpoConfig;
 use crate::mappo::parallel;
@@ -13,7 +14,8 @@ use burn::optim::AdamConfig;
 use burn::tensor::{Int, Tensor, TensorData};
 use mantm_common::floorplan::{LoadOptions, bundled};
 use mantm_htp::observation::SyntheticSizes;
-use mantm_htp::device::Backend;
+use mantm_htp::device::DeviceArgs;
+use mantm_htp::rl::rollout::{Rollout, rollout};
 use mantm_htp::{HtpBatch, HtpConfig, HtpModel, HtpObservation};
 use mantm_common::policy::{BounceWalker, run_to_horizon};
 use mantm_htp::registry::policy_by_name as by_name;
@@ -60,15 +62,44 @@ pub struct BenchArgs {
     /// Timed repetitions; the median is printed (`htp`).
     #[arg(long, default_value_t = 5)]
     reps: usize,
-    /// burn backend for `htp` (others than flex need the cargo feature of the same name).
-    #[arg(long, value_enum, default_value = "flex")]
-    backend: Backend,
+    /// burn backend for `htp` and `update`.
+    #[command(flatten)]
+    device: DeviceArgs,
     /// Also time the PyTorch reference (`python3 htp/benches/htp_torch.py`) in this run.
     #[arg(long)]
     torch: bool,
     /// Decisions per synthetic episode (`update`).
     #[arg(long, default_value_t = 20)]
     decisions: usize,
+    /// `update` on real episodes: `--episodes` episodes (16 is the reference batch) of the
+    /// shipped HTP on the bundled plans, N = 3 and 4 in turn, 300 steps, seeded.
+    #[arg(long)]
+    real: bool,
+    /// MAPPO config for `update` (YAML or JSON, as `mantm train --config`; default: the
+    /// defaults).
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
+}
+
+/// First seed of the `bench update --real` episodes.
+const REAL_BATCH_SEED: u64 = 0xBE_0C4;
+/// Env steps of each `bench update --real` episode (the training horizon).
+const REAL_BATCH_HORIZON: u32 = 300;
+
+/// The `--real` batch: episodes of the shipped HTP, sampled as in training.
+fn real_rollouts(episodes: u64) -> anyhow::Result<Vec<Rollout>> {
+    let spaces = bundled_spaces()?;
+    let device = burn::tensor::Device::flex();
+    let (model, _) = mantm_htp::planner::shipped_model(&device)?;
+    let rewards = crate::mappo::config::TrainConfig::default().rewards;
+    (0..episodes)
+        .into_par_iter()
+        .map(|k| {
+            let space = spaces[k as usize % spaces.len()].clone();
+            let cfg = crate::greedy::episode_config(&space, 3 + (k as usize % 2), REAL_BATCH_HORIZON);
+            Ok(rollout(space, cfg, REAL_BATCH_SEED + k, model.actor.clone(), device.clone(), &rewards)?)
+        })
+        .collect()
 }
 
 fn run_episodes(spaces: &[Arc<PlanSpace>], args: &BenchArgs, parallel: bool) -> anyhow::Result<f64> {
@@ -122,20 +153,23 @@ fn median_ms(reps: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::
 
 fn update(args: &BenchArgs) -> anyhow::Result<()> {
     let sizes = SyntheticSizes { agents: args.agents, main: args.main, ghosts_per_main: args.ghosts_per_main, history_steps: 20 };
-    let rollouts: Vec<mantm_htp::rl::rollout::Rollout> =
-        (0..args.episodes).map(|i| mantm_htp::rl::rollout::Rollout::synthetic(sizes, args.decisions, i)).collect::<Result<_, _>>()?;
+    let rollouts: Vec<Rollout> = if args.real {
+        real_rollouts(args.episodes)?
+    } else {
+        (0..args.episodes).map(|i| Rollout::synthetic(sizes, args.decisions, i)).collect::<Result<_, _>>()?
+    };
     let transitions: usize = rollouts.iter().map(|r| r.samples().len()).sum();
-    let mut trainer = crate::mappo::trainer::Trainer::new(crate::mappo::config::TrainConfig::default(), 0)?;
+    let decisions: Vec<&HtpObservation> = rollouts.iter().flat_map(|r| r.decisions().iter().map(|d| &d.observation)).collect();
+    let ghosts: Vec<usize> = decisions.iter().map(|o| o.n_ghosts()).collect();
+    let config = crate::mappo::config::TrainConfig::load(args.config.as_deref())?;
+    let mut trainer = crate::mappo::trainer::Trainer::new(config, 0, &args.device.device())?;
     let ms = median_ms(args.reps, || trainer.update(&rollouts).map(|_| ()))?;
-    println!(
-        "MAPPO update, {} episodes × {} decisions × {} agents ({transitions} transitions, {} main × {} ghosts): {ms:.0} ms → {:.0} transitions/s",
-        args.episodes,
-        args.decisions,
-        args.agents,
-        args.main,
-        args.main * args.ghosts_per_main,
-        transitions as f64 / (ms / 1e3)
-    );
+    let what = if args.real {
+        format!("{} real episodes (N = 3, 4), {} decisions, ghosts {}–{} (mean {:.0})", args.episodes, decisions.len(), ghosts.iter().min().unwrap_or(&0), ghosts.iter().max().unwrap_or(&0), ghosts.iter().sum::<usize>() as f64 / ghosts.len().max(1) as f64)
+    } else {
+        format!("{} episodes × {} decisions × {} agents ({} main × {} ghosts)", args.episodes, args.decisions, args.agents, args.main, args.main * args.ghosts_per_main)
+    };
+    println!("MAPPO update on {}, {what}, {transitions} transitions: {ms:.0} ms → {:.0} transitions/s", args.device.backend.name(), transitions as f64 / (ms / 1e3));
     Ok(())
 }
 
@@ -145,8 +179,8 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
     let observations: Vec<HtpObservation> = (0..32).map(|seed| HtpObservation::synthetic(sizes, seed)).collect();
     let refs: Vec<&HtpObservation> = observations.iter().collect();
     let config = HtpConfig::default();
-    let device = args.backend.device();
-    let name = args.backend.name();
+    let device = args.device.device();
+    let name = args.device.backend.name();
     let model = HtpModel::seeded(&config, &device, 0)?;
     // Batches are built outside the timed region, as the PyTorch script does.
     for b in [1usize, 32] {
@@ -157,7 +191,7 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
         })?;
         println!("burn {name} forward {tag} b{b}: {ms:.2} ms");
     }
-    let device = args.backend.device().autodiff();
+    let device = args.device.device().autodiff();
     let mut model = Some(HtpModel::seeded(&config, &device, 0)?);
     let (mut actor_optim, mut critic_optim) = (AdamConfig::new().init(), AdamConfig::new().init());
     let g = args.main * args.ghosts_per_main;

@@ -31,6 +31,9 @@ pub struct EvalArgs {
     /// Bar chart of the comparison (with `--planner all`; default `<json stem>.png` or `eval.png`).
     #[arg(long)]
     chart: Option<PathBuf>,
+    /// burn backend of the HTP's forwards (one per decision, so the CPU is usually fastest).
+    #[command(flatten)]
+    device: mantm_htp::device::DeviceArgs,
 }
 
 /// One planner's results.
@@ -76,10 +79,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let bar = ProgressBar::new((specs.len() * names.len()) as u64).with_style(
         ProgressStyle::with_template("{msg:>8} {bar:40} {pos}/{len} episodes {elapsed}").unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
+    let device = args.device.device();
     let mut results = Vec::new();
     for name in &names {
         bar.set_message(name.clone());
-        let outcomes = run_named(&spaces, &specs, name, base, args.horizon, &|_| bar.inc(1))?;
+        let outcomes = run_named(&spaces, &specs, name, &device, base, args.horizon, &|_| bar.inc(1))?;
         results.push(PlannerResult { name: name.clone(), outcomes });
     }
     bar.finish_and_clear();

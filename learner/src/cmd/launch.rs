@@ -115,6 +115,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         .args(["--eval-every", &args.eval_every.to_string(), "--eval-episodes", &args.eval_episodes.to_string()])
         .args(["--eval-horizon", &(if args.horizon == 0 { 300 } else { args.horizon }).to_string()])
         .args(["--keep-checkpoints", &args.keep_checkpoints.to_string(), "--seed", &args.seed.to_string()])
+        .args(["--device", args.device.backend.name()])
         .arg("--eval-maps")
         .args(&maps)
         .env("MANTM_AUTH_TOKEN", &token);
@@ -145,7 +146,8 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     for i in 0..args.actors {
         let log = dir.join(format!("actor-{i}.log"));
         let mut cmd = Command::new(&actor_exe);
-        cmd.args(["--learner", &url, "--actor-id", &format!("{}-actor-{i}", args.name)])
+        // Actors stay on the CPU whatever the learner's device: their decisions are batch-1.
+        cmd.args(["--learner", &url, "--actor-id", &format!("{}-actor-{i}", args.name), "--device", "flex"])
             .args(["--envs", &args.envs_per_actor.to_string(), "--agents", &agents.join(",")])
             .args(["--seed", &(args.seed.wrapping_mul(7919).wrapping_add(i as u64 + 1)).to_string()])
             .arg("--maps")

@@ -41,7 +41,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     let mut results: Vec<(&str, Vec<EpisodeOutcome>)> = Vec::new();
     for policy in &args.planners {
         let policy = policy.as_str();
-        let outcomes = run_named(&spaces, &specs, policy, base, None, &|_| bar.inc(1))?;
+        let outcomes = run_named(&spaces, &specs, policy, &burn::tensor::Device::flex(), base, None, &|_| bar.inc(1))?;
         results.push((policy, outcomes));
     }
     bar.finish_and_clear();

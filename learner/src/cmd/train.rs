@@ -13,7 +13,6 @@ use crate::mappo::trainer::Trainer;
 use crate::runlog::RunFolder;
 use crate::training::local::LocalSource;
 use crate::training::{self, Schedule};
-use burn::tensor::Device;
 use mantm_common::floorplan::{LoadOptions, catalog};
 use mantm_common::sim::PlanSpace;
 use mantm_htp::checkpoint;
@@ -33,7 +32,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     anyhow::ensure!(!spaces.is_empty(), "no training plans");
     let dir = args.runs_dir.join(&args.name);
     let checkpoints = dir.join("checkpoints");
-    let resumed = if args.fresh { None } else { Trainer::load_latest(&checkpoints)? };
+    let device = args.device.device();
+    let resumed = if args.fresh { None } else { Trainer::load_latest(&checkpoints, &device)? };
     let mut env_steps = 0u64;
     let mut trainer = match resumed {
         Some((t, steps)) => {
@@ -44,12 +44,11 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         }
         None => match &args.init {
             Some(path) => {
-                let device = Device::flex().autodiff();
-                let (model, network) = checkpoint::load(path, &device)?;
+                let (model, network) = checkpoint::load(path, &device.clone().autodiff())?;
                 anyhow::ensure!(network == config.network, "{}: its network config differs from the training config", path.display());
-                Trainer::with_model(model, config.clone(), args.seed, device)
+                Trainer::with_model(model, config.clone(), args.seed, &device)
             }
-            None => Trainer::new(config.clone(), args.seed)?,
+            None => Trainer::new(config.clone(), args.seed, &device)?,
         },
     };
     let mut folder = RunFolder::open(&dir, &config, trainer.updates)?;

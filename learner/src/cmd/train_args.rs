@@ -93,6 +93,10 @@ pub struct TrainArgs {
     /// Seed of weights, episodes and minibatches.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// burn backend of the trainer (the learner's, without `--local`; actors and evaluations
+    /// run on the CPU).
+    #[command(flatten)]
+    pub device: mantm_htp::device::DeviceArgs,
 }
 
 impl TrainArgs {

@@ -101,8 +101,9 @@ impl Trainer {
         Ok(dest)
     }
 
-    /// Loads the checkpoint `latest` names under `root`; `None` when there is none.
-    pub fn load_latest(root: &Path) -> anyhow::Result<Option<(Trainer, u64)>> {
+    /// Loads the checkpoint `latest` names under `root` onto `device` (any backend, whichever
+    /// wrote it); `None` when there is none.
+    pub fn load_latest(root: &Path, device: &Device) -> anyhow::Result<Option<(Trainer, u64)>> {
         let latest = root.join(LATEST);
         if !latest.exists() {
             return Ok(None);
@@ -110,8 +111,7 @@ impl Trainer {
         let name = std::fs::read_to_string(&latest).with_context(|| format!("reading {}", latest.display()))?;
         let dir = root.join(name.trim());
         let state = read_state(&dir)?;
-        let device = Device::flex().autodiff();
-        let model = read_model(&dir, &state.config, &device)?;
+        let model = read_model(&dir, &state.config, &device.clone().autodiff())?;
         let read = |file: &str| -> anyhow::Result<OptimizerRecord> {
             let path = dir.join(file);
             let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;

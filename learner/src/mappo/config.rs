@@ -53,6 +53,25 @@ pub struct PpoConfig {
     /// horizon is a true end of this finite-horizon task, and the paired ablation recorded in
     /// `models/README.md` found no gain from bootstrapping.
     pub bootstrap_at_horizon: bool,
+    /// What a minibatch is made of ([`MinibatchBy`]; official: samples).
+    pub minibatch_by: MinibatchBy,
+}
+
+/// The unit an update shuffles and deals into minibatches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum MinibatchBy {
+    /// Single agent decisions, as the official code flattens its buffer. The HTP scores every
+    /// agent of an observation in one pass, so a minibatch of samples forwards each of its
+    /// observations for a share of its rows: with 3 agents and 5 minibatches about half the
+    /// observations, so each epoch runs about 2.4 passes per observation.
+    #[default]
+    Sample,
+    /// Whole decisions: every sample of an observation in one minibatch, so each epoch runs one
+    /// pass per observation (about 2.4× less work; the same estimator in expectation, with
+    /// minibatches whose samples come in teams). Not the default until a paired training
+    /// comparison shows it learns as well.
+    Decision,
 }
 
 impl Default for PpoConfig {
@@ -75,6 +94,7 @@ impl Default for PpoConfig {
             target_kl: None,
             grad_shards: 2,
             bootstrap_at_horizon: false,
+            minibatch_by: MinibatchBy::Sample,
         }
     }
 }

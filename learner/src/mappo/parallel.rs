@@ -10,7 +10,8 @@
 use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
-use mantm_htp::HtpModel;
+use mantm_htp::batch::set_sizes;
+use mantm_htp::{HtpModel, HtpObservation};
 
 /// The summed gradients of one step, per optimiser (`None` for a module that did not train).
 pub struct StepGradients {
@@ -93,6 +94,26 @@ where
     Ok((StepGradients { actor: training.actor.then(|| actor.grads()), critic: training.critic.then(|| critic.grads()) }, stats))
 }
 
+/// Deals observation indices `local` (indices into `observations`) into at most `shards`
+/// non-empty shards of similar work: largest first, round-robin, so each shard gets graphs of
+/// every size (and its size buckets stay full) and the threads finish together. Each shard's
+/// indices are ascending.
+pub fn deal_by_size(local: &[usize], observations: &[&HtpObservation], shards: usize) -> Vec<Vec<usize>> {
+    let work = |i: usize| set_sizes(observations[i]).iter().sum::<usize>();
+    let mut order = local.to_vec();
+    order.sort_by_key(|&i| (std::cmp::Reverse(work(i)), i));
+    let n = shards.clamp(1, order.len().max(1));
+    let mut out: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for (k, i) in order.into_iter().enumerate() {
+        out[k % n].push(i);
+    }
+    out.retain(|s| !s.is_empty());
+    for shard in &mut out {
+        shard.sort_unstable();
+    }
+    out
+}
+
 /// Splits `items` into at most `shards` contiguous, nearly equal parts (none empty).
 pub fn split<T: Clone>(items: &[T], shards: usize) -> Vec<Vec<T>> {
     let size = items.len().div_ceil(shards.max(1)).max(1);
@@ -105,7 +126,7 @@ mod tests {
     use burn::module::{ModuleVisitor, Param};
     use burn::tensor::{Int, TensorData};
     use mantm_htp::observation::SyntheticSizes;
-    use mantm_htp::{HtpBatch, HtpConfig, HtpObservation};
+    use mantm_htp::{HtpBatch, HtpConfig};
 
     /// Every parameter's gradient, flattened, in module order.
     struct Collect<'a>(&'a GradientsParams, Vec<Vec<f32>>);
@@ -154,6 +175,20 @@ mod tests {
                 assert!(worst <= 1e-4 * scale, "{shards} shards: gradient differs by {worst} (scale {scale})");
             }
         }
+    }
+
+    #[test]
+    fn deal_by_size_spreads_large_graphs_over_the_shards() {
+        let sizes = [(2, 2, 1, 1), (3, 30, 4, 6), (3, 3, 2, 1), (3, 28, 4, 5), (2, 2, 1, 0)];
+        let observations: Vec<HtpObservation> = sizes
+            .iter()
+            .enumerate()
+            .map(|(seed, &(agents, main, ghosts_per_main, history_steps))| HtpObservation::synthetic(SyntheticSizes { agents, main, ghosts_per_main, history_steps }, seed as u64))
+            .collect();
+        let refs: Vec<&HtpObservation> = observations.iter().collect();
+        let shards = deal_by_size(&[0, 1, 2, 3, 4], &refs, 2);
+        assert_eq!(shards, vec![vec![1, 2, 4], vec![0, 3]], "the two large graphs (1, 3) go to different shards");
+        assert_eq!(deal_by_size(&[3], &refs, 4), vec![vec![3]]);
     }
 
     #[test]

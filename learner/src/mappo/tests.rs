@@ -50,13 +50,13 @@ fn small_config() -> TrainConfig {
 fn resuming_from_a_checkpoint_gives_the_same_next_update() {
     let space = tiny_space();
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut a = Trainer::new(small_config(), 3).expect("trainer");
+    let mut a = Trainer::new(small_config(), 3, &Device::flex()).expect("trainer");
     let first = rollouts(&a, &space, 0, 2);
     a.update(&first).expect("update 1");
     a.save_checkpoint(dir.path(), 120, 2).expect("save");
     let second = rollouts(&a, &space, 1, 2);
     let stats_a = a.update(&second).expect("update 2");
-    let (mut b, env_steps) = Trainer::load_latest(dir.path()).expect("load").expect("a checkpoint");
+    let (mut b, env_steps) = Trainer::load_latest(dir.path(), &Device::flex()).expect("load").expect("a checkpoint");
     assert_eq!((env_steps, b.updates), (120, 1));
     assert_eq!(rollouts(&b, &space, 1, 2)[0].samples(), second[0].samples(), "same weights, same episodes");
     let stats_b = b.update(&second).expect("update 2 after resume");
@@ -68,7 +68,7 @@ fn resuming_from_a_checkpoint_gives_the_same_next_update() {
 #[test]
 fn checkpoints_are_pruned_and_latest_points_at_the_newest() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut t = Trainer::new(small_config(), 4).expect("trainer");
+    let mut t = Trainer::new(small_config(), 4, &Device::flex()).expect("trainer");
     for u in 0..3 {
         t.updates = u;
         t.save_checkpoint(dir.path(), u * 10, 2).expect("save");
@@ -76,25 +76,25 @@ fn checkpoints_are_pruned_and_latest_points_at_the_newest() {
     let names: Vec<String> = std::fs::read_dir(dir.path()).expect("dir").filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
     assert_eq!(names.iter().filter(|n| n.starts_with("ckpt-")).count(), 2, "{names:?}");
     assert_eq!(std::fs::read_to_string(dir.path().join("latest")).expect("latest"), format!("ckpt-00000002-r{:x}", t.run));
-    let (loaded, steps) = Trainer::load_latest(dir.path()).expect("load").expect("some");
+    let (loaded, steps) = Trainer::load_latest(dir.path(), &Device::flex()).expect("load").expect("some");
     assert_eq!((loaded.updates, steps, loaded.run), (2, 20, t.run), "a resumed trainer keeps its run");
-    assert!(Trainer::load_latest(&dir.path().join("absent")).expect("no error").is_none());
+    assert!(Trainer::load_latest(&dir.path().join("absent"), &Device::flex()).expect("no error").is_none());
 }
 
 #[test]
 fn a_restarted_run_beside_an_older_ones_checkpoints_keeps_its_own() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut old = Trainer::new(small_config(), 4).expect("trainer");
+    let mut old = Trainer::new(small_config(), 4, &Device::flex()).expect("trainer");
     for u in [10, 15, 20] {
         old.updates = u;
         old.save_checkpoint(dir.path(), u * 10, 3).expect("save");
     }
     // `--restart`: a new run writes version 5, below the old run's numbers.
-    let mut new = Trainer::new(small_config(), 5).expect("trainer");
+    let mut new = Trainer::new(small_config(), 5, &Device::flex()).expect("trainer");
     new.run = old.run + 1;
     new.updates = 5;
     new.save_checkpoint(dir.path(), 50, 3).expect("save");
-    let (loaded, _) = Trainer::load_latest(dir.path()).expect("load").expect("the new run's checkpoint is still there");
+    let (loaded, _) = Trainer::load_latest(dir.path(), &Device::flex()).expect("load").expect("the new run's checkpoint is still there");
     assert_eq!((loaded.updates, loaded.run), (5, new.run));
     assert_eq!(kept_versions(dir.path(), new.run), vec![5]);
     assert_eq!(kept_versions(dir.path(), old.run), vec![15, 20], "the other run's oldest went first");
@@ -106,7 +106,7 @@ fn a_restarted_run_beside_an_older_ones_checkpoints_keeps_its_own() {
     assert_eq!(kept_versions(dir.path(), old.run), vec![20]);
     // A folder of the same name (a crash after writing it, before `latest`) is replaced whole.
     new.save_checkpoint(dir.path(), 201, 3).expect("save again");
-    let (loaded, steps) = Trainer::load_latest(dir.path()).expect("load").expect("some");
+    let (loaded, steps) = Trainer::load_latest(dir.path(), &Device::flex()).expect("load").expect("some");
     assert_eq!((loaded.updates, steps), (20, 201));
     let stray: Vec<_> = std::fs::read_dir(dir.path()).expect("dir").filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().starts_with('.')).collect();
     assert!(stray.is_empty(), "no temporary folders left: {stray:?}");
@@ -131,7 +131,7 @@ fn a_short_run_on_a_small_plan_improves_mean_reward() {
     config.ppo.epochs = 4;
     config.ppo.critic_warmup_updates = WARMUP_UPDATES as u64;
     config.ppo.target_kl = None;
-    let mut trainer = Trainer::new(config, 7).expect("trainer");
+    let mut trainer = Trainer::new(config, 7, &Device::flex()).expect("trainer");
     let mut rewards = Vec::with_capacity(UPDATES);
     for _ in 0..UPDATES {
         let actor = trainer.inference_model().actor;
@@ -169,7 +169,7 @@ fn imitation_fits_the_teachers_labels() {
     assert!(decisions.len() >= 8, "{} decisions", decisions.len());
     let mut config = small_config();
     config.ppo.actor_lr = 3e-3;
-    let mut trainer = Trainer::new(config, 9).expect("trainer");
+    let mut trainer = Trainer::new(config, 9, &Device::flex()).expect("trainer");
     let (first_loss, first_accuracy) = trainer.imitate(&decisions, 1, 4).expect("one pass");
     let (loss, accuracy) = trainer.imitate(&decisions, 30, 4).expect("more passes");
     assert!(loss < 0.85 * first_loss, "loss {first_loss:.3} → {loss:.3} on {} decisions", decisions.len());
@@ -185,10 +185,91 @@ fn bootstrapping_at_the_horizon_changes_returns_only_where_a_tail_is_known() {
     let trainer = |bootstrap: bool| {
         let mut c = small_config();
         c.ppo.bootstrap_at_horizon = bootstrap;
-        Trainer::new(c, 11).expect("trainer")
+        Trainer::new(c, 11, &Device::flex()).expect("trainer")
     };
     let mean_return = |bootstrap: bool, r: &Rollout| trainer(bootstrap).update(std::slice::from_ref(r)).expect("update").mean_return;
     assert_ne!(mean_return(false, &with_tail), mean_return(true, &with_tail), "the tail's value enters the returns");
     assert_eq!(mean_return(false, &without), mean_return(true, &without), "no tail: every end is a termination");
     assert_eq!(mean_return(false, &with_tail), mean_return(false, &without), "without bootstrapping the tail is unused");
+}
+
+/// An update's result does not depend on how its minibatches are sharded over threads, nor on
+/// the size buckets each shard runs as (real episodes, whose graphs grow, so buckets split),
+/// beyond float rounding; whole-decision minibatches train on the same samples.
+#[test]
+fn an_update_is_the_same_however_its_minibatches_are_sharded_and_bucketed() {
+    use super::config::MinibatchBy;
+    let space = tiny_space();
+    let probe = Trainer::new(small_config(), 13, &Device::flex()).expect("trainer");
+    let batch = rollouts(&probe, &space, 0, 3);
+    let graphs: Vec<usize> = batch.iter().flat_map(|r| r.decisions().iter().map(|d| mantm_htp::batch::set_sizes(&d.observation).iter().sum::<usize>())).collect();
+    assert!(graphs.iter().max() > graphs.iter().min(), "graphs of several sizes: {graphs:?}");
+    let run = |shards: usize, by: MinibatchBy| {
+        let mut c = small_config();
+        c.ppo.grad_shards = shards;
+        c.ppo.minibatch_by = by;
+        let mut t = Trainer::new(c, 13, &Device::flex()).expect("trainer");
+        let stats = t.update(&batch).expect("update");
+        (stats, weights(&t))
+    };
+    let (one, w1) = run(1, MinibatchBy::Sample);
+    for shards in [2, 3] {
+        let (many, wn) = run(shards, MinibatchBy::Sample);
+        assert_eq!(one.samples, many.samples);
+        for (what, a, b) in [("policy loss", one.policy_loss, many.policy_loss), ("value loss", one.value_loss, many.value_loss), ("entropy", one.entropy, many.entropy)] {
+            assert!((a - b).abs() <= 1e-4 * a.abs().max(1e-2), "{shards} shards: {what} {b} vs {a}");
+        }
+        let worst = w1.iter().zip(&wn).flat_map(|((_, a), (_, b))| a.chunks_exact(4).zip(b.chunks_exact(4))).map(|(a, b)| {
+            let f = |x: &[u8]| f32::from_le_bytes([x[0], x[1], x[2], x[3]]);
+            (f(a) - f(b)).abs()
+        });
+        let worst = worst.fold(0.0f32, f32::max);
+        // Adam turns rounding in near-zero gradients into at most a step of lr per update.
+        assert!(worst < 2e-3, "{shards} shards: weights differ by {worst}");
+    }
+    let (decisions, wd) = run(2, MinibatchBy::Decision);
+    assert_eq!(decisions.samples, one.samples, "the same samples");
+    assert!(decisions.policy_loss.is_finite() && decisions.value_loss.is_finite() && decisions.entropy > 0.0);
+    assert_ne!(wd, w1, "other minibatches, other steps");
+}
+
+/// The GPU path, checked on any machine (cargo feature `wgpu`; here through Mesa's software
+/// Vulkan, lavapipe): the real HTP's weights go to wgpu through the safetensors file format,
+/// one MAPPO update there matches the same update on flex (losses, gradient norms, the updated
+/// weights), and the wgpu trainer's checkpoint resumes on flex with its weights.
+#[cfg(feature = "wgpu")]
+#[test]
+fn an_update_on_wgpu_matches_the_same_update_on_flex_and_checkpoints_cross_devices() {
+    let space = tiny_space();
+    let mut config = TrainConfig::default();
+    // One step, so float differences are compared before Adam can amplify them.
+    (config.ppo.epochs, config.ppo.minibatches, config.ppo.grad_shards) = (1, 1, 1);
+    let (flex, gpu) = (Device::flex(), mantm_htp::device::Backend::Wgpu.device());
+    let mut on_flex = Trainer::new(config.clone(), 21, &flex).expect("trainer");
+    let batch = rollouts(&on_flex, &space, 0, 2);
+    let bytes = mantm_htp::checkpoint::to_bytes(&on_flex.inference_model(), &config.network).expect("weights");
+    let (model, _) = mantm_htp::checkpoint::from_bytes(std::path::Path::new("<flex weights>"), bytes, &gpu.clone().autodiff()).expect("weights on wgpu");
+    let mut on_gpu = Trainer::with_model(model, config.clone(), 21, &gpu);
+    assert_eq!(weights(&on_gpu), weights(&on_flex), "the same weights on both devices");
+    let (a, b) = (on_flex.update(&batch).expect("flex update"), on_gpu.update(&batch).expect("wgpu update"));
+    let close = |what: &str, x: f64, y: f64| assert!((x - y).abs() <= 1e-3 * x.abs().max(1e-3), "{what}: flex {x} vs wgpu {y}");
+    close("policy loss", a.policy_loss, b.policy_loss);
+    close("value loss", a.value_loss, b.value_loss);
+    close("entropy", a.entropy, b.entropy);
+    close("actor gradient norm", a.actor_grad_norm, b.actor_grad_norm);
+    close("critic gradient norm", a.critic_grad_norm, b.critic_grad_norm);
+    assert!(a.actor_grad_norm > 0.0 && a.critic_grad_norm > 0.0);
+    let f32s = |bytes: &[u8]| bytes.chunks_exact(4).map(|x| f32::from_le_bytes([x[0], x[1], x[2], x[3]])).collect::<Vec<_>>();
+    let (wa, wb) = (weights(&on_flex), weights(&on_gpu));
+    let mut worst = 0.0f32;
+    for ((name, x), (other, y)) in wa.iter().zip(&wb) {
+        assert_eq!(name, other);
+        worst = f32s(x).iter().zip(f32s(y)).fold(worst, |m, (p, q)| m.max((p - q).abs()));
+    }
+    // One Adam step moves a weight by at most the learning rate (5e-4).
+    assert!(worst < 1e-5, "updated weights differ by {worst}");
+    let dir = tempfile::tempdir().expect("tempdir");
+    on_gpu.save_checkpoint(dir.path(), 0, 1).expect("checkpoint written from wgpu");
+    let (resumed, _) = Trainer::load_latest(dir.path(), &flex).expect("load").expect("a checkpoint");
+    assert_eq!(weights(&resumed), wb, "a wgpu checkpoint resumes on flex with its weights");
 }

@@ -2,13 +2,14 @@
 //! own sequence of decisions (agents replan at different times when they reach a goal early);
 //! the critic learns value-normalised returns; actor and critic have their own Adam.
 
-use super::config::TrainConfig;
+use super::config::{MinibatchBy, TrainConfig};
 use super::loss::{approx_kl, policy_loss, value_loss};
 use super::grad_norm::clip_global_norm;
 use super::parallel;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
 use burn::tensor::{Device, Int, Tensor, TensorData};
+use mantm_htp::batch::size_buckets;
 use mantm_htp::{Decision, HtpBatch, HtpModel, HtpObservation};
 use mantm_htp::rl::advantage::{ValueNorm, gae};
 use mantm_htp::rl::rollout::Rollout;
@@ -37,6 +38,10 @@ pub struct UpdateStats {
     pub clip_fraction: f64,
     /// Mean return (reward units).
     pub mean_return: f64,
+    /// Mean global L2 norm of the actor's gradient before clipping (0 while it does not train).
+    pub actor_grad_norm: f64,
+    /// Mean global L2 norm of the critic's gradient before clipping.
+    pub critic_grad_norm: f64,
 }
 
 /// One sample ready for minibatches.
@@ -66,7 +71,10 @@ pub struct Trainer {
     /// The training run: set when a trainer is made from weights, kept across resumes, so a
     /// checkpoint of another run (`--restart`) never passes for one of this run's versions.
     pub run: u64,
+    /// The device the model trains on (autodiff over `inference_device`).
     device: Device,
+    /// The same backend without autodiff, for value passes that need no gradients.
+    inference_device: Device,
     seed: u64,
 }
 
@@ -75,22 +83,23 @@ fn adam(config: &TrainConfig) -> ModuleOptimizer {
 }
 
 /// One optimiser step of `module` at `lr` with its gradients clipped to the global norm
-/// `max_norm` ([`clip_global_norm`]).
-fn clipped_step<M: Module>(optim: &mut ModuleOptimizer, lr: f64, module: M, grads: GradientsParams, max_norm: f32) -> M {
-    let (grads, _) = clip_global_norm(&module, grads, f64::from(max_norm));
-    optim.step(lr, module, grads)
+/// `max_norm` ([`clip_global_norm`]); returns the stepped module and the norm before clipping.
+fn clipped_step<M: Module>(optim: &mut ModuleOptimizer, lr: f64, module: M, grads: GradientsParams, max_norm: f32) -> (M, f64) {
+    let (grads, norm) = clip_global_norm(&module, grads, f64::from(max_norm));
+    (optim.step(lr, module, grads), norm)
 }
 
 impl Trainer {
-    /// A trainer with fresh weights from `seed` on an autodiff CPU device.
-    pub fn new(config: TrainConfig, seed: u64) -> anyhow::Result<Self> {
-        let device = Device::flex().autodiff();
-        let model = HtpModel::seeded(&config.network, &device, seed)?;
+    /// A trainer with fresh weights from `seed` on `device` (any backend; the trainer adds
+    /// autodiff).
+    pub fn new(config: TrainConfig, seed: u64, device: &Device) -> anyhow::Result<Self> {
+        let model = HtpModel::seeded(&config.network, &device.clone().autodiff(), seed)?;
         Ok(Self::with_model(model, config, seed, device))
     }
 
-    /// A trainer around existing weights (on `device`, which must be autodiff).
-    pub fn with_model(model: HtpModel, config: TrainConfig, seed: u64, device: Device) -> Self {
+    /// A trainer around existing weights, which must live on `device.autodiff()` (load them
+    /// there: checkpoints load on any device).
+    pub fn with_model(model: HtpModel, config: TrainConfig, seed: u64, device: &Device) -> Self {
         Self {
             actor_optim: adam(&config),
             critic_optim: adam(&config),
@@ -99,7 +108,8 @@ impl Trainer {
             config,
             updates: 0,
             run: crate::clock::unix_micros().max(1),
-            device,
+            device: device.clone().autodiff(),
+            inference_device: device.clone(),
             seed,
         }
     }
@@ -107,6 +117,11 @@ impl Trainer {
     /// The trainer's seed.
     pub fn seed(&self) -> u64 {
         self.seed
+    }
+
+    /// The device (backend) it trains on, without autodiff: where to load weights for it.
+    pub fn device(&self) -> &Device {
+        &self.inference_device
     }
 
     /// Adam states of the actor and the critic.
@@ -125,18 +140,21 @@ impl Trainer {
         self.model.as_ref().unwrap_or_else(|| unreachable!("the model is back after every step"))
     }
 
-    /// The model without autodiff, for rollouts and checkpoints.
+    /// The model without autodiff on the CPU (flex), where rollouts, evaluations and weight
+    /// files use it, whatever device trains.
     pub fn inference_model(&self) -> HtpModel {
-        self.model().valid()
+        let cpu = Device::flex();
+        let model = self.model().valid();
+        if self.inference_device == cpu { model } else { model.to_device(&cpu) }
     }
 
     /// Raw (normalised-unit) critic values of every agent of every observation.
     fn old_values(&self, observations: &[&HtpObservation]) -> anyhow::Result<Vec<Vec<f32>>> {
         let critic = self.model().critic.valid();
-        let device = Device::flex();
+        let device = &self.inference_device;
         let mut out = Vec::with_capacity(observations.len());
         for chunk in observations.chunks(VALUE_CHUNK) {
-            let batch = HtpBatch::new(chunk, &device)?;
+            let batch = HtpBatch::new(chunk, device)?;
             let a = batch.agents.len();
             let v = critic.forward(&batch).into_data().try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
             out.extend(v.chunks(a).map(<[f32]>::to_vec));
@@ -234,7 +252,7 @@ impl Trainer {
                 steps += 1;
                 let grads = grads.actor.unwrap_or_else(|| unreachable!("actor gradients requested"));
                 let HtpModel { actor, critic } = self.model.take().unwrap_or_else(|| unreachable!("model present"));
-                self.model = Some(HtpModel { actor: clipped_step(&mut self.actor_optim, lr, actor, grads, max_norm), critic });
+                self.model = Some(HtpModel { actor: clipped_step(&mut self.actor_optim, lr, actor, grads, max_norm).0, critic });
             }
             last = (loss_sum / steps.max(1) as f64, hits as f64 / count.max(1) as f64);
         }
@@ -246,23 +264,36 @@ impl Trainer {
         let (observations, prepared, mean_return) = self.prepare(rollouts)?;
         anyhow::ensure!(!prepared.is_empty(), "no decisions in this batch of rollouts");
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ self.updates.wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        let mut order: Vec<usize> = (0..prepared.len()).collect();
         let ppo = self.config.ppo.clone();
-        let minibatch = prepared.len().div_ceil(ppo.minibatches.max(1));
+        // The units shuffled and dealt into minibatches: single samples, or whole decisions
+        // (every sample of one observation).
+        let mut units: Vec<Vec<usize>> = match ppo.minibatch_by {
+            MinibatchBy::Sample => (0..prepared.len()).map(|i| vec![i]).collect(),
+            MinibatchBy::Decision => {
+                let mut of: std::collections::BTreeMap<usize, Vec<usize>> = std::collections::BTreeMap::new();
+                for (i, p) in prepared.iter().enumerate() {
+                    of.entry(p.observation).or_default().push(i);
+                }
+                of.into_values().collect()
+            }
+        };
+        let minibatch = units.len().div_ceil(ppo.minibatches.max(1));
         let mut stats = UpdateStats { samples: prepared.len(), mean_return, ..UpdateStats::default() };
         let mut steps = 0usize;
         let train_actor = self.updates >= ppo.critic_warmup_updates;
         for _ in 0..ppo.epochs {
-            order.shuffle(&mut rng);
+            units.shuffle(&mut rng);
             let mut epoch_kl = 0.0;
             let mut epoch_steps = 0usize;
-            for chunk in order.chunks(minibatch) {
-                let s = self.step(&observations, chunk.iter().map(|&i| prepared[i]).collect(), &ppo, train_actor)?;
+            for chunk in units.chunks(minibatch) {
+                let s = self.step(&observations, chunk.iter().flatten().map(|&i| prepared[i]).collect(), &ppo, train_actor)?;
                 stats.policy_loss += s.policy_loss;
                 stats.value_loss += s.value_loss;
                 stats.entropy += s.entropy;
                 stats.approx_kl += s.approx_kl;
                 stats.clip_fraction += s.clip_fraction;
+                stats.actor_grad_norm += s.actor_grad_norm;
+                stats.critic_grad_norm += s.critic_grad_norm;
                 epoch_kl += s.approx_kl;
                 epoch_steps += 1;
                 steps += 1;
@@ -277,6 +308,8 @@ impl Trainer {
         stats.entropy /= k;
         stats.approx_kl /= k;
         stats.clip_fraction /= k;
+        stats.actor_grad_norm /= k;
+        stats.critic_grad_norm /= k;
         self.updates += 1;
         Ok(stats)
     }
@@ -288,7 +321,7 @@ impl Trainer {
         let mut local: Vec<usize> = samples.iter().map(|s| s.observation).collect();
         local.sort_unstable();
         local.dedup();
-        let shards: Vec<(Vec<usize>, Vec<Prepared>)> = parallel::split(&local, ppo.grad_shards)
+        let shards: Vec<(Vec<usize>, Vec<Prepared>)> = parallel::deal_by_size(&local, observations, ppo.grad_shards)
             .into_iter()
             .map(|part| {
                 let mine = samples.iter().filter(|s| part.binary_search(&s.observation).is_ok()).copied().collect();
@@ -309,11 +342,19 @@ impl Trainer {
         }
         let HtpModel { actor, critic } = self.model.take().unwrap_or_else(|| unreachable!("model present"));
         let actor = match grads.actor {
-            Some(g) => clipped_step(&mut self.actor_optim, ppo.actor_lr, actor, g, ppo.max_grad_norm),
+            Some(g) => {
+                let (actor, norm) = clipped_step(&mut self.actor_optim, ppo.actor_lr, actor, g, ppo.max_grad_norm);
+                stats.actor_grad_norm = norm;
+                actor
+            }
             None => actor,
         };
         let critic = match grads.critic {
-            Some(g) => clipped_step(&mut self.critic_optim, ppo.critic_lr, critic, g, ppo.max_grad_norm),
+            Some(g) => {
+                let (critic, norm) = clipped_step(&mut self.critic_optim, ppo.critic_lr, critic, g, ppo.max_grad_norm);
+                stats.critic_grad_norm = norm;
+                critic
+            }
             None => critic,
         };
         self.model = Some(HtpModel { actor, critic });
@@ -322,11 +363,40 @@ impl Trainer {
 }
 
 /// One shard's share of a minibatch's loss, over its observations `local` (sorted indices
-/// into `observations`): its samples' PPO losses weighted by
-/// `samples.len() / total`, so the shards' losses (and gradients, and statistics) sum to the
-/// minibatch's means.
+/// into `observations`): its samples' PPO losses weighted by `samples.len() / total`, so the
+/// shards' losses (and gradients, and statistics) sum to the minibatch's means. The shard runs
+/// as one padded batch per size bucket ([`size_buckets`]), weighted the same way, so padding
+/// costs little when graphs of very different sizes share a minibatch.
 #[allow(clippy::too_many_arguments)]
 fn shard_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservation], local: &[usize], samples: &[Prepared], total: usize, ppo: &super::config::PpoConfig, train_actor: bool) -> parallel::ShardLoss<UpdateStats> {
+    let obs: Vec<&HtpObservation> = local.iter().map(|&i| observations[i]).collect();
+    let mut loss: Option<Tensor<1>> = None;
+    let mut stats = UpdateStats { samples: samples.len(), ..UpdateStats::default() };
+    for bucket in size_buckets(&obs) {
+        let members: Vec<usize> = bucket.iter().map(|&j| local[j]).collect();
+        let mine: Vec<Prepared> = samples.iter().filter(|s| members.binary_search(&s.observation).is_ok()).copied().collect();
+        if mine.is_empty() {
+            continue;
+        }
+        let (part, s) = bucket_loss(model, device, observations, &members, &mine, total, ppo, train_actor)?;
+        stats.policy_loss += s.policy_loss;
+        stats.value_loss += s.value_loss;
+        stats.entropy += s.entropy;
+        stats.approx_kl += s.approx_kl;
+        stats.clip_fraction += s.clip_fraction;
+        loss = Some(match loss {
+            Some(l) => l + part,
+            None => part,
+        });
+    }
+    let loss = loss.ok_or_else(|| anyhow::anyhow!("a shard without samples"))?;
+    Ok((loss, stats))
+}
+
+/// The PPO loss of the samples of one padded batch of `local` (sorted observation indices),
+/// weighted by `samples.len() / total`.
+#[allow(clippy::too_many_arguments)]
+fn bucket_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservation], local: &[usize], samples: &[Prepared], total: usize, ppo: &super::config::PpoConfig, train_actor: bool) -> parallel::ShardLoss<UpdateStats> {
     let obs: Vec<&HtpObservation> = local.iter().map(|&i| observations[i]).collect();
     let batch = HtpBatch::new(&obs, device)?;
     let (a, g) = (batch.agents.len(), batch.ghosts.len());

@@ -22,7 +22,6 @@ use crate::mappo::config::TrainConfig;
 use crate::mappo::trainer::Trainer;
 use crate::runlog::RunInfo;
 use anyhow::Context;
-use burn::tensor::Device;
 use evaluation::{EvaluationApi, MapCatalog};
 use learner_api::LearnerApi;
 use mantm_common::floorplan::{LoadOptions, catalog};
@@ -51,6 +50,10 @@ const KEEPALIVE_TIMEOUT: Duration = Duration::from_secs(20);
 /// Arguments of `mantm serve` (each also read from its `MANTM_*` environment variable).
 #[derive(Debug, Clone, clap::Args)]
 pub struct ServeArgs {
+    /// burn backend the trainer runs on (the Evaluation service and the periodic greedy
+    /// evaluation stay on the CPU: their batch-1 decisions are latency-bound).
+    #[command(flatten)]
+    pub device: mantm_htp::device::DeviceArgs,
     /// gRPC address.
     #[arg(long, env = "MANTM_LISTEN", default_value = "127.0.0.1:50051")]
     pub listen: SocketAddr,
@@ -191,8 +194,9 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
 
 /// The trainer to start from, with its env-step count.
 fn initial_trainer(args: &ServeArgs, config: TrainConfig) -> anyhow::Result<(Trainer, u64)> {
+    let device = args.device.device();
     if !args.restart {
-        if let Some((trainer, env_steps)) = Trainer::load_latest(&args.checkpoint_dir)? {
+        if let Some((trainer, env_steps)) = Trainer::load_latest(&args.checkpoint_dir, &device)? {
             anyhow::ensure!(
                 trainer.config == config,
                 "{}: the checkpoint was trained with another config (give the same --config, or --restart)",
@@ -203,18 +207,18 @@ fn initial_trainer(args: &ServeArgs, config: TrainConfig) -> anyhow::Result<(Tra
         }
     }
     if args.fresh {
-        return Ok((Trainer::new(config, args.seed)?, 0));
+        return Ok((Trainer::new(config, args.seed, &device)?, 0));
     }
-    let device = Device::flex().autodiff();
+    let on = device.clone().autodiff();
     let loaded = match &args.init {
-        Some(path) => checkpoint::load(path, &device),
-        None => mantm_htp::planner::shipped_model(&device),
+        Some(path) => checkpoint::load(path, &on),
+        None => mantm_htp::planner::shipped_model(&on),
     };
     let (model, network) = loaded.with_context(|| "initial weights (use --fresh for fresh ones)".to_string())?;
     let source = args.init.as_ref().map_or_else(|| "the shipped weights".to_string(), |p| p.display().to_string());
     anyhow::ensure!(network == config.network, "{source}: its network config differs from the training config");
     tracing::info!(weights = source, "starting from weights");
-    Ok((Trainer::with_model(model, config, args.seed, device), 0))
+    Ok((Trainer::with_model(model, config, args.seed, &device), 0))
 }
 
 /// Waits for SIGTERM or Ctrl-C.

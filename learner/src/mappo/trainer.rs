@@ -44,6 +44,32 @@ pub struct UpdateStats {
     pub critic_grad_norm: f64,
 }
 
+impl UpdateStats {
+    /// Adds `other`'s losses, entropy, KL, clip fraction and gradient norms to these (the
+    /// parts of a minibatch, or the minibatches of an update, before [`UpdateStats::mean_over`]).
+    fn add(&mut self, other: &UpdateStats) {
+        self.policy_loss += other.policy_loss;
+        self.value_loss += other.value_loss;
+        self.entropy += other.entropy;
+        self.approx_kl += other.approx_kl;
+        self.clip_fraction += other.clip_fraction;
+        self.actor_grad_norm += other.actor_grad_norm;
+        self.critic_grad_norm += other.critic_grad_norm;
+    }
+
+    /// Divides the figures [`UpdateStats::add`] sums by `steps`.
+    fn mean_over(&mut self, steps: usize) {
+        let k = steps.max(1) as f64;
+        self.policy_loss /= k;
+        self.value_loss /= k;
+        self.entropy /= k;
+        self.approx_kl /= k;
+        self.clip_fraction /= k;
+        self.actor_grad_norm /= k;
+        self.critic_grad_norm /= k;
+    }
+}
+
 /// One sample ready for minibatches.
 #[derive(Debug, Clone, Copy)]
 struct Prepared {
@@ -117,11 +143,6 @@ impl Trainer {
     /// The trainer's seed.
     pub fn seed(&self) -> u64 {
         self.seed
-    }
-
-    /// The device (backend) it trains on, without autodiff: where to load weights for it.
-    pub fn device(&self) -> &Device {
-        &self.inference_device
     }
 
     /// Adam states of the actor and the critic.
@@ -287,13 +308,7 @@ impl Trainer {
             let mut epoch_steps = 0usize;
             for chunk in units.chunks(minibatch) {
                 let s = self.step(&observations, chunk.iter().flatten().map(|&i| prepared[i]).collect(), &ppo, train_actor)?;
-                stats.policy_loss += s.policy_loss;
-                stats.value_loss += s.value_loss;
-                stats.entropy += s.entropy;
-                stats.approx_kl += s.approx_kl;
-                stats.clip_fraction += s.clip_fraction;
-                stats.actor_grad_norm += s.actor_grad_norm;
-                stats.critic_grad_norm += s.critic_grad_norm;
+                stats.add(&s);
                 epoch_kl += s.approx_kl;
                 epoch_steps += 1;
                 steps += 1;
@@ -302,14 +317,7 @@ impl Trainer {
                 break;
             }
         }
-        let k = steps.max(1) as f64;
-        stats.policy_loss /= k;
-        stats.value_loss /= k;
-        stats.entropy /= k;
-        stats.approx_kl /= k;
-        stats.clip_fraction /= k;
-        stats.actor_grad_norm /= k;
-        stats.critic_grad_norm /= k;
+        stats.mean_over(steps);
         self.updates += 1;
         Ok(stats)
     }
@@ -333,12 +341,8 @@ impl Trainer {
             shard_loss(model, &device, observations, &shard.0, &shard.1, n, ppo, train_actor)
         })?;
         let mut stats = UpdateStats { samples: n, ..UpdateStats::default() };
-        for part in parts {
-            stats.policy_loss += part.policy_loss;
-            stats.value_loss += part.value_loss;
-            stats.entropy += part.entropy;
-            stats.approx_kl += part.approx_kl;
-            stats.clip_fraction += part.clip_fraction;
+        for part in &parts {
+            stats.add(part);
         }
         let HtpModel { actor, critic } = self.model.take().unwrap_or_else(|| unreachable!("model present"));
         let actor = match grads.actor {
@@ -379,11 +383,7 @@ fn shard_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservation
             continue;
         }
         let (part, s) = bucket_loss(model, device, observations, &members, &mine, total, ppo, train_actor)?;
-        stats.policy_loss += s.policy_loss;
-        stats.value_loss += s.value_loss;
-        stats.entropy += s.entropy;
-        stats.approx_kl += s.approx_kl;
-        stats.clip_fraction += s.clip_fraction;
+        stats.add(&s);
         loss = Some(match loss {
             Some(l) => l + part,
             None => part,

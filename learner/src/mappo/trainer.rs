@@ -173,12 +173,16 @@ impl Trainer {
     fn old_values(&self, observations: &[&HtpObservation]) -> anyhow::Result<Vec<Vec<f32>>> {
         let critic = self.model().critic.valid();
         let device = &self.inference_device;
-        let mut out = Vec::with_capacity(observations.len());
-        for chunk in observations.chunks(VALUE_CHUNK) {
-            let batch = HtpBatch::new(chunk, device)?;
+        let mut out = vec![Vec::new(); observations.len()];
+        // Batches of similar sizes ([`size_buckets`]), so small graphs are not padded to large ones.
+        for chunk in size_buckets(observations).iter().flat_map(|bucket| bucket.chunks(VALUE_CHUNK)) {
+            let obs: Vec<&HtpObservation> = chunk.iter().map(|&i| observations[i]).collect();
+            let batch = HtpBatch::new(&obs, device)?;
             let a = batch.agents.len();
             let v = critic.forward(&batch).into_data().try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            out.extend(v.chunks(a).map(<[f32]>::to_vec));
+            for (&i, values) in chunk.iter().zip(v.chunks(a)) {
+                out[i] = values.to_vec();
+            }
         }
         Ok(out)
     }
@@ -254,6 +258,7 @@ impl Trainer {
     pub fn imitate(&mut self, decisions: &[Decision], epochs: usize, minibatch: usize) -> anyhow::Result<(f64, f64)> {
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0xBC);
         let mut order: Vec<usize> = (0..decisions.len()).collect();
+        let observations: Vec<&HtpObservation> = decisions.iter().map(|d| &d.observation).collect();
         let (lr, shards, max_norm) = (self.config.ppo.actor_lr, self.config.ppo.grad_shards, self.config.ppo.max_grad_norm);
         let mut last = (f64::NAN, f64::NAN);
         for _ in 0..epochs {
@@ -262,8 +267,8 @@ impl Trainer {
             for chunk in order.chunks(minibatch.max(1)) {
                 let total = chunk.iter().map(|&i| decisions[i].acting.iter().filter(|on| **on).count()).sum();
                 let device = self.device.clone();
-                let (grads, parts) = parallel::sharded_gradients(self.model(), &device, parallel::split(chunk, shards), parallel::Training { actor: true, critic: false }, |model, part: Vec<usize>| {
-                    imitation_loss(model, &device, decisions, &part, total)
+                let (grads, parts) = parallel::sharded_gradients(self.model(), &device, parallel::deal_by_size(chunk, &observations, shards), parallel::Training { actor: true, critic: false }, |model, part: Vec<usize>| {
+                    imitation_loss(model, &device, decisions, &observations, &part, total)
                 })?;
                 for (loss, h) in parts {
                     loss_sum += loss;
@@ -443,9 +448,29 @@ fn bucket_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservatio
 
 /// One shard's share of a behaviour-cloning minibatch: minus the log-probability of each label
 /// of `decisions[part]`, summed and divided by the minibatch's `total` labels (so the shards sum
-/// to the minibatch's mean), with the shard's loss value and correctly predicted labels.
-fn imitation_loss(model: &HtpModel, device: &Device, decisions: &[Decision], part: &[usize], total: usize) -> parallel::ShardLoss<(f64, usize)> {
-    let obs: Vec<&HtpObservation> = part.iter().map(|&i| &decisions[i].observation).collect();
+/// to the minibatch's mean), with the shard's loss value and correctly predicted labels. Like
+/// [`shard_loss`], it runs one padded batch per size bucket.
+fn imitation_loss(model: &HtpModel, device: &Device, decisions: &[Decision], observations: &[&HtpObservation], part: &[usize], total: usize) -> parallel::ShardLoss<(f64, usize)> {
+    let obs: Vec<&HtpObservation> = part.iter().map(|&i| observations[i]).collect();
+    let mut loss: Option<Tensor<1>> = None;
+    let (mut value, mut hits) = (0.0, 0);
+    for bucket in size_buckets(&obs) {
+        let members: Vec<usize> = bucket.iter().map(|&j| part[j]).collect();
+        let (l, (v, h)) = imitation_bucket_loss(model, device, decisions, observations, &members, total)?;
+        value += v;
+        hits += h;
+        loss = Some(match loss {
+            Some(sum) => sum + l,
+            None => l,
+        });
+    }
+    let loss = loss.ok_or_else(|| anyhow::anyhow!("a behaviour-cloning shard without decisions"))?;
+    Ok((loss, (value, hits)))
+}
+
+/// The behaviour-cloning loss of one padded batch of `decisions[part]`, divided by `total`.
+fn imitation_bucket_loss(model: &HtpModel, device: &Device, decisions: &[Decision], observations: &[&HtpObservation], part: &[usize], total: usize) -> parallel::ShardLoss<(f64, usize)> {
+    let obs: Vec<&HtpObservation> = part.iter().map(|&i| observations[i]).collect();
     let batch = HtpBatch::new(&obs, device)?;
     let (a, g) = (batch.agents.len(), batch.ghosts.len());
     let labels: Vec<(usize, u32)> = part

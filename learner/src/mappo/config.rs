@@ -53,11 +53,14 @@ pub struct PpoConfig {
     /// horizon is a true end of this finite-horizon task, and the paired ablation recorded in
     /// `models/README.md` found no gain from bootstrapping.
     pub bootstrap_at_horizon: bool,
-    /// What a minibatch is made of ([`MinibatchBy`]; official: samples).
+    /// What a minibatch is made of ([`MinibatchBy`]; official: samples, here: decisions).
     pub minibatch_by: MinibatchBy,
 }
 
-/// The unit an update shuffles and deals into minibatches.
+/// The unit an update shuffles and deals into minibatches. The official code deals single
+/// samples; we deal whole decisions by default, which is clearly better here: the same
+/// estimator in expectation, 2.2–2.6× less work per update, and the same learning (paired
+/// comparison in `models/README.md`, "Decision minibatches").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum MinibatchBy {
@@ -65,12 +68,10 @@ pub enum MinibatchBy {
     /// agent of an observation in one pass, so a minibatch of samples forwards each of its
     /// observations for a share of its rows: with 3 agents and 5 minibatches about half the
     /// observations, so each epoch runs about 2.4 passes per observation.
-    #[default]
     Sample,
     /// Whole decisions: every sample of an observation in one minibatch, so each epoch runs one
-    /// pass per observation (about 2.4× less work; the same estimator in expectation, with
-    /// minibatches whose samples come in teams). Not the default until a paired training
-    /// comparison shows it learns as well.
+    /// pass per observation (minibatches whose samples come in teams).
+    #[default]
     Decision,
 }
 
@@ -94,7 +95,7 @@ impl Default for PpoConfig {
             target_kl: None,
             grad_shards: 2,
             bootstrap_at_horizon: false,
-            minibatch_by: MinibatchBy::Sample,
+            minibatch_by: MinibatchBy::Decision,
         }
     }
 }

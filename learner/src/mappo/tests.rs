@@ -195,7 +195,8 @@ fn bootstrapping_at_the_horizon_changes_returns_only_where_a_tail_is_known() {
 
 /// An update's result does not depend on how its minibatches are sharded over threads, nor on
 /// the size buckets each shard runs as (real episodes, whose graphs grow, so buckets split),
-/// beyond float rounding; whole-decision minibatches train on the same samples.
+/// beyond float rounding, with minibatches of samples or of whole decisions; the two kinds train
+/// on the same samples in other steps.
 #[test]
 fn an_update_is_the_same_however_its_minibatches_are_sharded_and_bucketed() {
     use super::config::MinibatchBy;
@@ -212,25 +213,29 @@ fn an_update_is_the_same_however_its_minibatches_are_sharded_and_bucketed() {
         let stats = t.update(&batch).expect("update");
         (stats, weights(&t))
     };
-    let (one, w1) = run(1, MinibatchBy::Sample);
-    for shards in [2, 3] {
-        let (many, wn) = run(shards, MinibatchBy::Sample);
-        assert_eq!(one.samples, many.samples);
-        for (what, a, b) in [("policy loss", one.policy_loss, many.policy_loss), ("value loss", one.value_loss, many.value_loss), ("entropy", one.entropy, many.entropy)] {
-            assert!((a - b).abs() <= 1e-4 * a.abs().max(1e-2), "{shards} shards: {what} {b} vs {a}");
+    let mut whole = Vec::new();
+    for by in [MinibatchBy::Sample, MinibatchBy::Decision] {
+        let (one, w1) = run(1, by);
+        for shards in [2, 3] {
+            let (many, wn) = run(shards, by);
+            assert_eq!(one.samples, many.samples);
+            for (what, a, b) in [("policy loss", one.policy_loss, many.policy_loss), ("value loss", one.value_loss, many.value_loss), ("entropy", one.entropy, many.entropy)] {
+                assert!((a - b).abs() <= 1e-4 * a.abs().max(1e-2), "{by:?}, {shards} shards: {what} {b} vs {a}");
+            }
+            let worst = w1.iter().zip(&wn).flat_map(|((_, a), (_, b))| a.chunks_exact(4).zip(b.chunks_exact(4))).map(|(a, b)| {
+                let f = |x: &[u8]| f32::from_le_bytes([x[0], x[1], x[2], x[3]]);
+                (f(a) - f(b)).abs()
+            });
+            let worst = worst.fold(0.0f32, f32::max);
+            // Adam turns rounding in near-zero gradients into at most a step of lr per update.
+            assert!(worst < 2e-3, "{by:?}, {shards} shards: weights differ by {worst}");
         }
-        let worst = w1.iter().zip(&wn).flat_map(|((_, a), (_, b))| a.chunks_exact(4).zip(b.chunks_exact(4))).map(|(a, b)| {
-            let f = |x: &[u8]| f32::from_le_bytes([x[0], x[1], x[2], x[3]]);
-            (f(a) - f(b)).abs()
-        });
-        let worst = worst.fold(0.0f32, f32::max);
-        // Adam turns rounding in near-zero gradients into at most a step of lr per update.
-        assert!(worst < 2e-3, "{shards} shards: weights differ by {worst}");
+        whole.push((one, w1));
     }
-    let (decisions, wd) = run(2, MinibatchBy::Decision);
-    assert_eq!(decisions.samples, one.samples, "the same samples");
+    let [(samples, ws), (decisions, wd)] = <[_; 2]>::try_from(whole).unwrap_or_else(|_| unreachable!("two modes"));
+    assert_eq!(decisions.samples, samples.samples, "the same samples");
     assert!(decisions.policy_loss.is_finite() && decisions.value_loss.is_finite() && decisions.entropy > 0.0);
-    assert_ne!(wd, w1, "other minibatches, other steps");
+    assert_ne!(wd, ws, "other minibatches, other steps");
 }
 
 /// The GPU path, checked on any machine (cargo feature `wgpu`; here through Mesa's software

@@ -4,7 +4,10 @@
 # rounds, one round of DAgger with the privileged oracle as teacher, then 107 MAPPO updates of 16
 # episodes each. Usage: deploy/local/train-htp.sh [RUN_PREFIX] (default `htp`); the weights end
 # in runs/<prefix>-mappo/htp.safetensors. A cloning stage whose output exists is not run again;
-# the MAPPO stage resumes from its checkpoint.
+# the MAPPO stage resumes from its checkpoint. The shipped file's MAPPO stage used sample
+# minibatches, the default then; decision minibatches (the default now) gave an equally good
+# file from the same student (models/README.md, "Decision minibatches"). Add
+# `minibatch_by: sample` under `ppo:` in models/htp-finetune.yaml for the old stage.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 prefix="${1:-htp}"

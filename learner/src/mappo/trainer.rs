@@ -378,24 +378,40 @@ impl Trainer {
 /// costs little when graphs of very different sizes share a minibatch.
 #[allow(clippy::too_many_arguments)]
 fn shard_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservation], local: &[usize], samples: &[Prepared], total: usize, ppo: &super::config::PpoConfig, train_actor: bool) -> parallel::ShardLoss<UpdateStats> {
-    let obs: Vec<&HtpObservation> = local.iter().map(|&i| observations[i]).collect();
-    let mut loss: Option<Tensor<1>> = None;
-    let mut stats = UpdateStats { samples: samples.len(), ..UpdateStats::default() };
-    for bucket in size_buckets(&obs) {
-        let members: Vec<usize> = bucket.iter().map(|&j| local[j]).collect();
+    let (loss, parts) = per_size_bucket(observations, local, |members| {
         let mine: Vec<Prepared> = samples.iter().filter(|s| members.binary_search(&s.observation).is_ok()).copied().collect();
         if mine.is_empty() {
-            continue;
+            return Ok(None);
         }
-        let (part, s) = bucket_loss(model, device, observations, &members, &mine, total, ppo, train_actor)?;
-        stats.add(&s);
-        loss = Some(match loss {
+        bucket_loss(model, device, observations, members, &mine, total, ppo, train_actor).map(Some)
+    })?;
+    let loss = loss.ok_or_else(|| anyhow::anyhow!("a shard without samples"))?;
+    let mut stats = UpdateStats { samples: samples.len(), ..UpdateStats::default() };
+    for part in &parts {
+        stats.add(part);
+    }
+    Ok((loss, stats))
+}
+
+/// Runs `loss` on each size bucket ([`size_buckets`]) of the observations `local` (sorted
+/// indices into `observations`; each bucket's indices passed sorted too) and sums the losses;
+/// returns the sum (`None` when no bucket had one) and each bucket's statistics. A bucket whose
+/// `loss` is `None` adds nothing.
+#[allow(clippy::type_complexity)]
+fn per_size_bucket<S>(observations: &[&HtpObservation], local: &[usize], mut loss: impl FnMut(&[usize]) -> anyhow::Result<Option<(Tensor<1>, S)>>) -> anyhow::Result<(Option<Tensor<1>>, Vec<S>)> {
+    let obs: Vec<&HtpObservation> = local.iter().map(|&i| observations[i]).collect();
+    let mut sum: Option<Tensor<1>> = None;
+    let mut stats = Vec::new();
+    for bucket in size_buckets(&obs) {
+        let members: Vec<usize> = bucket.iter().map(|&j| local[j]).collect();
+        let Some((part, s)) = loss(&members)? else { continue };
+        stats.push(s);
+        sum = Some(match sum {
             Some(l) => l + part,
             None => part,
         });
     }
-    let loss = loss.ok_or_else(|| anyhow::anyhow!("a shard without samples"))?;
-    Ok((loss, stats))
+    Ok((sum, stats))
 }
 
 /// The PPO loss of the samples of one padded batch of `local` (sorted observation indices),
@@ -451,20 +467,10 @@ fn bucket_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservatio
 /// to the minibatch's mean), with the shard's loss value and correctly predicted labels. Like
 /// [`shard_loss`], it runs one padded batch per size bucket.
 fn imitation_loss(model: &HtpModel, device: &Device, decisions: &[Decision], observations: &[&HtpObservation], part: &[usize], total: usize) -> parallel::ShardLoss<(f64, usize)> {
-    let obs: Vec<&HtpObservation> = part.iter().map(|&i| observations[i]).collect();
-    let mut loss: Option<Tensor<1>> = None;
-    let (mut value, mut hits) = (0.0, 0);
-    for bucket in size_buckets(&obs) {
-        let members: Vec<usize> = bucket.iter().map(|&j| part[j]).collect();
-        let (l, (v, h)) = imitation_bucket_loss(model, device, decisions, observations, &members, total)?;
-        value += v;
-        hits += h;
-        loss = Some(match loss {
-            Some(sum) => sum + l,
-            None => l,
-        });
-    }
+    let (loss, parts) = per_size_bucket(observations, part, |members| imitation_bucket_loss(model, device, decisions, observations, members, total).map(Some))?;
     let loss = loss.ok_or_else(|| anyhow::anyhow!("a behaviour-cloning shard without decisions"))?;
+    let value = parts.iter().map(|(v, _)| v).sum();
+    let hits = parts.iter().map(|(_, h)| h).sum();
     Ok((loss, (value, hits)))
 }
 

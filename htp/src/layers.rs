@@ -10,7 +10,7 @@
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::{relu, softmax};
-use crate::attention::masked_attention;
+use crate::attention::{cross_attention, self_attention};
 use burn::tensor::{Device, Tensor};
 
 /// `layer` on the last dimension of `x`, run as one `[rows, d_in] × [d_in, d_out]` product over
@@ -76,10 +76,7 @@ impl IndividualEncoder {
 
     /// Updates `x` `[b, n, d]` given its validity mask `[b, n]`.
     pub fn forward(&self, x: Tensor<3>, valid: Tensor<2>) -> Tensor<3> {
-        let d = x.dims()[2];
-        let qkv = linear_rows(&self.qkv, x.clone());
-        let (q, k, v) = (qkv.clone().narrow(2, 0, d), qkv.clone().narrow(2, d, d), qkv.narrow(2, 2 * d, d));
-        let message = linear_rows(&self.merge, masked_attention(q, k, v, valid, self.heads));
+        let message = linear_rows(&self.merge, self_attention(linear_rows(&self.qkv, x.clone()), valid, self.heads));
         x.clone() + self.update.forward(Tensor::cat(vec![x, message], 2))
     }
 }
@@ -110,10 +107,8 @@ impl CrossAttention {
 
     /// Updates `x` `[b, n, d]` from `history` `[b, h, d]` with its validity mask `[b, h]`.
     pub fn forward(&self, x: Tensor<3>, history: Tensor<3>, history_valid: Tensor<2>) -> Tensor<3> {
-        let d = x.dims()[2];
         let kv = linear_rows(&self.kv, history);
-        let (k, v) = (kv.clone().narrow(2, 0, d), kv.narrow(2, d, d));
-        let message = linear_rows(&self.merge, masked_attention(linear_rows(&self.q, x.clone()), k, v, history_valid, self.heads));
+        let message = linear_rows(&self.merge, cross_attention(linear_rows(&self.q, x.clone()), kv, history_valid, self.heads));
         x.clone() + self.update.forward(Tensor::cat(vec![x, message], 2))
     }
 }

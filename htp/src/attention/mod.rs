@@ -1,12 +1,15 @@
 //! Masked multi-head attention as one fused operation with its own backward pass, for the
-//! burn flex backend (CPU): [`masked_attention`].
+//! burn flex backend (CPU): [`self_attention`] on a fused `W_QKV` projection and
+//! [`cross_attention`] on a query projection and a fused `W_KV` one.
 //!
 //! Why: burn's autodiff differentiates attention by decomposing it (matmul, softmax, matmul),
 //! storing every `[keys, queries]` probability matrix for the backward; with 1,200 ghosts
 //! and head width 8 that is most of a training step's time and memory, and its softmax runs a
 //! scalar `exp`. Here the forward keeps only the output and one log-sum-exp per row, and the
 //! backward recomputes the probabilities ([`kernel`]), one rayon task per (graph, head), with
-//! vectorised loops. The operation is a burn backend extension: [`FusedAttention`] implemented
+//! vectorised loops. It reads queries, keys and values in place from the fused projections
+//! and writes one gradient per projection, so no slice is copied out and no slice's gradient
+//! is materialised and summed. The operation is a burn backend extension: [`FusedAttention`] implemented
 //! for `Flex` (the kernel) and for `Autodiff<Flex>` (which records [`kernel::backward`] as the
 //! node's backward step). Other backends (cargo features `ndarray`, `wgpu`, `cuda`) take burn's
 //! own attention op, with the same result.
@@ -23,17 +26,32 @@ use burn::backend::{Autodiff, Backend, DispatchDevice, Dispatch, Flex, TensorMet
 use burn::tensor::module::attention;
 use burn::tensor::ops::AttentionModuleOptions;
 use burn::tensor::{DType, Tensor, TensorData};
-use kernel::Dims;
+use kernel::{Columns, Dims, Input, Packed};
 
-/// Attention of `q` `[b, nq, d]` over `k`, `v` `[b, nk, d]` with `heads` heads of width
-/// `d / heads`, keys valid where `key_valid` `[b, nk]` is 1 (padding keys get probability
-/// exactly 0); output `[b, nq, d]`, heads side by side as a linear layer expects them.
-pub fn masked_attention(q: Tensor<3>, k: Tensor<3>, v: Tensor<3>, key_valid: Tensor<2>, heads: usize) -> Tensor<3> {
-    if matches!(q.device().as_dispatch().clone().inner(), DispatchDevice::Flex(_)) {
-        let out = <Dispatch as FusedAttention>::masked_attention(q.into_dispatch(), k.into_dispatch(), v.into_dispatch(), key_valid.into_dispatch(), heads);
-        return Tensor::from_dispatch(out);
+/// Self-attention within each graph: `qkv` `[b, n, 3d]` holds queries, keys and values side by
+/// side (a fused projection's output), `heads` heads of width `d / heads`, keys valid where
+/// `valid` `[b, n]` is 1 (padding keys get probability exactly 0); output `[b, n, d]`, heads
+/// side by side as a linear layer expects them.
+pub fn self_attention(qkv: Tensor<3>, valid: Tensor<2>, heads: usize) -> Tensor<3> {
+    if is_flex(&qkv) {
+        return Tensor::from_dispatch(<Dispatch as FusedAttention>::self_attention(qkv.into_dispatch(), valid.into_dispatch(), heads));
     }
-    burn_attention(q, k, v, key_valid, heads)
+    let d = qkv.dims()[2] / 3;
+    burn_attention(qkv.clone().narrow(2, 0, d), qkv.clone().narrow(2, d, d), qkv.narrow(2, 2 * d, d), valid, heads)
+}
+
+/// Attention of `q` `[b, nq, d]` over keys and values side by side in `kv` `[b, nk, 2d]`, keys
+/// valid where `key_valid` `[b, nk]` is 1; as [`self_attention`] otherwise.
+pub fn cross_attention(q: Tensor<3>, kv: Tensor<3>, key_valid: Tensor<2>, heads: usize) -> Tensor<3> {
+    if is_flex(&q) {
+        return Tensor::from_dispatch(<Dispatch as FusedAttention>::cross_attention(q.into_dispatch(), kv.into_dispatch(), key_valid.into_dispatch(), heads));
+    }
+    let d = q.dims()[2];
+    burn_attention(q, kv.clone().narrow(2, 0, d), kv.narrow(2, d, d), key_valid, heads)
+}
+
+fn is_flex(t: &Tensor<3>) -> bool {
+    matches!(t.device().as_dispatch().clone().inner(), DispatchDevice::Flex(_))
 }
 
 /// The same attention through burn's own op (heads split, padding as a boolean mask).
@@ -52,8 +70,10 @@ fn burn_attention(q: Tensor<3>, k: Tensor<3>, v: Tensor<3>, key_valid: Tensor<2>
 /// The fused attention as a burn backend extension.
 #[backend_extension(Flex, Autodiff)]
 pub trait FusedAttention: Backend {
-    /// See [`masked_attention`]: the same on backend primitives.
-    fn masked_attention(q: FloatTensor<Self>, k: FloatTensor<Self>, v: FloatTensor<Self>, key_valid: FloatTensor<Self>, heads: usize) -> FloatTensor<Self>;
+    /// See [`self_attention`]: the same on backend primitives.
+    fn self_attention(qkv: FloatTensor<Self>, valid: FloatTensor<Self>, heads: usize) -> FloatTensor<Self>;
+    /// See [`cross_attention`]: the same on backend primitives.
+    fn cross_attention(q: FloatTensor<Self>, kv: FloatTensor<Self>, key_valid: FloatTensor<Self>, heads: usize) -> FloatTensor<Self>;
 }
 
 /// A flex tensor's values as a contiguous f32 slice owner.
@@ -71,71 +91,147 @@ fn flex(data: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(data, shape))
 }
 
-/// The sizes of a call from its tensors' shapes.
-fn dims(q: &FlexTensor, k: &FlexTensor, heads: usize) -> Dims {
-    let (qs, ks) = (q.shape(), k.shape());
-    assert!(qs.num_dims() == 3 && ks.num_dims() == 3 && qs[0] == ks[0] && qs[2] == ks[2], "fused attention: shapes {qs:?} and {ks:?}");
-    assert!(heads > 0 && qs[2] % heads == 0, "fused attention: width {} over {heads} heads", qs[2]);
-    Dims { batch: qs[0], heads, queries: qs[1], keys: ks[1], head_dim: qs[2] / heads }
+/// One call's inputs, all contiguous f32: the query tensor, the key/value tensor (the same
+/// tensor for self-attention) and the key mask, with where each input's columns are. The
+/// backward step keeps it.
+#[derive(Debug, Clone)]
+struct Call {
+    q: FlexTensor,
+    kv: Option<FlexTensor>,
+    valid: FlexTensor,
+    dims: Dims,
+    columns: [Columns; 3],
 }
 
-/// Forward on flex tensors: the output and the log-sum-exp.
-fn flex_forward(q: &FlexTensor, k: &FlexTensor, v: &FlexTensor, valid: &FlexTensor, heads: usize) -> (FlexTensor, FlexTensor) {
-    let dims = dims(q, k, heads);
-    let (q, k, v, valid) = (values(q), values(k), values(v), values(valid));
-    let fwd = kernel::forward(dims, slice(&q), slice(&k), slice(&v), slice(&valid));
-    (flex(fwd.out, vec![dims.batch, dims.queries, dims.width()]), flex(fwd.lse, vec![dims.batch, dims.heads, dims.queries]))
-}
+impl Call {
+    fn new(q: &FlexTensor, kv: Option<&FlexTensor>, valid: &FlexTensor, heads: usize) -> Self {
+        let (q, kv, valid) = (values(q), kv.map(values), values(valid));
+        let (qs, ks) = (q.shape(), kv.as_ref().unwrap_or(&q).shape());
+        assert!(qs.num_dims() == 3 && ks.num_dims() == 3 && qs[0] == ks[0], "fused attention: shapes {qs:?} and {ks:?}");
+        let (d, columns) = match &kv {
+            None => {
+                assert!(qs[2] % 3 == 0, "fused self-attention: width {} is not 3d", qs[2]);
+                let (w, d) = (qs[2], qs[2] / 3);
+                (d, [0, d, 2 * d].map(|offset| Columns { width: w, offset }))
+            }
+            Some(_) => {
+                assert_eq!(ks[2], 2 * qs[2], "fused cross-attention: key/value width {} is not 2d", ks[2]);
+                let d = qs[2];
+                (d, [Columns { width: d, offset: 0 }, Columns { width: 2 * d, offset: 0 }, Columns { width: 2 * d, offset: d }])
+            }
+        };
+        assert!(heads > 0 && d % heads == 0, "fused attention: width {d} over {heads} heads");
+        let dims = Dims { batch: qs[0], heads, queries: qs[1], keys: ks[1], head_dim: d / heads };
+        Self { q, kv, valid, dims, columns }
+    }
 
-impl FusedAttention for Flex {
-    fn masked_attention(q: FlexTensor, k: FlexTensor, v: FlexTensor, key_valid: FlexTensor, heads: usize) -> FlexTensor {
-        flex_forward(&q, &k, &v, &key_valid, heads).0
+    /// Queries, keys and values as the kernel reads them.
+    fn inputs(&self) -> [Packed<'_>; 3] {
+        let kv = slice(self.kv.as_ref().unwrap_or(&self.q));
+        [Packed { data: slice(&self.q), columns: self.columns[0] }, Packed { data: kv, columns: self.columns[1] }, Packed { data: kv, columns: self.columns[2] }]
+    }
+
+    /// The output and the log-sum-exp.
+    fn forward(&self) -> (FlexTensor, FlexTensor) {
+        let [q, k, v] = self.inputs();
+        let fwd = kernel::forward(self.dims, q, k, v, slice(&self.valid));
+        let d = self.dims;
+        (flex(fwd.out, vec![d.batch, d.queries, d.width()]), flex(fwd.lse, vec![d.batch, d.heads, d.queries]))
+    }
+
+    /// Gradients of the query tensor and of the key/value tensor (`None` for self-attention,
+    /// whose one tensor gets all three).
+    fn backward(&self, out: &FlexTensor, lse: &FlexTensor, d_out: &FlexTensor) -> (FlexTensor, Option<FlexTensor>) {
+        let [q, k, v] = self.inputs();
+        let grads = kernel::backward(self.dims, q, k, v, slice(&self.valid), slice(out), slice(lse), slice(d_out));
+        let zeros = |t: &FlexTensor| vec![0.0f32; t.shape().num_elements()];
+        let mut dq = zeros(&self.q);
+        grads.scatter(Input::Query, &mut dq, self.columns[0]);
+        let mut dkv = self.kv.as_ref().map(zeros);
+        let into = dkv.as_mut().unwrap_or(&mut dq);
+        grads.scatter(Input::Key, into, self.columns[1]);
+        grads.scatter(Input::Value, into, self.columns[2]);
+        let shape = |t: &FlexTensor| t.shape().to_vec();
+        (flex(dq, shape(&self.q)), dkv.map(|g| flex(g, shape(self.kv.as_ref().unwrap_or(&self.q)))))
     }
 }
 
-/// What the backward step keeps: inputs, output and log-sum-exp (no probability matrix), all
-/// contiguous f32.
-#[derive(Debug, Clone)]
-struct Saved {
-    q: FlexTensor,
-    k: FlexTensor,
-    v: FlexTensor,
-    valid: FlexTensor,
-    out: FlexTensor,
-    lse: FlexTensor,
-    heads: usize,
+impl FusedAttention for Flex {
+    fn self_attention(qkv: FlexTensor, valid: FlexTensor, heads: usize) -> FlexTensor {
+        Call::new(&qkv, None, &valid, heads).forward().0
+    }
+
+    fn cross_attention(q: FlexTensor, kv: FlexTensor, key_valid: FlexTensor, heads: usize) -> FlexTensor {
+        Call::new(&q, Some(&kv), &key_valid, heads).forward().0
+    }
 }
 
-/// The autodiff node of one fused attention call.
-#[derive(Debug)]
-struct AttentionBackward;
+/// What the backward step keeps: the call, its output and log-sum-exp (no probability matrix).
+#[derive(Debug, Clone)]
+struct Saved {
+    call: Call,
+    out: FlexTensor,
+    lse: FlexTensor,
+}
 
-impl Backward<Flex, 3> for AttentionBackward {
+impl Saved {
+    /// The input gradients given the output's (see [`Call::backward`]).
+    fn gradients(&self, d_out: &FlexTensor) -> (FlexTensor, Option<FlexTensor>) {
+        self.call.backward(&self.out, &self.lse, &values(d_out))
+    }
+}
+
+/// The autodiff node of one fused self-attention call (one parent: the `qkv` projection).
+#[derive(Debug)]
+struct SelfAttentionBackward;
+
+impl Backward<Flex, 1> for SelfAttentionBackward {
     type State = Saved;
 
-    fn backward(self, ops: Ops<Saved, 3>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
-        let s = ops.state;
-        let d_out = values(&grads.consume::<Flex>(&ops.node));
-        let dims = dims(&s.q, &s.k, s.heads);
-        let g = kernel::backward(dims, slice(&s.q), slice(&s.k), slice(&s.v), slice(&s.valid), slice(&s.out), slice(&s.lse), slice(&d_out));
-        let [pq, pk, pv] = ops.parents;
-        let (q_shape, k_shape) = (vec![dims.batch, dims.queries, dims.width()], vec![dims.batch, dims.keys, dims.width()]);
-        for (parent, grad, shape) in [(pq, g.dq, q_shape), (pk, g.dk, k_shape.clone()), (pv, g.dv, k_shape)] {
-            if let Some(node) = parent {
-                grads.register::<Flex>(node.id, flex(grad, shape));
+    fn backward(self, ops: Ops<Saved, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let (dqkv, _) = ops.state.gradients(&grads.consume::<Flex>(&ops.node));
+        if let [Some(parent)] = ops.parents {
+            grads.register::<Flex>(parent.id, dqkv);
+        }
+    }
+}
+
+/// The autodiff node of one fused cross-attention call (parents: `q` and `kv`).
+#[derive(Debug)]
+struct CrossAttentionBackward;
+
+impl Backward<Flex, 2> for CrossAttentionBackward {
+    type State = Saved;
+
+    fn backward(self, ops: Ops<Saved, 2>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let (dq, dkv) = ops.state.gradients(&grads.consume::<Flex>(&ops.node));
+        let [pq, pkv] = ops.parents;
+        for (parent, grad) in [(pq, Some(dq)), (pkv, dkv)] {
+            if let (Some(node), Some(grad)) = (parent, grad) {
+                grads.register::<Flex>(node.id, grad);
             }
         }
     }
 }
 
 impl<C: CheckpointStrategy> FusedAttention for Autodiff<Flex, C> {
-    fn masked_attention(q: FloatTensor<Self>, k: FloatTensor<Self>, v: FloatTensor<Self>, key_valid: FloatTensor<Self>, heads: usize) -> FloatTensor<Self> {
-        let guards = [q.node(), k.node(), v.node()];
+    fn self_attention(qkv: FloatTensor<Self>, valid: FloatTensor<Self>, heads: usize) -> FloatTensor<Self> {
+        let guards = [qkv.node()];
         // Contiguous once: the forward reads these and the backward step keeps them.
-        let (q, k, v, valid) = (values(&q.into_primitive()), values(&k.into_primitive()), values(&v.into_primitive()), values(&key_valid.into_primitive()));
-        let (out, lse) = flex_forward(&q, &k, &v, &valid, heads);
-        match AttentionBackward.prepare::<C>(guards).compute_bound().stateful() {
-            OpsKind::Tracked(prep) => prep.finish(Saved { q, k, v, valid, out: out.clone(), lse, heads }, out),
+        let call = Call::new(&qkv.into_primitive(), None, &valid.into_primitive(), heads);
+        let (out, lse) = call.forward();
+        match SelfAttentionBackward.prepare::<C>(guards).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => prep.finish(Saved { call, out: out.clone(), lse }, out),
+            OpsKind::UnTracked(prep) => prep.finish(out),
+        }
+    }
+
+    fn cross_attention(q: FloatTensor<Self>, kv: FloatTensor<Self>, key_valid: FloatTensor<Self>, heads: usize) -> FloatTensor<Self> {
+        let guards = [q.node(), kv.node()];
+        let call = Call::new(&q.into_primitive(), Some(&kv.into_primitive()), &key_valid.into_primitive(), heads);
+        let (out, lse) = call.forward();
+        match CrossAttentionBackward.prepare::<C>(guards).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => prep.finish(Saved { call, out: out.clone(), lse }, out),
             OpsKind::UnTracked(prep) => prep.finish(out),
         }
     }
@@ -146,32 +242,42 @@ mod tests {
     use super::*;
     use burn::tensor::{Device, Distribution};
 
-    /// Outputs and input gradients of the fused op equal those of burn's decomposed attention
-    /// on the same autodiff device, padding included.
+    /// Largest absolute difference between two tensors' values.
+    fn worst(a: Tensor<3>, b: Tensor<3>) -> f32 {
+        let (a, b) = (a.into_data().try_to_vec::<f32>().expect("f32"), b.into_data().try_to_vec::<f32>().expect("f32"));
+        assert_eq!(a.len(), b.len());
+        a.iter().zip(&b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()))
+    }
+
+    /// Outputs and input gradients of both fused ops equal those of burn's decomposed attention
+    /// on slices of the same packed projections, on the same autodiff device, padding included.
     #[test]
     fn fused_attention_matches_burns_in_value_and_gradient() {
         let device = Device::flex().autodiff();
         device.seed(11);
         let (b, nq, nk, d, heads) = (3, 9, 21, 16, 4);
-        let leaf = |n: usize| Tensor::<3>::random([b, n, d], Distribution::Normal(0.0, 1.0), &device).require_grad();
-        let (q, k, v) = (leaf(nq), leaf(nk), leaf(nk));
+        let leaf = |n: usize, w: usize| Tensor::<3>::random([b, n, w], Distribution::Normal(0.0, 1.0), &device).require_grad();
+        let (q, kv, qkv) = (leaf(nq, d), leaf(nk, 2 * d), leaf(nk, 3 * d));
         let valid: Vec<f32> = (0..b * nk).map(|i| if i % nk < nk - 4 * (i / nk) && i % 7 != 2 { 1.0 } else { 0.0 }).collect();
         let valid = Tensor::<2>::from_data(TensorData::new(valid, [b, nk]), &device);
-        let weights = Tensor::<3>::random([b, nq, d], Distribution::Normal(0.0, 1.0), &device);
-        let run = |fused: bool| {
-            let out = if fused {
-                masked_attention(q.clone(), k.clone(), v.clone(), valid.clone(), heads)
-            } else {
-                burn_attention(q.clone(), k.clone(), v.clone(), valid.clone(), heads)
-            };
-            let grads = (out.clone() * weights.clone()).sum().backward();
-            let flat = |t: Option<Tensor<3>>| t.expect("gradient").into_data().try_to_vec::<f32>().expect("f32");
-            [out.into_data().try_to_vec::<f32>().expect("f32"), flat(q.grad(&grads)), flat(k.grad(&grads)), flat(v.grad(&grads))]
+        let part = |x: &Tensor<3>, i: usize| x.clone().narrow(2, i * d, d);
+        let weights = |n: usize| Tensor::<3>::random([b, n, d], Distribution::Normal(0.0, 1.0), &device);
+        let (cross_weights, self_weights) = (weights(nq), weights(nk));
+        let grads_of = |out: Tensor<3>, w: &Tensor<3>, leaves: &[&Tensor<3>]| {
+            let grads = (out.clone() * w.clone()).sum().backward();
+            let mut all = vec![out.inner()];
+            all.extend(leaves.iter().map(|l| l.grad(&grads).expect("gradient")));
+            all
         };
-        let (fused, reference) = (run(true), run(false));
-        for (what, (f, r)) in ["output", "dq", "dk", "dv"].iter().zip(fused.iter().zip(&reference)) {
-            let worst = f.iter().zip(r).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
-            assert!(worst < 1e-4, "{what} differs by {worst}");
+        let cases = [
+            ("cross", grads_of(cross_attention(q.clone(), kv.clone(), valid.clone(), heads), &cross_weights, &[&q, &kv]), grads_of(burn_attention(q.clone(), part(&kv, 0), part(&kv, 1), valid.clone(), heads), &cross_weights, &[&q, &kv])),
+            ("self", grads_of(self_attention(qkv.clone(), valid.clone(), heads), &self_weights, &[&qkv]), grads_of(burn_attention(part(&qkv, 0), part(&qkv, 1), part(&qkv, 2), valid, heads), &self_weights, &[&qkv])),
+        ];
+        for (what, fused, reference) in cases {
+            for (i, (f, r)) in fused.into_iter().zip(reference).enumerate() {
+                let diff = worst(f, r);
+                assert!(diff < 1e-4, "{what} attention, tensor {i} (0 = output, then input gradients) differs by {diff}");
+            }
         }
     }
 }

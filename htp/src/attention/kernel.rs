@@ -48,6 +48,16 @@ impl Dims {
         assert_eq!(valid.len(), self.batch * self.keys, "attention: key mask length");
     }
 
+    /// Writes one head's `[queries, head_dim]` rows `head` into head `h` of graph `b` of `into`
+    /// (`[batch, queries, columns.width]`).
+    fn put_query_rows(&self, head: &[f32], into: &mut [f32], columns: Columns, b: usize, h: usize) {
+        let dh = self.head_dim;
+        for (i, row) in head.chunks_exact(dh).enumerate() {
+            let at = self.at(columns, self.queries, b, i, h);
+            into[at..at + dh].copy_from_slice(row);
+        }
+    }
+
     /// Offset of row `i`, head `h` of graph `b` in a `[batch, rows, width]` tensor whose heads
     /// start at `columns.offset`.
     fn at(&self, columns: Columns, rows: usize, b: usize, i: usize, h: usize) -> usize {
@@ -124,12 +134,7 @@ impl HeadGradients {
         for (t, (keys, head)) in self.heads.iter().enumerate() {
             let (b, h) = (t / dims.heads, t % dims.heads);
             match input {
-                Input::Query => {
-                    for i in 0..dims.queries {
-                        let at = dims.at(columns, dims.queries, b, i, h);
-                        into[at..at + dh].copy_from_slice(&head.dq[i * dh..(i + 1) * dh]);
-                    }
-                }
+                Input::Query => dims.put_query_rows(&head.dq, into, columns, b, h),
                 Input::Key | Input::Value => {
                     let transposed = if input == Input::Key { &head.dkt } else { &head.dvt };
                     for (c, &j) in keys.index.iter().enumerate() {
@@ -188,11 +193,7 @@ pub fn forward(dims: Dims, q: Packed, k: Packed, v: Packed, valid: &[f32]) -> Fo
     let mut out = vec![0.0; dims.batch * dims.queries * dims.width()];
     let mut lse = vec![0.0; dims.batch * dims.heads * dims.queries];
     for (t, (head_out, head_lse)) in tasks.into_iter().enumerate() {
-        let (b, h) = (t / dims.heads, t % dims.heads);
-        for i in 0..dims.queries {
-            let at = dims.at(Columns::dense(&dims), dims.queries, b, i, h);
-            out[at..at + dims.head_dim].copy_from_slice(&head_out[i * dims.head_dim..(i + 1) * dims.head_dim]);
-        }
+        dims.put_query_rows(&head_out, &mut out, Columns::dense(&dims), t / dims.heads, t % dims.heads);
         lse[t * dims.queries..(t + 1) * dims.queries].copy_from_slice(&head_lse);
     }
     Forward { out, lse }

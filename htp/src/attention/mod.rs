@@ -19,7 +19,7 @@ pub mod kernel;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, NodeGuard, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, DispatchDevice, Dispatch, Flex, TensorMetadata, backend_extension};
@@ -139,9 +139,9 @@ impl Call {
         (flex(fwd.out, vec![d.batch, d.queries, d.width()]), flex(fwd.lse, vec![d.batch, d.heads, d.queries]))
     }
 
-    /// Gradients of the query tensor and of the key/value tensor (`None` for self-attention,
-    /// whose one tensor gets all three).
-    fn backward(&self, out: &FlexTensor, lse: &FlexTensor, d_out: &FlexTensor) -> (FlexTensor, Option<FlexTensor>) {
+    /// Gradients of the call's input tensors, in order: the query tensor, then the key/value
+    /// tensor for cross-attention (self-attention's one tensor gets all three inputs').
+    fn backward(&self, out: &FlexTensor, lse: &FlexTensor, d_out: &FlexTensor) -> Vec<FlexTensor> {
         let [q, k, v] = self.inputs();
         let grads = kernel::backward(self.dims, q, k, v, slice(&self.valid), slice(out), slice(lse), slice(d_out));
         let zeros = |t: &FlexTensor| vec![0.0f32; t.shape().num_elements()];
@@ -152,7 +152,9 @@ impl Call {
         grads.scatter(Input::Key, into, self.columns[1]);
         grads.scatter(Input::Value, into, self.columns[2]);
         let shape = |t: &FlexTensor| t.shape().to_vec();
-        (flex(dq, shape(&self.q)), dkv.map(|g| flex(g, shape(self.kv.as_ref().unwrap_or(&self.q)))))
+        let mut all = vec![flex(dq, shape(&self.q))];
+        all.extend(self.kv.as_ref().zip(dkv).map(|(kv, g)| flex(g, shape(kv))));
+        all
     }
 }
 
@@ -174,43 +176,31 @@ struct Saved {
     lse: FlexTensor,
 }
 
-impl Saved {
-    /// The input gradients given the output's (see [`Call::backward`]).
-    fn gradients(&self, d_out: &FlexTensor) -> (FlexTensor, Option<FlexTensor>) {
-        self.call.backward(&self.out, &self.lse, &values(d_out))
-    }
-}
-
-/// The autodiff node of one fused self-attention call (one parent: the `qkv` projection).
+/// The autodiff node of one fused attention call with `N` parents: the `qkv` projection for
+/// self-attention, `q` and `kv` for cross-attention.
 #[derive(Debug)]
-struct SelfAttentionBackward;
+struct AttentionBackward<const N: usize>;
 
-impl Backward<Flex, 1> for SelfAttentionBackward {
+impl<const N: usize> Backward<Flex, N> for AttentionBackward<N> {
     type State = Saved;
 
-    fn backward(self, ops: Ops<Saved, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
-        let (dqkv, _) = ops.state.gradients(&grads.consume::<Flex>(&ops.node));
-        if let [Some(parent)] = ops.parents {
-            grads.register::<Flex>(parent.id, dqkv);
-        }
-    }
-}
-
-/// The autodiff node of one fused cross-attention call (parents: `q` and `kv`).
-#[derive(Debug)]
-struct CrossAttentionBackward;
-
-impl Backward<Flex, 2> for CrossAttentionBackward {
-    type State = Saved;
-
-    fn backward(self, ops: Ops<Saved, 2>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
-        let (dq, dkv) = ops.state.gradients(&grads.consume::<Flex>(&ops.node));
-        let [pq, pkv] = ops.parents;
-        for (parent, grad) in [(pq, Some(dq)), (pkv, dkv)] {
-            if let (Some(node), Some(grad)) = (parent, grad) {
+    fn backward(self, ops: Ops<Saved, N>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let s = ops.state;
+        let d_out = values(&grads.consume::<Flex>(&ops.node));
+        for (parent, grad) in ops.parents.into_iter().zip(s.call.backward(&s.out, &s.lse, &d_out)) {
+            if let Some(node) = parent {
                 grads.register::<Flex>(node.id, grad);
             }
         }
+    }
+}
+
+/// Runs `call` and records it on the autodiff graph with the guards of its `N` input tensors.
+fn record<C: CheckpointStrategy, const N: usize>(guards: [NodeGuard; N], call: Call) -> FloatTensor<Autodiff<Flex, C>> {
+    let (out, lse) = call.forward();
+    match AttentionBackward::<N>.prepare::<C>(guards).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => prep.finish(Saved { call, out: out.clone(), lse }, out),
+        OpsKind::UnTracked(prep) => prep.finish(out),
     }
 }
 
@@ -218,22 +208,12 @@ impl<C: CheckpointStrategy> FusedAttention for Autodiff<Flex, C> {
     fn self_attention(qkv: FloatTensor<Self>, valid: FloatTensor<Self>, heads: usize) -> FloatTensor<Self> {
         let guards = [qkv.node()];
         // Contiguous once: the forward reads these and the backward step keeps them.
-        let call = Call::new(&qkv.into_primitive(), None, &valid.into_primitive(), heads);
-        let (out, lse) = call.forward();
-        match SelfAttentionBackward.prepare::<C>(guards).compute_bound().stateful() {
-            OpsKind::Tracked(prep) => prep.finish(Saved { call, out: out.clone(), lse }, out),
-            OpsKind::UnTracked(prep) => prep.finish(out),
-        }
+        record::<C, 1>(guards, Call::new(&qkv.into_primitive(), None, &valid.into_primitive(), heads))
     }
 
     fn cross_attention(q: FloatTensor<Self>, kv: FloatTensor<Self>, key_valid: FloatTensor<Self>, heads: usize) -> FloatTensor<Self> {
         let guards = [q.node(), kv.node()];
-        let call = Call::new(&q.into_primitive(), Some(&kv.into_primitive()), &key_valid.into_primitive(), heads);
-        let (out, lse) = call.forward();
-        match CrossAttentionBackward.prepare::<C>(guards).compute_bound().stateful() {
-            OpsKind::Tracked(prep) => prep.finish(Saved { call, out: out.clone(), lse }, out),
-            OpsKind::UnTracked(prep) => prep.finish(out),
-        }
+        record::<C, 2>(guards, Call::new(&q.into_primitive(), Some(&kv.into_primitive()), &key_valid.into_primitive(), heads))
     }
 }
 

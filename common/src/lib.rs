@@ -4,7 +4,7 @@
 //! Layers, each module importing only from layers before it (checked by
 //! `tests/tests/module_layers.rs`):
 //!
-//! 1. `grid`, `geometry`, `hash`, `hungarian`, `kmeans` (leaves)
+//! 1. `grid`, `geometry`, `hash`, `hungarian`, `kmeans`, `routing` (leaves)
 //! 2. `floorplan`, `space`, `raycast`
 //! 3. `sensor` → `mapping`, `fmm`, `metrics`
 //! 4. `sim` (uses `mapping` for the team's maps) → `frontier`
@@ -19,6 +19,7 @@
 //! | [`hash`] | stable episode fingerprints |
 //! | [`hungarian`] | minimum-cost assignment (Hungarian algorithm) |
 //! | [`kmeans`] | k-means with k-means++ seeding on cells |
+//! | [`routing`] | min-max team routing (the multi-agent open TSP) |
 //! | [`floorplan`] | plan loading (HouseExpo PNG/JSON, ROS), bundled and procedural plans |
 //! | [`space`] | robot configuration space and explorable area |
 //! | [`raycast`] | exact grid ray traversal |
@@ -50,6 +51,7 @@ pub mod metrics;
 pub mod planners;
 pub mod policy;
 pub mod raycast;
+pub mod routing;
 #[cfg(feature = "render")]
 pub mod render;
 pub mod sensor;

@@ -140,6 +140,43 @@ fn the_oracle_sends_agents_to_unseen_area_and_explores_a_home() {
 }
 
 #[test]
+fn the_tour_teacher_sends_agents_to_distinct_navigable_viewpoints_and_explores_sooner_than_the_oracle() {
+    let plan = bundled::by_name("61b1d655", &LoadOptions::default()).expect("plan");
+    let space = Arc::new(PlanSpace::new(plan).expect("space"));
+    let cfg = EnvConfig { n_agents: 3, horizon: 300, ..EnvConfig::default() };
+    let steps = |name: &str, seed: u64, check: bool| {
+        let mut env = Env::new(space.clone(), cfg, seed).expect("env");
+        let mut explorer = Explorer::new(baseline(name, seed).expect("planner"));
+        let mut checked = 0;
+        while !env.is_done() {
+            let decisions = explorer.decisions();
+            let actions = mantm_common::policy::ActionPolicy::act(&mut explorer, &env);
+            let global = env.tracker().step() % mantm_common::planners::GLOBAL_STEP_ENV_STEPS == 0;
+            if check && global && explorer.decisions() > decisions && env.tracker().coverage() < 0.6 {
+                let goals: Vec<Cell> = explorer.goals().iter().flatten().copied().collect();
+                for goal in &goals {
+                    assert_eq!(space.navigable().get(*goal), Some(&true), "seed {seed}: goal {goal:?} is not navigable");
+                }
+                let distinct = goals.iter().enumerate().all(|(i, g)| goals[..i].iter().all(|h| h.distance_cells(*g) > 1.0));
+                assert!(distinct, "seed {seed}: agents share a goal: {goals:?}");
+                checked += 1;
+            }
+            env.step(&actions).expect("step");
+        }
+        assert!(!check || checked >= 2, "seed {seed}: only {checked} decisions checked");
+        let m = env.metrics();
+        assert!(m.coverage >= 0.9, "{name} seed {seed}: coverage {:.3}", m.coverage);
+        f64::from(m.steps)
+    };
+    let (mut tour, mut oracle) = (0.0, 0.0);
+    for seed in 0..4 {
+        tour += steps("tour", seed, true);
+        oracle += steps("oracle", seed, false);
+    }
+    assert!(tour < oracle, "tour {:.1} Steps against the oracle's {:.1} (mean of 4)", tour / 4.0, oracle / 4.0);
+}
+
+#[test]
 fn a_planner_on_ghosts_only_sends_agents_to_ghost_nodes() {
     let plan = bundled::by_name("61b1d655", &LoadOptions::default()).expect("plan");
     let space = Arc::new(PlanSpace::new(plan).expect("space"));

@@ -19,7 +19,7 @@ pub const SHIPPED_HTP: &str = "htp";
 #[derive(Debug, thiserror::Error)]
 pub enum PlannerError {
     /// The name is not known.
-    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, oracle (privileged teacher), htp, htp:PATH, htp:fresh, ghosts:<planner>, walker, random-actions")]
+    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, oracle, tour (privileged teachers), htp, htp:PATH, htp:fresh, ghosts:<planner>, walker, random-actions")]
     Unknown(String),
     /// An HTP weight file could not be used.
     #[error("planner `{name}`: {source}")]
@@ -96,7 +96,7 @@ mod tests {
 
     #[test]
     fn every_name_resolves_and_unknown_names_say_which() {
-        for name in mantm_common::planners::PLANNER_NAMES.iter().copied().chain(["oracle", "ghosts:coscan", "htp:fresh", SHIPPED_HTP]) {
+        for name in mantm_common::planners::PLANNER_NAMES.iter().copied().chain(["oracle", "tour", "ghosts:coscan", "htp:fresh", SHIPPED_HTP]) {
             assert!(planner_by_name(name, 0).is_ok(), "{name}");
         }
         assert!(matches!(planner_by_name("ghosts:nope", 0), Err(PlannerError::Unknown(n)) if n == "nope"));

@@ -13,7 +13,8 @@
 //! | `random` | [`random_goal::RandomGoal`] | — |
 //!
 //! `oracle` ([`oracle::Oracle`]) is not a baseline: it reads the ground truth, as a teacher for
-//! imitation only, so `--planner all` leaves it out. Nor is `ghosts:<planner>`
+//! imitation only, so `--planner all` leaves it out; so is `tour` ([`tour::Tour`]), which routes
+//! the team over viewpoints of the true unseen area. Nor is `ghosts:<planner>`
 //! ([`on_ghosts::OnGhosts`]): any planner with its goals moved onto the nearest ghost nodes,
 //! the HTP's action space, to measure what that space costs.
 
@@ -26,6 +27,7 @@ pub mod on_ghosts;
 pub mod oracle;
 pub mod random_goal;
 pub mod topo_frontier;
+pub mod tour;
 pub mod utility;
 pub mod voronoi;
 mod baselines;

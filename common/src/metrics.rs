@@ -10,7 +10,7 @@
 //!   team's explored area, as in the paper ("overlapped area to the currently explored area")
 //!   and the official code; cells are counted inside the explorable area.
 
-use crate::grid::Grid;
+use crate::grid::{Cell, Grid};
 use serde::{Deserialize, Serialize};
 
 /// Coverage at which Steps is recorded and Mutual Overlap measured.
@@ -152,6 +152,18 @@ impl CoverageTracker {
     /// Per-cell bitmask of the agents that saw each cell, row-major.
     pub fn seen_by(&self) -> &[u8] {
         &self.seen_by
+    }
+
+    /// Explorable cells nobody has seen, on a lattice of `pitch` cells starting `offset` cells
+    /// from the grid's corner (what the privileged teachers plan over).
+    pub fn unseen_on_lattice(&self, pitch: usize, offset: usize) -> Vec<Cell> {
+        let (w, explorable) = (self.explorable.width(), self.explorable.as_slice());
+        (offset..self.explorable.height())
+            .step_by(pitch)
+            .flat_map(|row| (offset..w).step_by(pitch).map(move |col| row * w + col))
+            .filter(|&i| explorable[i] && self.seen_by[i] == 0)
+            .map(|i| self.explorable.cell_at(i))
+            .collect()
     }
 
     /// Coverage after each completed step.

@@ -54,15 +54,7 @@ impl GlobalPlanner for Oracle {
         if self.navigable.as_ref().is_none_or(|g| (g.width(), g.height()) != (navigable.width(), navigable.height())) {
             self.navigable = Some(navigable.clone());
         }
-        let tracker = env.tracker();
-        let (explorable, seen) = (tracker.explorable(), tracker.seen_by());
-        let w = explorable.width();
-        self.unseen = (0..explorable.height())
-            .step_by(SAMPLE_PITCH_CELLS)
-            .flat_map(|row| (0..w).step_by(SAMPLE_PITCH_CELLS).map(move |col| (row, col)))
-            .filter(|&(row, col)| explorable.as_slice()[row * w + col] && seen[row * w + col] == 0)
-            .map(|(row, col)| Cell::new(row as i32, col as i32))
-            .collect();
+        self.unseen = env.tracker().unseen_on_lattice(SAMPLE_PITCH_CELLS, 0);
         self.true_cells = env.agents().iter().map(|a| Cell::from_metres(a.true_pose.x_m, a.true_pose.y_m)).collect();
     }
 

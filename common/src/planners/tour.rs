@@ -69,15 +69,7 @@ impl GlobalPlanner for Tour {
         if self.ground.as_ref().is_none_or(|g| g.navigable != *space.navigable()) {
             self.ground = Some(Ground { navigable: space.navigable().clone(), free: space.plan().free().clone(), blocks: Blocks::new(space.navigable()) });
         }
-        let tracker = env.tracker();
-        let (explorable, seen) = (tracker.explorable(), tracker.seen_by());
-        let w = explorable.width();
-        self.unseen = (SAMPLE_PITCH_CELLS / 2..explorable.height())
-            .step_by(SAMPLE_PITCH_CELLS)
-            .flat_map(|row| (SAMPLE_PITCH_CELLS / 2..w).step_by(SAMPLE_PITCH_CELLS).map(move |col| (row, col)))
-            .filter(|&(row, col)| explorable.as_slice()[row * w + col] && seen[row * w + col] == 0)
-            .map(|(row, col)| Cell::new(row as i32, col as i32))
-            .collect();
+        self.unseen = env.tracker().unseen_on_lattice(SAMPLE_PITCH_CELLS, SAMPLE_PITCH_CELLS / 2);
         self.true_cells = env.agents().iter().map(|a| Cell::from_metres(a.true_pose.x_m, a.true_pose.y_m)).collect();
     }
 

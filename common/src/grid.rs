@@ -40,6 +40,12 @@ impl Cell {
         )
     }
 
+    /// Centre of the cell in cell units, `(x, y)` = (continuous column, continuous row), as rays
+    /// take it.
+    pub fn centre_cells(self) -> (f64, f64) {
+        (f64::from(self.col) + 0.5, f64::from(self.row) + 0.5)
+    }
+
     /// Euclidean distance between cell centres, in cells.
     pub fn distance_cells(self, other: Cell) -> f64 {
         f64::from(self.row - other.row).hypot(f64::from(self.col - other.col))

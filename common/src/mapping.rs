@@ -9,7 +9,7 @@
 
 use crate::geometry::Pose2;
 use crate::grid::{CELL_SIZE_M, Cell, Grid};
-use crate::raycast::{rotate, traverse, traverse_indexed};
+use crate::raycast::{rotate, traverse_indexed, wall_between};
 use crate::sensor::{DepthScan, Fan, SensorConfig};
 
 /// Offsets of the cells within the robot's radius (2 cells) of a cell's centre.
@@ -148,24 +148,13 @@ impl OccupancyMap {
     /// True when a known obstacle lies on the straight line from `from` to `to` (cell units:
     /// x = continuous column, y = continuous row), the cell holding `to` left out.
     pub fn obstacle_between(&self, from: (f64, f64), to: (f64, f64)) -> bool {
-        let (dx, dy) = (to.0 - from.0, to.1 - from.1);
-        let len = dx.hypot(dy);
-        let end = Cell::new(to.1.floor() as i32, to.0.floor() as i32);
-        let mut blocked = false;
-        if len > 0.0 {
-            traverse(from, (dx / len, dy / len), len, |c, _| {
-                blocked = c != end && self.obstacle.is_set(c);
-                !blocked && c != end
-            });
-        }
-        blocked
+        wall_between(from, to, |c| self.obstacle.is_set(c))
     }
 
     /// True when `target` is unknown and no known obstacle hides it from `viewpoint` (the line
     /// between cell centres): a cell still to be seen from there. Off-map cells are not.
     pub fn unseen_in_sight(&self, viewpoint: Cell, target: Cell) -> bool {
-        let centre = |c: Cell| (f64::from(c.col) + 0.5, f64::from(c.row) + 0.5);
-        self.explored.get(target).is_some_and(|e| !*e) && !self.obstacle_between(centre(viewpoint), centre(target))
+        self.explored.get(target).is_some_and(|e| !*e) && !self.obstacle_between(viewpoint.centre_cells(), target.centre_cells())
     }
 
     fn set(grid: &mut Grid<bool>, cell: Cell) {

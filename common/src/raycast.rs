@@ -96,6 +96,22 @@ fn first_crossing(x0: f64, cell: f64, d: f64, t_delta: f64) -> f64 {
     }
 }
 
+/// True when a cell that `is_wall` marks lies on the straight segment from `from` to `to` (cell
+/// units, as for [`traverse`]), the cell holding `to` left out: line of sight on any grid.
+pub fn wall_between(from: (f64, f64), to: (f64, f64), is_wall: impl Fn(Cell) -> bool) -> bool {
+    let (dx, dy) = (to.0 - from.0, to.1 - from.1);
+    let len = dx.hypot(dy);
+    let end = Cell::new(to.1.floor() as i32, to.0.floor() as i32);
+    let mut blocked = false;
+    if len > 0.0 {
+        traverse(from, (dx / len, dy / len), len, |c, _| {
+            blocked = c != end && is_wall(c);
+            !blocked && c != end
+        });
+    }
+    blocked
+}
+
 /// Unit direction of `base` rotated by a precomputed `(cos, sin)` offset.
 #[inline]
 pub fn rotate(base: (f64, f64), offset: (f64, f64)) -> (f64, f64) {

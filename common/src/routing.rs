@@ -1,6 +1,7 @@
 //! Min-max team routing: the multi-agent open travelling-salesman problem whose cost is the
 //! longest route (the team's time to visit every stop). Cheapest insertion under the min-max
-//! key builds the routes; 2-opt inside each route, relocations and swaps of stops improve them. The tour teacher (`planners::tour`) routes agents over viewpoints.
+//! key builds the routes; 2-opt inside each route, relocations and swaps of stops improve them.
+//! The tour teacher (`planners::tour`) routes agents over viewpoints.
 
 /// Improving local-search moves per routing, at most.
 const MAX_MOVES: usize = 200;
@@ -43,20 +44,21 @@ impl Distances<'_> {
 
     /// Added length of inserting `stop` at position `pos` of `agent`'s route.
     fn insertion_delta(&self, agent: usize, route: &[usize], pos: usize, stop: usize) -> f32 {
-        let before = self.from_previous(agent, route, pos, stop);
-        match route.get(pos) {
-            None => before,
-            Some(&next) => before + self.between[stop][next] - self.from_previous(agent, route, pos, next),
-        }
+        self.detour(agent, route, pos, stop, route.get(pos).copied())
     }
 
     /// Length saved by removing position `pos` of `agent`'s route.
     fn removal_gain(&self, agent: usize, route: &[usize], pos: usize) -> f32 {
-        let stop = route[pos];
+        self.detour(agent, route, pos, route[pos], route.get(pos + 1).copied())
+    }
+
+    /// What passing through `stop` between the node before position `pos` and `next` (none at
+    /// a route's end) adds over going straight there.
+    fn detour(&self, agent: usize, route: &[usize], pos: usize, stop: usize, next: Option<usize>) -> f32 {
         let before = self.from_previous(agent, route, pos, stop);
-        match route.get(pos + 1) {
+        match next {
             None => before,
-            Some(&next) => before + self.between[stop][next] - self.from_previous(agent, route, pos, next),
+            Some(next) => before + self.between[stop][next] - self.from_previous(agent, route, pos, next),
         }
     }
 }

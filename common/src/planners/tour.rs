@@ -12,7 +12,7 @@
 use super::coscan::CoScan;
 use super::global::{GlobalPlanner, PlanContext};
 use crate::grid::{Cell, Grid};
-use crate::raycast::traverse;
+use crate::raycast::wall_between;
 use crate::routing::{Distances, min_max_routes};
 use crate::sim::Env;
 use std::cmp::Reverse;
@@ -123,7 +123,7 @@ fn cover(ground: &Ground, reachable: &[bool], unseen: &[Cell]) -> Vec<usize> {
                     continue;
                 }
                 let at = blocks.cell_of(node);
-                if at.distance_cells(sample) > radius || blocked(&ground.free, at, sample) {
+                if at.distance_cells(sample) > radius || wall_between(at.centre_cells(), sample.centre_cells(), |c| !ground.free.get(c).copied().unwrap_or(false)) {
                     continue;
                 }
                 let c = *index_of.entry(node).or_insert_with(|| {
@@ -157,23 +157,6 @@ fn cover(ground: &Ground, reachable: &[bool], unseen: &[Cell]) -> Vec<usize> {
         }
     }
     chosen
-}
-
-/// True when a wall of the true plan lies between two cells' centres.
-fn blocked(free: &Grid<bool>, from: Cell, to: Cell) -> bool {
-    let centre = |c: Cell| (f64::from(c.col) + 0.5, f64::from(c.row) + 0.5);
-    let (a, b) = (centre(from), centre(to));
-    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
-    let len = dx.hypot(dy);
-    if len == 0.0 {
-        return false;
-    }
-    let mut wall = false;
-    traverse(a, (dx / len, dy / len), len, |c, _| {
-        wall = !free.get(c).copied().unwrap_or(false);
-        !wall && c != to
-    });
-    wall
 }
 
 /// The routing grid: 20 cm blocks of the navigable space, a block passable when at least half

@@ -11,19 +11,8 @@ use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::activation::{relu, softmax};
 use crate::attention::{cross_attention, self_attention};
+use crate::linear::linear;
 use burn::tensor::{Device, Tensor};
-
-/// `layer` on the last dimension of `x`, run as one `[rows, d_in] × [d_in, d_out]` product over
-/// every leading index. Given `[b, n, d_in]` with `n` above `d_out`, burn keeps the product
-/// batched (`b` small products against a broadcast weight, and in the backward pass `b` weight
-/// gradients materialised and summed), which cost more than the layer's arithmetic on flex.
-fn linear_rows<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
-    let mut dims = x.dims();
-    let rows = dims[..D - 1].iter().product();
-    let y: Tensor<2> = layer.forward(x.reshape([rows, dims[D - 1]]));
-    dims[D - 1] = y.dims()[1];
-    y.reshape(dims)
-}
 
 /// Layers with ReLU between them (not after the last): the paper's "MLP layer".
 #[derive(Module, Debug)]
@@ -43,10 +32,7 @@ impl Mlp {
     pub fn forward<const D: usize>(&self, mut x: Tensor<D>) -> Tensor<D> {
         let last = self.layers.len().saturating_sub(1);
         for (i, layer) in self.layers.iter().enumerate() {
-            x = linear_rows(layer, x);
-            if i < last {
-                x = relu(x);
-            }
+            x = linear(layer, x, i < last);
         }
         x
     }
@@ -76,7 +62,7 @@ impl IndividualEncoder {
 
     /// Updates `x` `[b, n, d]` given its validity mask `[b, n]`.
     pub fn forward(&self, x: Tensor<3>, valid: Tensor<2>) -> Tensor<3> {
-        let message = linear_rows(&self.merge, self_attention(linear_rows(&self.qkv, x.clone()), valid, self.heads));
+        let message = linear(&self.merge, self_attention(linear(&self.qkv, x.clone(), false), valid, self.heads), false);
         x.clone() + self.update.forward(Tensor::cat(vec![x, message], 2))
     }
 }
@@ -107,8 +93,8 @@ impl CrossAttention {
 
     /// Updates `x` `[b, n, d]` from `history` `[b, h, d]` with its validity mask `[b, h]`.
     pub fn forward(&self, x: Tensor<3>, history: Tensor<3>, history_valid: Tensor<2>) -> Tensor<3> {
-        let kv = linear_rows(&self.kv, history);
-        let message = linear_rows(&self.merge, cross_attention(linear_rows(&self.q, x.clone()), kv, history_valid, self.heads));
+        let kv = linear(&self.kv, history, false);
+        let message = linear(&self.merge, cross_attention(linear(&self.q, x.clone(), false), kv, history_valid, self.heads), false);
         x.clone() + self.update.forward(Tensor::cat(vec![x, message], 2))
     }
 }
@@ -174,17 +160,17 @@ impl RelationEncoder {
     /// the two key biases (`[b, 1, a]`, `[b, 1, n]`).
     pub fn forward(&self, agents: Tensor<3>, nodes: Tensor<3>, distance: Tensor<3>, agent_bias: Tensor<3>, node_bias: Tensor<3>) -> Relation {
         let hidden = self.distance.val().dims()[0];
-        let u = linear_rows(&self.query, agents.clone()).unsqueeze_dim::<4>(2);
-        let v = linear_rows(&self.key, nodes.clone()).unsqueeze_dim::<4>(1);
+        let u = linear(&self.query, agents.clone(), false).unsqueeze_dim::<4>(2);
+        let v = linear(&self.key, nodes.clone(), false).unsqueeze_dim::<4>(1);
         let d = distance.unsqueeze_dim::<4>(3) * self.distance.val().reshape([1, 1, 1, hidden]);
-        let scores: Tensor<3> = linear_rows(&self.score, relu(u + v + d)).squeeze_dim(3);
+        let scores: Tensor<3> = linear(&self.score, relu(u + v + d), false).squeeze_dim(3);
         let Some(up) = &self.update else {
             return Relation { agents, nodes, scores };
         };
         let to_nodes = softmax(scores.clone() + node_bias, 2);
-        let agent_message = to_nodes.matmul(linear_rows(&up.value_nodes, nodes.clone()));
+        let agent_message = to_nodes.matmul(linear(&up.value_nodes, nodes.clone(), false));
         let to_agents = softmax(scores.clone().swap_dims(1, 2) + agent_bias, 2);
-        let node_message = to_agents.matmul(linear_rows(&up.value_agents, agents.clone()));
+        let node_message = to_agents.matmul(linear(&up.value_agents, agents.clone(), false));
         Relation {
             agents: agents.clone() + up.update_agents.forward(Tensor::cat(vec![agents, agent_message], 2)),
             nodes: nodes.clone() + up.update_nodes.forward(Tensor::cat(vec![nodes, node_message], 2)),

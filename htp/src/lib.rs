@@ -5,7 +5,7 @@
 //! learner and actor that compiles burn: `mantm-common` stays framework-free.
 //!
 //! Layers, each importing only from those above it in this list or from `mantm-common`:
-//! `config`, `observation` → `attention` → `batch`, `layers` → `network` → `checkpoint`,
+//! `config`, `observation`, `flex_tensor`, `threads` → `attention`, `linear` → `batch`, `layers` → `network` → `checkpoint`,
 //! `device` → `features` → `batcher`, `planner` → `imitation` → `rl` → `registry`.
 //!
 //! | module | holds |
@@ -15,7 +15,10 @@
 //! | [`device`] | backend choice (flex default; others behind features) |
 //! | [`observation`] | the per-decision input as plain vectors, and its validation |
 //! | [`batch`] | observations padded into tensors with masks |
+//! | [`flex_tensor`] | flex tensors to and from `f32` slices, for the fused ops |
+//! | [`threads`] | whether the fused ops spread over rayon or stay on the calling thread |
 //! | [`attention`] | fused masked attention with its own backward (burn extension) |
+//! | [`linear`] | linear layers fused with bias and ReLU, with their own backward (burn extension) |
 //! | [`layers`] | Individual Encoder, Memory Fusion cross-attention, Relation Encoder |
 //! | [`network`] | the actor, the graph critic, the model pair |
 //! | [`features`] | observations from the topological map, and the decision history |
@@ -31,13 +34,16 @@ pub mod checkpoint;
 pub mod config;
 pub mod device;
 pub mod features;
+pub mod flex_tensor;
 pub mod imitation;
 pub mod layers;
+pub mod linear;
 pub mod network;
 pub mod observation;
 pub mod planner;
 pub mod registry;
 pub mod rl;
+pub mod threads;
 
 pub use batch::HtpBatch;
 pub use config::HtpConfig;

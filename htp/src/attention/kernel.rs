@@ -1,6 +1,8 @@
 //! The fused masked attention kernels on plain `f32` slices: a forward pass that also returns
 //! each query row's log-sum-exp, and the backward pass that recomputes the probabilities from
-//! it (FlashAttention's recipe), so no `[queries, keys]` matrix is ever stored.
+//! it (FlashAttention's recipe), so no `[queries, keys]` matrix need be stored; for small
+//! graphs the forward can keep its probabilities instead ([`Kept`]), which saves the backward a
+//! product and an exponential per pair.
 //!
 //! Layouts: queries, keys and values are each read in place from a [`Packed`] row-major
 //! `[batch, rows, width]` tensor at a column offset, heads side by side (the natural output of
@@ -12,6 +14,7 @@
 //! rayon; each row's inner loops run over keys in a transposed copy of that head's keys and
 //! values, so they vectorise (AVX-512 or AVX2 + FMA chosen at run time on x86-64).
 
+use crate::threads;
 use rayon::prelude::*;
 
 /// Sizes of one attention call.
@@ -103,6 +106,28 @@ pub struct Forward {
     pub out: Vec<f32>,
     /// `[batch, heads, queries]`: `log Σ_j exp(s_ij)` over valid keys (0 when none is valid).
     pub lse: Vec<f32>,
+    /// What the backward pass can reuse, when the forward was asked to keep it.
+    pub kept: Option<Kept>,
+}
+
+/// The forward pass's per-head work that its backward pass would otherwise redo: each head's
+/// gathered keys and values and its softmax numerators `exp(s_ij − max_j s_ij)` with each
+/// row's `1 / Σ_j`. For small graphs it saves the backward a score product and an
+/// exponential per (query, key) pair (about 40 % of its work); it holds `queries × keys`
+/// floats per head, which [`keep_fits`] bounds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Kept {
+    heads: Vec<(HeadKeys, simd::Probs)>,
+}
+
+/// Largest [`Kept`] a call may hold, in floats (64 MiB): the training graphs (tens of nodes)
+/// stay far below it, while the 1,200-ghost benchmark graphs recompute instead.
+const KEPT_MAX_FLOATS: usize = 16 << 20;
+
+/// Whether a call of these sizes may keep its probabilities for the backward pass.
+pub fn keep_fits(dims: &Dims) -> bool {
+    let stride = dims.keys.div_ceil(simd::LANES) * simd::LANES;
+    dims.batch.saturating_mul(dims.heads).saturating_mul(dims.queries).saturating_mul(stride) <= KEPT_MAX_FLOATS
 }
 
 /// One of the three inputs.
@@ -152,6 +177,7 @@ impl HeadGradients {
 /// One head of one graph: its valid keys and their keys/values transposed to
 /// `[head_dim, stride]`, each row zero-padded to `stride` (a multiple of the SIMD lane count,
 /// so the inner loops have no scalar tails).
+#[derive(Debug, Clone, PartialEq)]
 struct HeadKeys {
     index: Vec<usize>,
     stride: usize,
@@ -179,44 +205,62 @@ impl HeadKeys {
     }
 }
 
-/// Masked scaled dot-product attention of `q` over `k`/`v`.
-pub fn forward(dims: Dims, q: Packed, k: Packed, v: Packed, valid: &[f32]) -> Forward {
+/// `task(graph, head)` for every (graph, head) in that order: one rayon task each, or all on
+/// the calling thread inside [`threads::on_calling_thread`].
+fn per_head<R: Send>(dims: Dims, task: impl Fn(usize, usize) -> R + Sync) -> Vec<R> {
+    let run = |t: usize| task(t / dims.heads, t % dims.heads);
+    let tasks = 0..dims.batch * dims.heads;
+    if threads::may_spread() { tasks.into_par_iter().map(run).collect() } else { tasks.map(run).collect() }
+}
+
+/// Masked scaled dot-product attention of `q` over `k`/`v`; with `keep`, also what the
+/// backward pass can reuse ([`Kept`]).
+pub fn forward(dims: Dims, q: Packed, k: Packed, v: Packed, valid: &[f32], keep: bool) -> Forward {
     dims.check(&q, &k, &v, valid);
-    let tasks: Vec<(Vec<f32>, Vec<f32>)> = (0..dims.batch * dims.heads)
-        .into_par_iter()
-        .map(|t| {
-            let (b, h) = (t / dims.heads, t % dims.heads);
-            let keys = HeadKeys::gather(&dims, &k, &v, valid, b, h);
-            simd::forward_head(&dims, &q, &keys, b, h)
-        })
-        .collect();
+    let tasks = per_head(dims, |b, h| {
+        let keys = HeadKeys::gather(&dims, &k, &v, valid, b, h);
+        let head = simd::forward_head(&dims, &q, &keys, keep, b, h);
+        (keys, head)
+    });
     let mut out = vec![0.0; dims.batch * dims.queries * dims.width()];
     let mut lse = vec![0.0; dims.batch * dims.heads * dims.queries];
-    for (t, (head_out, head_lse)) in tasks.into_iter().enumerate() {
-        dims.put_query_rows(&head_out, &mut out, Columns::dense(&dims), t / dims.heads, t % dims.heads);
-        lse[t * dims.queries..(t + 1) * dims.queries].copy_from_slice(&head_lse);
+    let mut kept = keep.then(|| Vec::with_capacity(tasks.len()));
+    for (t, (keys, head)) in tasks.into_iter().enumerate() {
+        dims.put_query_rows(&head.out, &mut out, Columns::dense(&dims), t / dims.heads, t % dims.heads);
+        lse[t * dims.queries..(t + 1) * dims.queries].copy_from_slice(&head.lse);
+        if let (Some(kept), Some(probs)) = (kept.as_mut(), head.probs) {
+            kept.push((keys, probs));
+        }
     }
-    Forward { out, lse }
+    Forward { out, lse, kept: kept.map(|heads| Kept { heads }) }
 }
 
 /// Gradients of [`forward`] given the output's gradient `d_out` (`[batch, queries, width]`),
-/// from the forward's `out` and `lse` (probabilities are recomputed, never stored).
+/// from the forward's `out` and `lse`, and its [`Kept`] work when it kept it (otherwise the
+/// probabilities are recomputed).
 #[allow(clippy::too_many_arguments)]
-pub fn backward(dims: Dims, q: Packed, k: Packed, v: Packed, valid: &[f32], out: &[f32], lse: &[f32], d_out: &[f32]) -> HeadGradients {
+pub fn backward(dims: Dims, q: Packed, k: Packed, v: Packed, valid: &[f32], out: &[f32], lse: &[f32], d_out: &[f32], kept: Option<Kept>) -> HeadGradients {
     dims.check(&q, &k, &v, valid);
     let dense = dims.batch * dims.queries * dims.width();
     assert_eq!(out.len(), dense, "attention: output length");
     assert_eq!(d_out.len(), dense, "attention: output gradient length");
     assert_eq!(lse.len(), dims.batch * dims.heads * dims.queries, "attention: log-sum-exp length");
-    let heads = (0..dims.batch * dims.heads)
-        .into_par_iter()
-        .map(|t| {
-            let (b, h) = (t / dims.heads, t % dims.heads);
+    let heads = match kept {
+        Some(Kept { heads }) => {
+            assert_eq!(heads.len(), dims.batch * dims.heads, "attention: kept heads");
+            let grads = per_head(dims, |b, h| {
+                let (keys, probs) = &heads[b * dims.heads + h];
+                simd::backward_head(&dims, &q, out, &[], d_out, keys, Some(probs), b, h)
+            });
+            heads.into_iter().map(|(keys, _)| keys).zip(grads).collect()
+        }
+        None => per_head(dims, |b, h| {
+            let t = b * dims.heads + h;
             let keys = HeadKeys::gather(&dims, &k, &v, valid, b, h);
-            let grads = simd::backward_head(&dims, &q, out, &lse[t * dims.queries..(t + 1) * dims.queries], d_out, &keys, b, h);
+            let grads = simd::backward_head(&dims, &q, out, &lse[t * dims.queries..(t + 1) * dims.queries], d_out, &keys, None, b, h);
             (keys, grads)
-        })
-        .collect();
+        }),
+    };
     HeadGradients { dims, heads }
 }
 
@@ -227,6 +271,24 @@ pub fn backward(dims: Dims, q: Packed, k: Packed, v: Packed, valid: &[f32], out:
 /// `unsafe_code` is denied elsewhere).
 mod simd {
     use super::{Columns, Dims, HeadKeys, Packed};
+
+    /// One head's forward results.
+    pub(super) struct HeadForward {
+        /// `[queries, head_dim]`.
+        pub out: Vec<f32>,
+        /// `[queries]`.
+        pub lse: Vec<f32>,
+        /// When asked for.
+        pub probs: Option<Probs>,
+    }
+
+    /// One head's softmax numerators `[queries, stride]` (zero past the valid keys) and each
+    /// row's `1 / Σ_j`, so that `p_ij = e_ij · inv_sum_i`.
+    #[derive(Debug, Clone, PartialEq)]
+    pub(super) struct Probs {
+        e: Vec<f32>,
+        inv_sum: Vec<f32>,
+    }
 
     /// One head's gradients: queries `[queries, head_dim]`, keys and values transposed
     /// `[head_dim, stride]` like [`HeadKeys`].
@@ -353,12 +415,13 @@ mod simd {
     }
 
     #[inline(always)]
-    fn forward_impl<const FMA: bool>(dims: &Dims, q: &Packed, keys: &HeadKeys, b: usize, h: usize) -> (Vec<f32>, Vec<f32>) {
+    fn forward_impl<const FMA: bool>(dims: &Dims, q: &Packed, keys: &HeadKeys, keep: bool, b: usize, h: usize) -> HeadForward {
         let (dh, valid, n, scale) = (dims.head_dim, keys.len(), keys.stride, dims.scale());
         let mut out = vec![0.0; dims.queries * dh];
         let mut lse = vec![0.0; dims.queries];
+        let mut probs = keep.then(|| Probs { e: vec![0.0; dims.queries * n], inv_sum: vec![0.0; dims.queries] });
         if valid == 0 {
-            return (out, lse);
+            return HeadForward { out, lse, probs };
         }
         let (mut s, mut qb, mut sums) = (vec![0.0; ROWS * n], vec![0.0; ROWS * dh], [0.0f32; ROWS]);
         for first in (0..dims.queries).step_by(ROWS) {
@@ -369,6 +432,10 @@ mod simd {
                 let m = max(sr, valid);
                 sums[r] = exp_shifted::<FMA>(sr, valid, m);
                 lse[first + r] = m + sums[r].ln();
+                if let Some(kept) = probs.as_mut() {
+                    kept.e[(first + r) * n..(first + r + 1) * n].copy_from_slice(sr);
+                    kept.inv_sum[first + r] = 1.0 / sums[r];
+                }
             }
             for d in 0..dh {
                 let mut acc = [[0.0f32; LANES]; ROWS];
@@ -386,12 +453,12 @@ mod simd {
                 }
             }
         }
-        (out, lse)
+        HeadForward { out, lse, probs }
     }
 
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn backward_impl<const FMA: bool>(dims: &Dims, q: &Packed, out: &[f32], lse: &[f32], d_out: &[f32], keys: &HeadKeys, b: usize, h: usize) -> HeadGrads {
+    fn backward_impl<const FMA: bool>(dims: &Dims, q: &Packed, out: &[f32], lse: &[f32], d_out: &[f32], keys: &HeadKeys, probs: Option<&Probs>, b: usize, h: usize) -> HeadGrads {
         let (dh, valid, n, scale) = (dims.head_dim, keys.len(), keys.stride, dims.scale());
         let mut grads = HeadGrads { dq: vec![0.0; dims.queries * dh], dkt: vec![0.0; dh * n], dvt: vec![0.0; dh * n] };
         if valid == 0 {
@@ -405,13 +472,27 @@ mod simd {
         for first in (0..dims.queries).step_by(ROWS) {
             let rows = load_rows(dims, q, b, h, first, &mut qb);
             load_rows(dims, &Packed { data: d_out, columns: Columns::dense(dims) }, b, h, first, &mut gb);
-            scores::<FMA>(&qb, &keys.kt, scale, &mut p);
+            match probs {
+                // Rows past the last query stay zero, as the recomputed ones are below.
+                Some(kept) => {
+                    p.fill(0.0);
+                    for r in 0..rows {
+                        let (e, inv) = (&kept.e[(first + r) * n..(first + r + 1) * n], kept.inv_sum[first + r]);
+                        for (pj, ej) in p[r * n..(r + 1) * n].iter_mut().zip(e) {
+                            *pj = ej * inv;
+                        }
+                    }
+                }
+                None => scores::<FMA>(&qb, &keys.kt, scale, &mut p),
+            }
             scores::<FMA>(&gb, &keys.vt, 1.0, &mut ds);
             for r in 0..rows {
                 let at = dims.at(Columns::dense(dims), dims.queries, b, first + r, h);
                 let delta: f32 = out[at..at + dh].iter().zip(&gb[r * dh..(r + 1) * dh]).map(|(o, g)| o * g).sum();
                 let (pr, dsr) = (&mut p[r * n..(r + 1) * n], &mut ds[r * n..(r + 1) * n]);
-                exp_shifted::<FMA>(pr, valid, lse[first + r]);
+                if probs.is_none() {
+                    exp_shifted::<FMA>(pr, valid, lse[first + r]);
+                }
                 for (g, &pj) in dsr.iter_mut().zip(pr.iter()) {
                     *g = pj * (*g - delta);
                 }
@@ -453,15 +534,15 @@ mod simd {
         ($features:literal, $forward:ident, $backward:ident) => {
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = $features)]
-            fn $forward(dims: &Dims, q: &Packed, keys: &HeadKeys, b: usize, h: usize) -> (Vec<f32>, Vec<f32>) {
-                forward_impl::<true>(dims, q, keys, b, h)
+            fn $forward(dims: &Dims, q: &Packed, keys: &HeadKeys, keep: bool, b: usize, h: usize) -> HeadForward {
+                forward_impl::<true>(dims, q, keys, keep, b, h)
             }
 
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = $features)]
             #[allow(clippy::too_many_arguments)]
-            fn $backward(dims: &Dims, q: &Packed, out: &[f32], lse: &[f32], d_out: &[f32], keys: &HeadKeys, b: usize, h: usize) -> HeadGrads {
-                backward_impl::<true>(dims, q, out, lse, d_out, keys, b, h)
+            fn $backward(dims: &Dims, q: &Packed, out: &[f32], lse: &[f32], d_out: &[f32], keys: &HeadKeys, probs: Option<&Probs>, b: usize, h: usize) -> HeadGrads {
+                backward_impl::<true>(dims, q, out, lse, d_out, keys, probs, b, h)
             }
         };
     }
@@ -491,36 +572,37 @@ mod simd {
         }
     }
 
-    /// One head's output `[queries, head_dim]` and log-sum-exp `[queries]`.
+    /// One head's output `[queries, head_dim]` and log-sum-exp `[queries]`, and its
+    /// probabilities when `keep`.
     #[allow(unsafe_code)]
-    pub(super) fn forward_head(dims: &Dims, q: &Packed, keys: &HeadKeys, b: usize, h: usize) -> (Vec<f32>, Vec<f32>) {
+    pub(super) fn forward_head(dims: &Dims, q: &Packed, keys: &HeadKeys, keep: bool, b: usize, h: usize) -> HeadForward {
         #[cfg(target_arch = "x86_64")]
         if has_avx512() {
             // SAFETY: the CPU was just checked for AVX-512 (F, VL), AVX2 and FMA.
-            return unsafe { forward_avx512(dims, q, keys, b, h) };
+            return unsafe { forward_avx512(dims, q, keys, keep, b, h) };
         }
         #[cfg(target_arch = "x86_64")]
         if has_avx2_fma() {
             // SAFETY: the CPU was just checked for AVX2 and FMA.
-            return unsafe { forward_avx2(dims, q, keys, b, h) };
+            return unsafe { forward_avx2(dims, q, keys, keep, b, h) };
         }
-        forward_impl::<false>(dims, q, keys, b, h)
+        forward_impl::<false>(dims, q, keys, keep, b, h)
     }
 
-    /// One head's gradients.
+    /// One head's gradients, from its kept probabilities when given (then `lse` is unused).
     #[allow(clippy::too_many_arguments, unsafe_code)]
-    pub(super) fn backward_head(dims: &Dims, q: &Packed, out: &[f32], lse: &[f32], d_out: &[f32], keys: &HeadKeys, b: usize, h: usize) -> HeadGrads {
+    pub(super) fn backward_head(dims: &Dims, q: &Packed, out: &[f32], lse: &[f32], d_out: &[f32], keys: &HeadKeys, probs: Option<&Probs>, b: usize, h: usize) -> HeadGrads {
         #[cfg(target_arch = "x86_64")]
         if has_avx512() {
             // SAFETY: the CPU was just checked for AVX-512 (F, VL), AVX2 and FMA.
-            return unsafe { backward_avx512(dims, q, out, lse, d_out, keys, b, h) };
+            return unsafe { backward_avx512(dims, q, out, lse, d_out, keys, probs, b, h) };
         }
         #[cfg(target_arch = "x86_64")]
         if has_avx2_fma() {
             // SAFETY: the CPU was just checked for AVX2 and FMA.
-            return unsafe { backward_avx2(dims, q, out, lse, d_out, keys, b, h) };
+            return unsafe { backward_avx2(dims, q, out, lse, d_out, keys, probs, b, h) };
         }
-        backward_impl::<false>(dims, q, out, lse, d_out, keys, b, h)
+        backward_impl::<false>(dims, q, out, lse, d_out, keys, probs, b, h)
     }
 
     #[cfg(test)]
@@ -554,13 +636,15 @@ mod tests {
 
     /// Forward and input gradients `[out, dq, dk, dv]` with dense inputs, or with keys and
     /// values read from one `[batch, keys, 2 · width]` tensor (as a fused `W_KV` projection
-    /// makes them) and their gradients written into one such tensor.
-    fn run(dims: Dims, q: &[f32], k: &[f32], v: &[f32], valid: &[f32], d_out: &[f32], packed: bool) -> [Vec<f32>; 4] {
+    /// makes them) and their gradients written into one such tensor; the backward pass reuses
+    /// the forward's [`Kept`] work when `keep`, and recomputes it otherwise.
+    fn run(dims: Dims, q: &[f32], k: &[f32], v: &[f32], valid: &[f32], d_out: &[f32], packed: bool, keep: bool) -> [Vec<f32>; 4] {
         let w = dims.width();
         let fresh = || vec![0.0; k.len()];
         if !packed {
-            let fwd = forward(dims, dense(&dims, q), dense(&dims, k), dense(&dims, v), valid);
-            let grads = backward(dims, dense(&dims, q), dense(&dims, k), dense(&dims, v), valid, &fwd.out, &fwd.lse, d_out);
+            let fwd = forward(dims, dense(&dims, q), dense(&dims, k), dense(&dims, v), valid, keep);
+            assert_eq!(fwd.kept.is_some(), keep);
+            let grads = backward(dims, dense(&dims, q), dense(&dims, k), dense(&dims, v), valid, &fwd.out, &fwd.lse, d_out, fwd.kept.clone());
             let (mut dq, mut dk, mut dv) = (vec![0.0; q.len()], fresh(), fresh());
             grads.scatter(Input::Query, &mut dq, Columns::dense(&dims));
             grads.scatter(Input::Key, &mut dk, Columns::dense(&dims));
@@ -570,8 +654,8 @@ mod tests {
         let kv: Vec<f32> = k.chunks(w).zip(v.chunks(w)).flat_map(|(k, v)| k.iter().chain(v).copied()).collect();
         let (kc, vc) = (Columns { width: 2 * w, offset: 0 }, Columns { width: 2 * w, offset: w });
         let (pk, pv) = (Packed { data: &kv, columns: kc }, Packed { data: &kv, columns: vc });
-        let fwd = forward(dims, dense(&dims, q), pk, pv, valid);
-        let grads = backward(dims, dense(&dims, q), pk, pv, valid, &fwd.out, &fwd.lse, d_out);
+        let fwd = forward(dims, dense(&dims, q), pk, pv, valid, keep);
+        let grads = backward(dims, dense(&dims, q), pk, pv, valid, &fwd.out, &fwd.lse, d_out, fwd.kept.clone());
         let (mut dq, mut dkv) = (vec![0.0; q.len()], vec![0.0; kv.len()]);
         grads.scatter(Input::Query, &mut dq, Columns::dense(&dims));
         grads.scatter(Input::Key, &mut dkv, kc);
@@ -632,19 +716,28 @@ mod tests {
     #[test]
     fn forward_matches_the_full_softmax() {
         let (dims, q, k, v, valid) = case();
-        let got = forward(dims, dense(&dims, &q), dense(&dims, &k), dense(&dims, &v), &valid);
-        for (g, r) in got.out.iter().zip(reference(dims, &q, &k, &v, &valid)) {
-            assert!((*g as f64 - r).abs() < 1e-5, "{g} vs {r}");
+        for keep in [false, true] {
+            let got = forward(dims, dense(&dims, &q), dense(&dims, &k), dense(&dims, &v), &valid, keep);
+            for (g, r) in got.out.iter().zip(reference(dims, &q, &k, &v, &valid)) {
+                assert!((*g as f64 - r).abs() < 1e-5, "{g} vs {r}");
+            }
         }
     }
 
     /// `L = Σ out ⊙ w` for fixed weights `w`, so `∂L/∂out = w`; each input's gradient is checked
-    /// against central differences of the f64 reference.
+    /// against central differences of the f64 reference, with the probabilities recomputed and
+    /// kept.
     #[test]
     fn backward_matches_finite_differences() {
+        for keep in [false, true] {
+            backward_matches_finite_differences_with(keep);
+        }
+    }
+
+    fn backward_matches_finite_differences_with(keep: bool) {
         let (dims, q, k, v, valid) = case();
         let w = random(q.len(), 9);
-        let [_, dq, dk, dv] = run(dims, &q, &k, &v, &valid, &w, false);
+        let [_, dq, dk, dv] = run(dims, &q, &k, &v, &valid, &w, false, keep);
         let loss = |q: &[f32], k: &[f32], v: &[f32]| -> f64 { reference(dims, q, k, v, &valid).iter().zip(&w).map(|(o, w)| o * *w as f64).sum() };
         let eps = 1e-3f32;
         for (which, grad) in [(0, &dq), (1, &dk), (2, &dv)] {
@@ -655,7 +748,7 @@ mod tests {
                 inputs[which][idx] -= 2.0 * eps;
                 let down = loss(&inputs[0], &inputs[1], &inputs[2]);
                 let numeric = (up - down) / (2.0 * eps as f64);
-                assert!((grad[idx] as f64 - numeric).abs() < 2e-3 * (1.0 + numeric.abs()), "input {which}[{idx}]: {} vs {numeric}", grad[idx]);
+                assert!((grad[idx] as f64 - numeric).abs() < 2e-3 * (1.0 + numeric.abs()), "keep {keep}, input {which}[{idx}]: {} vs {numeric}", grad[idx]);
             }
         }
         for (j, _) in valid.iter().enumerate().filter(|(_, m)| **m < 0.5) {
@@ -671,9 +764,11 @@ mod tests {
     fn no_valid_key_gives_zero_output_and_gradients() {
         let (dims, q, k, v, _) = case();
         let valid = vec![0.0; dims.batch * dims.keys];
-        let [out, dq, dk, dv] = run(dims, &q, &k, &v, &valid, &q, true);
-        assert!(out.iter().all(|x| *x == 0.0));
-        assert!(dq.iter().chain(&dk).chain(&dv).all(|g| *g == 0.0));
+        for keep in [false, true] {
+            let [out, dq, dk, dv] = run(dims, &q, &k, &v, &valid, &q, true, keep);
+            assert!(out.iter().all(|x| *x == 0.0));
+            assert!(dq.iter().chain(&dk).chain(&dv).all(|g| *g == 0.0));
+        }
     }
 
     /// Inputs read in place from a packed projection, and gradients written into one, give
@@ -682,6 +777,23 @@ mod tests {
     fn packed_inputs_and_gradients_equal_dense_ones() {
         let (dims, q, k, v, valid) = case();
         let w = random(q.len(), 9);
-        assert_eq!(run(dims, &q, &k, &v, &valid, &w, true), run(dims, &q, &k, &v, &valid, &w, false));
+        for keep in [false, true] {
+            assert_eq!(run(dims, &q, &k, &v, &valid, &w, true, keep), run(dims, &q, &k, &v, &valid, &w, false, keep));
+        }
+    }
+
+    /// Kept probabilities give the recomputing backward pass's gradients up to float rounding.
+    #[test]
+    fn kept_and_recomputed_probabilities_give_the_same_gradients() {
+        let (dims, q, k, v, valid) = case();
+        let w = random(q.len(), 9);
+        let (kept, recomputed) = (run(dims, &q, &k, &v, &valid, &w, true, true), run(dims, &q, &k, &v, &valid, &w, true, false));
+        assert_eq!(kept[0], recomputed[0], "the forward output does not depend on keeping");
+        for (i, (a, b)) in kept.iter().zip(&recomputed).enumerate().skip(1) {
+            let worst = a.iter().zip(b).fold(0.0f32, |m, (x, y)| m.max((x - y).abs() / (1.0 + y.abs())));
+            assert!(worst < 1e-5, "gradient {i} differs by {worst}");
+        }
+        assert!(keep_fits(&dims));
+        assert!(!keep_fits(&Dims { batch: 16, heads: 4, queries: 1200, keys: 1200, head_dim: 8 }), "the 1,200-ghost benchmark graphs recompute");
     }
 }

@@ -5,9 +5,10 @@
 //! Why: burn's autodiff differentiates attention by decomposing it (matmul, softmax, matmul),
 //! storing every `[keys, queries]` probability matrix for the backward; with 1,200 ghosts
 //! and head width 8 that is most of a training step's time and memory, and its softmax runs a
-//! scalar `exp`. Here the forward keeps only the output and one log-sum-exp per row, and the
+//! scalar `exp`. Here the forward keeps the output and one log-sum-exp per row, and the
 //! backward recomputes the probabilities ([`kernel`]), one rayon task per (graph, head), with
-//! vectorised loops. It reads queries, keys and values in place from the fused projections
+//! vectorised loops; only for graphs small enough ([`kernel::keep_fits`], which training's are)
+//! does the forward keep its probabilities for the backward to reuse. It reads queries, keys and values in place from the fused projections
 //! and writes one gradient per projection, so no slice is copied out and no slice's gradient
 //! is materialised and summed. The operation is a burn backend extension: [`FusedAttention`] implemented
 //! for `Flex` (the kernel) and for `Autodiff<Flex>` (which records [`kernel::backward`] as the
@@ -22,10 +23,11 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, NodeGuard, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, Backend, DispatchDevice, Dispatch, Flex, TensorMetadata, backend_extension};
+use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::tensor::module::attention;
 use burn::tensor::ops::AttentionModuleOptions;
-use burn::tensor::{DType, Tensor, TensorData};
+use burn::tensor::Tensor;
+use crate::flex_tensor::{flex, is_flex, slice, values};
 use kernel::{Columns, Dims, Input, Packed};
 
 /// Self-attention within each graph: `qkv` `[b, n, 3d]` holds queries, keys and values side by
@@ -50,10 +52,6 @@ pub fn cross_attention(q: Tensor<3>, kv: Tensor<3>, key_valid: Tensor<2>, heads:
     burn_attention(q, kv.clone().narrow(2, 0, d), kv.narrow(2, d, d), key_valid, heads)
 }
 
-fn is_flex(t: &Tensor<3>) -> bool {
-    matches!(t.device().as_dispatch().clone().inner(), DispatchDevice::Flex(_))
-}
-
 /// The same attention through burn's own op (heads split, padding as a boolean mask).
 fn burn_attention(q: Tensor<3>, k: Tensor<3>, v: Tensor<3>, key_valid: Tensor<2>, heads: usize) -> Tensor<3> {
     let split = |x: Tensor<3>| {
@@ -74,21 +72,6 @@ pub trait FusedAttention: Backend {
     fn self_attention(qkv: FloatTensor<Self>, valid: FloatTensor<Self>, heads: usize) -> FloatTensor<Self>;
     /// See [`cross_attention`]: the same on backend primitives.
     fn cross_attention(q: FloatTensor<Self>, kv: FloatTensor<Self>, key_valid: FloatTensor<Self>, heads: usize) -> FloatTensor<Self>;
-}
-
-/// A flex tensor's values as a contiguous f32 slice owner.
-fn values(t: &FlexTensor) -> FlexTensor {
-    let t = t.to_contiguous();
-    assert_eq!(t.dtype(), DType::F32, "fused attention runs in f32");
-    t
-}
-
-fn slice(t: &FlexTensor) -> &[f32] {
-    t.as_slice::<f32>().unwrap_or_else(|| unreachable!("values() made it contiguous f32"))
-}
-
-fn flex(data: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(data, shape))
 }
 
 /// One call's inputs, all contiguous f32: the query tensor, the key/value tensor (the same
@@ -131,19 +114,20 @@ impl Call {
         [Packed { data: slice(&self.q), columns: self.columns[0] }, Packed { data: kv, columns: self.columns[1] }, Packed { data: kv, columns: self.columns[2] }]
     }
 
-    /// The output and the log-sum-exp.
-    fn forward(&self) -> (FlexTensor, FlexTensor) {
+    /// The output, the log-sum-exp, and with `keep` the work the backward pass can reuse (when
+    /// it fits, [`kernel::keep_fits`]).
+    fn forward(&self, keep: bool) -> (FlexTensor, FlexTensor, Option<kernel::Kept>) {
         let [q, k, v] = self.inputs();
-        let fwd = kernel::forward(self.dims, q, k, v, slice(&self.valid));
+        let fwd = kernel::forward(self.dims, q, k, v, slice(&self.valid), keep && kernel::keep_fits(&self.dims));
         let d = self.dims;
-        (flex(fwd.out, vec![d.batch, d.queries, d.width()]), flex(fwd.lse, vec![d.batch, d.heads, d.queries]))
+        (flex(fwd.out, vec![d.batch, d.queries, d.width()]), flex(fwd.lse, vec![d.batch, d.heads, d.queries]), fwd.kept)
     }
 
     /// Gradients of the call's input tensors, in order: the query tensor, then the key/value
     /// tensor for cross-attention (self-attention's one tensor gets all three inputs').
-    fn backward(&self, out: &FlexTensor, lse: &FlexTensor, d_out: &FlexTensor) -> Vec<FlexTensor> {
+    fn backward(&self, out: &FlexTensor, lse: &FlexTensor, kept: Option<kernel::Kept>, d_out: &FlexTensor) -> Vec<FlexTensor> {
         let [q, k, v] = self.inputs();
-        let grads = kernel::backward(self.dims, q, k, v, slice(&self.valid), slice(out), slice(lse), slice(d_out));
+        let grads = kernel::backward(self.dims, q, k, v, slice(&self.valid), slice(out), slice(lse), slice(d_out), kept);
         let zeros = |t: &FlexTensor| vec![0.0f32; t.shape().num_elements()];
         let mut dq = zeros(&self.q);
         grads.scatter(Input::Query, &mut dq, self.columns[0]);
@@ -160,20 +144,22 @@ impl Call {
 
 impl FusedAttention for Flex {
     fn self_attention(qkv: FlexTensor, valid: FlexTensor, heads: usize) -> FlexTensor {
-        Call::new(&qkv, None, &valid, heads).forward().0
+        Call::new(&qkv, None, &valid, heads).forward(false).0
     }
 
     fn cross_attention(q: FlexTensor, kv: FlexTensor, key_valid: FlexTensor, heads: usize) -> FlexTensor {
-        Call::new(&q, Some(&kv), &key_valid, heads).forward().0
+        Call::new(&q, Some(&kv), &key_valid, heads).forward(false).0
     }
 }
 
-/// What the backward step keeps: the call, its output and log-sum-exp (no probability matrix).
+/// What the backward step keeps: the call, its output and log-sum-exp, and for small graphs
+/// the forward's probabilities ([`kernel::Kept`]).
 #[derive(Debug, Clone)]
 struct Saved {
     call: Call,
     out: FlexTensor,
     lse: FlexTensor,
+    kept: Option<kernel::Kept>,
 }
 
 /// The autodiff node of one fused attention call with `N` parents: the `qkv` projection for
@@ -187,7 +173,7 @@ impl<const N: usize> Backward<Flex, N> for AttentionBackward<N> {
     fn backward(self, ops: Ops<Saved, N>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
         let s = ops.state;
         let d_out = values(&grads.consume::<Flex>(&ops.node));
-        for (parent, grad) in ops.parents.into_iter().zip(s.call.backward(&s.out, &s.lse, &d_out)) {
+        for (parent, grad) in ops.parents.into_iter().zip(s.call.backward(&s.out, &s.lse, s.kept, &d_out)) {
             if let Some(node) = parent {
                 grads.register::<Flex>(node.id, grad);
             }
@@ -197,10 +183,12 @@ impl<const N: usize> Backward<Flex, N> for AttentionBackward<N> {
 
 /// Runs `call` and records it on the autodiff graph with the guards of its `N` input tensors.
 fn record<C: CheckpointStrategy, const N: usize>(guards: [NodeGuard; N], call: Call) -> FloatTensor<Autodiff<Flex, C>> {
-    let (out, lse) = call.forward();
     match AttentionBackward::<N>.prepare::<C>(guards).compute_bound().stateful() {
-        OpsKind::Tracked(prep) => prep.finish(Saved { call, out: out.clone(), lse }, out),
-        OpsKind::UnTracked(prep) => prep.finish(out),
+        OpsKind::Tracked(prep) => {
+            let (out, lse, kept) = call.forward(true);
+            prep.finish(Saved { call, out: out.clone(), lse, kept }, out)
+        }
+        OpsKind::UnTracked(prep) => prep.finish(call.forward(false).0),
     }
 }
 
@@ -220,7 +208,7 @@ impl<C: CheckpointStrategy> FusedAttention for Autodiff<Flex, C> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::tensor::{Device, Distribution};
+    use burn::tensor::{Device, Distribution, TensorData};
 
     /// Largest absolute difference between two tensors' values.
     fn worst(a: Tensor<3>, b: Tensor<3>) -> f32 {

@@ -67,13 +67,17 @@ where
     let results: Vec<anyhow::Result<_>> = if shards.len() <= 1 {
         shards.into_iter().map(|shard| run(shard, model)).collect()
     } else {
+        // When the shards fill the cores, each keeps its fused kernels on its own thread
+        // (handing them to rayon's busy pool only parks the shard's thread); on a larger
+        // machine they spread over the cores the shards leave free.
+        let pinned = shards.len() >= rayon::current_num_threads();
         std::thread::scope(|scope| {
             let handles: Vec<_> = shards
                 .into_iter()
                 .map(|shard| {
                     let fork = fork(model, device, training);
                     let run = &run;
-                    scope.spawn(move || run(shard, &fork))
+                    scope.spawn(move || if pinned { mantm_htp::threads::on_calling_thread(|| run(shard, &fork)) } else { run(shard, &fork) })
                 })
                 .collect();
             handles.into_iter().map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))).collect()

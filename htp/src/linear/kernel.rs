@@ -161,13 +161,9 @@ mod tests {
     use super::*;
 
     fn random(n: usize, seed: u64) -> Vec<f32> {
-        let mut state = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
-        (0..n)
-            .map(|_| {
-                state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
-                ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-            })
-            .collect()
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n).map(|_| rng.random_range(-1.0..1.0)).collect()
     }
 
     /// The layer in f64 by its definition.
@@ -183,7 +179,7 @@ mod tests {
     }
 
     /// Forward values against the definition, and every gradient against central differences
-    /// of `L = Σ y ⊙ g` for fixed `g`, with and without the ReLU.
+    /// of `L = Σ y ⊙ g` for fixed `g` (the ReLU's mask held), with and without the ReLU.
     #[test]
     fn forward_and_gradients_match_the_definition() {
         let dims = Dims { rows: 7, d_in: 5, d_out: 6 };
@@ -194,7 +190,9 @@ mod tests {
                 assert!((*got as f64 - want).abs() < 1e-5, "forward {got} vs {want}");
             }
             let grads = backward(dims, &x, &w, &y, &g, relu, true);
-            let loss = |x: &[f32], w: &[f32], b: &[f32]| -> f64 { reference(dims, x, w, b, relu).iter().zip(&g).map(|(y, g)| y * *g as f64).sum() };
+            // The ReLU's mask is held at the point: a difference across its kink is no derivative.
+            let active: Vec<bool> = reference(dims, &x, &w, &b, false).iter().map(|z| !relu || *z > 0.0).collect();
+            let loss = |x: &[f32], w: &[f32], b: &[f32]| -> f64 { reference(dims, x, w, b, false).iter().zip(&g).zip(&active).map(|((z, g), on)| if *on { z * *g as f64 } else { 0.0 }).sum() };
             let eps = 1e-3f32;
             let dx = grads.dx.clone().expect("asked for dx");
             for (which, grad) in [(0, &dx), (1, &grads.dw), (2, &grads.db)] {

@@ -163,7 +163,8 @@ fn improve_once(d: Distances<'_>, routes: &mut [Vec<usize>]) -> bool {
     };
     let better = |k: (f32, f32), than: (f32, f32)| k.0 + MIN_GAIN < than.0 || (k.0 <= than.0 + MIN_GAIN * 0.5 && k.1 + MIN_GAIN < than.1);
     let mut best: Option<((f32, f32), Move)> = None;
-    let mut trial = Vec::new();
+    // Scratch routes for the trial moves, refilled in place (no allocation per candidate).
+    let (mut trial, mut mine, mut theirs) = (Vec::new(), Vec::new(), Vec::new());
     for a in 0..n {
         for from in 0..routes[a].len() {
             let stop = routes[a][from];
@@ -189,7 +190,8 @@ fn improve_once(d: Distances<'_>, routes: &mut [Vec<usize>]) -> bool {
                     continue;
                 }
                 for with in 0..routes[b].len() {
-                    let (mut mine, mut theirs) = (routes[a].clone(), routes[b].clone());
+                    mine.clone_from(&routes[a]);
+                    theirs.clone_from(&routes[b]);
                     std::mem::swap(&mut mine[from], &mut theirs[with]);
                     let k = key(a, d.route_length(a, &mine), b, d.route_length(b, &theirs));
                     if better(k, (span, total)) && best.is_none_or(|(bk, _)| better(k, bk)) {

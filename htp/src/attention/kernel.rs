@@ -473,9 +473,9 @@ mod simd {
             let rows = load_rows(dims, q, b, h, first, &mut qb);
             load_rows(dims, &Packed { data: d_out, columns: Columns::dense(dims) }, b, h, first, &mut gb);
             match probs {
-                // Rows past the last query stay zero, as the recomputed ones are below.
+                // Rows past the last query are zero, as the recomputed ones are below.
                 Some(kept) => {
-                    p.fill(0.0);
+                    p[rows * n..].fill(0.0);
                     for r in 0..rows {
                         let (e, inv) = (&kept.e[(first + r) * n..(first + r + 1) * n], kept.inv_sum[first + r]);
                         for (pj, ej) in p[r * n..(r + 1) * n].iter_mut().zip(e) {

@@ -131,10 +131,9 @@ pub fn backward(dims: Dims, x: &[f32], w: &[f32], y: &[f32], dy: &[f32], relu: b
     let Dims { rows, d_in, d_out } = dims;
     assert_eq!(y.len(), rows * d_out, "fused linear: output length");
     assert_eq!(dy.len(), rows * d_out, "fused linear: output gradient length");
-    // Where the ReLU clamped, the gradient stops (burn's convention too: none at exactly 0).
     // The ReLU's mask (where it clamped, the gradient stops; burn's convention too: none at
-    // exactly 0), then the bias gradient, row by row.
-    // Written as zipped slices without branches, so both loops vectorise.
+    // exactly 0), then the bias gradient row by row; zipped slices without branches, so both
+    // loops vectorise.
     let mut db = vec![0.0f32; d_out];
     let mut masked = Vec::new();
     if relu {

@@ -37,13 +37,8 @@ pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-/// A port on loopback that was free a moment ago (the OS picked it).
-pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .unwrap_or_else(|e| panic!("no free port: {e}"))
-}
+/// How long `mantm serve` may take to bind its ports.
+const BIND_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(120);
 
 /// A real `mantm serve` process on loopback, killed when dropped.
 pub struct Learner {
@@ -58,33 +53,42 @@ pub struct Learner {
 
 impl Learner {
     /// Starts `mantm serve` with checkpoints in `dir/checkpoints` (unless `extra` names a
-    /// `--checkpoint-dir`), free ports and `extra` flags.
+    /// `--checkpoint-dir`), ports the OS picks and `extra` flags.
     pub fn start(dir: &std::path::Path, extra: &[&str]) -> Self {
-        Self::start_on(dir, free_port(), free_port(), extra)
+        Self::start_on(dir, 0, 0, extra)
     }
 
-    /// [`Learner::start`] on given ports (to restart a learner where actors look for it).
+    /// [`Learner::start`] on given ports (to restart a learner where actors look for it); 0
+    /// lets the OS pick.
     pub fn start_on(dir: &std::path::Path, port: u16, metrics_port: u16, extra: &[&str]) -> Self {
         Self::start_with_env(dir, port, metrics_port, extra, &[])
     }
 
-    /// [`Learner::start_on`] with extra environment variables (test-only fault switches).
+    /// [`Learner::start_on`] with extra environment variables (test-only fault switches). Returns
+    /// once the learner has bound its ports (it writes them to an address file); panics with its
+    /// log when it exits first.
     pub fn start_with_env(dir: &std::path::Path, port: u16, metrics_port: u16, extra: &[&str], env: &[(&str, &str)]) -> Self {
-        let log = dir.join(format!("learner-{port}.log"));
+        static STARTS: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let n = STARTS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let log = dir.join(format!("learner-{n}.log"));
+        let address_file = dir.join(format!("learner-{n}.addr"));
+        let _ = std::fs::remove_file(&address_file);
         let file = std::fs::OpenOptions::new().create(true).append(true).open(&log).unwrap_or_else(|e| panic!("{}: {e}", log.display()));
         let err = file.try_clone().unwrap_or_else(|e| panic!("log: {e}"));
         let mut cmd = Command::new(binary("mantm"));
         cmd.arg("serve").args(["--listen", &format!("127.0.0.1:{port}"), "--metrics-listen", &format!("127.0.0.1:{metrics_port}")]);
+        cmd.arg("--address-file").arg(&address_file);
         if !extra.contains(&"--checkpoint-dir") {
             cmd.arg("--checkpoint-dir").arg(dir.join("checkpoints"));
         }
-        let child = cmd
+        let mut child = cmd
             .args(extra)
             .envs(env.iter().copied())
             .stdout(file)
             .stderr(err)
             .spawn()
             .unwrap_or_else(|e| panic!("starting mantm serve: {e}"));
+        let (port, metrics_port) = wait_bound(&mut child, &address_file, &log);
         Self { child, port, metrics_port, log }
     }
 
@@ -197,4 +201,25 @@ pub fn synthetic_chunk(reg: &mantm_proto::v1::RegisterResponse, actor_id: &str, 
         policy_incarnation: reg.incarnation,
     };
     mantm_proto::trajectory::chunk_from_rollout(&rollout, &header, "synthetic", sequence)
+}
+
+/// Waits for the address file of a `mantm serve` started with `--address-file` and returns its
+/// gRPC and metrics ports (panics with `log` when the process exits first).
+pub fn wait_bound(child: &mut std::process::Child, address_file: &std::path::Path, log: &std::path::Path) -> (u16, u16) {
+    let start = std::time::Instant::now();
+    loop {
+        if let Ok(text) = std::fs::read_to_string(address_file) {
+            let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("address file {text:?}: {e}"));
+            let port = |key: &str| -> u16 {
+                let addr: std::net::SocketAddr = v[key].as_str().and_then(|a| a.parse().ok()).unwrap_or_else(|| panic!("no {key} in {text}"));
+                addr.port()
+            };
+            return (port("grpc"), port("metrics"));
+        }
+        if let Ok(Some(status)) = child.try_wait() {
+            panic!("mantm serve exited with {status}:\n{}", std::fs::read_to_string(log).unwrap_or_default());
+        }
+        assert!(start.elapsed() < BIND_TIMEOUT, "mantm serve did not bind in {BIND_TIMEOUT:?}");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
 }

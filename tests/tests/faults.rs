@@ -162,7 +162,7 @@ async fn a_dead_training_thread_stops_the_learner_with_a_failure() {
     let dir = tempfile::tempdir().expect("tempdir");
     let flags = ["--fresh", "--eval-every", "0", "--episodes-per-update", "2"];
     let env = [("MANTM_TEST_PANIC_AFTER_UPDATE", "1")];
-    let mut learner = Learner::start_with_env(dir.path(), mantm_tests::free_port(), mantm_tests::free_port(), &flags, &env);
+    let mut learner = Learner::start_with_env(dir.path(), 0, 0, &flags, &env);
     let channel = learner.wait_healthy(WAIT).await;
     let log = dir.path().join("actor.log");
     let mut a = actor(&learner.url(), &log);

@@ -9,7 +9,7 @@ use mantm_proto::refusal::Refusal;
 use mantm_proto::v1;
 use mantm_proto::v1::evaluation_client::EvaluationClient;
 use mantm_proto::v1::learner_client::LearnerClient;
-use mantm_tests::{Learner, bearer, free_port, run, stderr, synthetic_chunk};
+use mantm_tests::{Learner, bearer, run, stderr, synthetic_chunk};
 use prost::bytes::BufMut;
 use std::time::Duration;
 use tonic::codec::{BufferSettings, Codec, DecodeBuf, Decoder, EncodeBuf, Encoder};
@@ -315,9 +315,7 @@ fn a_learner_refuses_to_start_open_or_with_a_weak_token() {
     let ckpt = dir.path().join("checkpoints");
     let ckpt = ckpt.to_str().expect("utf8");
     let serve = |extra: &[&str]| {
-        let listen = format!("0.0.0.0:{}", free_port());
-        let metrics = format!("127.0.0.1:{}", free_port());
-        let mut args = vec!["serve", "--fresh", "--listen", &listen, "--metrics-listen", &metrics, "--checkpoint-dir", ckpt];
+        let mut args = vec!["serve", "--fresh", "--listen", "0.0.0.0:0", "--metrics-listen", "127.0.0.1:0", "--checkpoint-dir", ckpt];
         args.extend_from_slice(extra);
         run("mantm", &args)
     };
@@ -334,17 +332,20 @@ fn a_learner_refuses_to_start_open_or_with_a_weak_token() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_open_learner_on_the_network_starts_with_insecure_and_says_so() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let port = free_port();
     let log = dir.path().join("open.log");
+    let address_file = dir.path().join("open.addr");
     let file = std::fs::File::create(&log).expect("log");
     let mut child = std::process::Command::new(mantm_tests::binary("mantm"))
-        .args(["serve", "--fresh", "--eval-every", "0", "--insecure", "--listen", &format!("0.0.0.0:{port}"), "--metrics-listen", &format!("127.0.0.1:{}", free_port())])
+        .args(["serve", "--fresh", "--eval-every", "0", "--insecure", "--listen", "0.0.0.0:0", "--metrics-listen", "127.0.0.1:0"])
         .arg("--checkpoint-dir")
         .arg(dir.path().join("checkpoints"))
+        .arg("--address-file")
+        .arg(&address_file)
         .stdout(file.try_clone().expect("log"))
         .stderr(file)
         .spawn()
         .expect("mantm serve");
+    let (port, _) = mantm_tests::wait_bound(&mut child, &address_file, &log);
     let url = format!("http://127.0.0.1:{port}");
     let started = std::time::Instant::now();
     let status = loop {

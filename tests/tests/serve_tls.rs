@@ -4,7 +4,7 @@
 //! skipped, saying so, where it is missing).
 
 use mantm_proto::v1;
-use mantm_tests::{Learner, binary, free_port};
+use mantm_tests::{Learner, binary};
 use std::process::Command;
 use std::time::{Duration, Instant};
 use tonic::transport::{Certificate, ClientTlsConfig, Endpoint};
@@ -25,10 +25,8 @@ async fn the_learner_speaks_tls_to_clients_that_trust_it() {
         eprintln!("TLS test skipped: no working `openssl` command to make a certificate");
         return;
     }
-    let learner = Learner::start_on(
+    let learner = Learner::start(
         dir.path(),
-        free_port(),
-        free_port(),
         &["--fresh", "--eval-every", "0", "--episodes-per-update", "1", "--tls-cert", cert.to_str().expect("utf8"), "--tls-key", key.to_str().expect("utf8")],
     );
     let url = format!("https://localhost:{}", learner.port);

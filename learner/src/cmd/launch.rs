@@ -4,6 +4,7 @@
 //! its update, checkpoints and writes `runs/<name>/`), then to the actors.
 
 use super::train_args::TrainArgs;
+use crate::serve::bound::BoundAddresses;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use mantm_proto::auth::BearerToken;
@@ -31,11 +32,6 @@ fn stop_timeout(last: &v1::StatusResponse, episodes_per_update: u64, run_secs: f
     let secs_per_update = run_secs / last.updates.max(1) as f64;
     let updates_left = u64::from(last.queue_depth).div_ceil(episodes_per_update.max(1)) + 2;
     STOP_TIMEOUT.max(Duration::from_secs_f64(2.0 * updates_left as f64 * secs_per_update))
-}
-
-/// A free loopback port (the OS picks it; the learner binds it right after).
-fn free_port() -> anyhow::Result<u16> {
-    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
 }
 
 /// The sibling binary `name` of this executable.
@@ -97,15 +93,19 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let mut maps = args.maps.clone();
     maps.extend((0..args.procedural).map(|i| format!("proc:{}", 1000 + i)));
     let token = run_token()?;
-    let grpc = format!("127.0.0.1:{}", free_port()?);
-    let metrics = match args.dashboard_listen {
-        Some(addr) => addr.to_string(),
-        None => format!("127.0.0.1:{}", free_port()?),
-    };
+    // Port 0: the OS picks free ports as the learner binds them, and it writes them to this file.
+    let metrics = args.dashboard_listen.map_or_else(|| "127.0.0.1:0".to_string(), |a| a.to_string());
+    let address_file = dir.join("learner.addr");
+    match std::fs::remove_file(&address_file) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e).with_context(|| format!("removing {}", address_file.display())),
+        _ => {}
+    }
     let mut serve = Command::new(std::env::current_exe()?);
     serve
         .arg("serve")
-        .args(["--listen", &grpc, "--metrics-listen", &metrics, "--name", &args.name])
+        .args(["--listen", "127.0.0.1:0", "--metrics-listen", &metrics, "--name", &args.name])
+        .arg("--address-file")
+        .arg(&address_file)
         .arg("--checkpoint-dir")
         .arg(dir.join("checkpoints"))
         .arg("--run-dir")
@@ -132,14 +132,16 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let learner_log = dir.join("learner.log");
     let mut learner = serve.stdout(log_file(&learner_log)?).stderr(log_file(&learner_log)?).spawn().context("starting the learner")?;
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
-    let url = format!("http://{grpc}");
-    let client = match runtime.block_on(wait_ready(&url, &token, &mut learner)) {
+    let client = match runtime.block_on(wait_ready(&address_file, &token, &mut learner)) {
         Ok(c) => c,
         Err(e) => {
             let _ = learner.kill();
             return Err(e.context(format!("the learner did not start; see {}", learner_log.display())));
         }
     };
+    let (client, bound) = client;
+    let url = format!("http://{}", bound.grpc);
+    let metrics = bound.metrics;
     let actor_exe = sibling("mantm-actor")?;
     let agents: Vec<String> = args.agents.iter().map(usize::to_string).collect();
     let mut actors = Vec::new();
@@ -189,20 +191,23 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
 
 type Client = LearnerClient<tonic::service::interceptor::InterceptedService<tonic::transport::Channel, BearerToken>>;
 
-async fn wait_ready(url: &str, token: &str, learner: &mut Child) -> anyhow::Result<Client> {
+/// Waits until the learner has written its bound ports to `address_file` and answers `Status`.
+async fn wait_ready(address_file: &Path, token: &str, learner: &mut Child) -> anyhow::Result<(Client, BoundAddresses)> {
     let start = Instant::now();
     let interceptor = BearerToken::new(Some(token)).map_err(|e| anyhow::anyhow!("{}", e.message()))?;
     loop {
         if let Some(status) = learner.try_wait()? {
             anyhow::bail!("the learner exited with {status}");
         }
-        if let Ok(channel) = tonic::transport::Endpoint::from_shared(url.to_string())?.connect().await {
-            let mut client = LearnerClient::with_interceptor(channel, interceptor.clone());
-            if client.status(v1::StatusRequest {}).await.is_ok() {
-                return Ok(client);
+        if let Some(bound) = BoundAddresses::read(address_file)? {
+            if let Ok(channel) = tonic::transport::Endpoint::from_shared(format!("http://{}", bound.grpc))?.connect().await {
+                let mut client = LearnerClient::with_interceptor(channel, interceptor.clone());
+                if client.status(v1::StatusRequest {}).await.is_ok() {
+                    return Ok((client, bound));
+                }
             }
         }
-        anyhow::ensure!(start.elapsed() < START_TIMEOUT, "no answer from {url} in {} s", START_TIMEOUT.as_secs());
+        anyhow::ensure!(start.elapsed() < START_TIMEOUT, "the learner did not answer in {} s", START_TIMEOUT.as_secs());
         tokio::time::sleep(Duration::from_millis(250)).await;
     }
 }

@@ -10,6 +10,7 @@
 //! `learner_stopping`, and the server exits.
 
 pub mod board;
+pub mod bound;
 pub mod dashboard;
 pub mod evaluation;
 pub mod learner_api;
@@ -60,6 +61,10 @@ pub struct ServeArgs {
     /// HTTP address of Prometheus `/metrics` and the live dashboard (`/`).
     #[arg(long, env = "MANTM_METRICS_LISTEN", default_value = "127.0.0.1:9090")]
     pub metrics_listen: SocketAddr,
+    /// Once both ports are bound, write them here as JSON (`{"grpc": .., "metrics": ..}`), so a
+    /// launcher that asked for port 0 learns which ports the OS gave.
+    #[arg(long, env = "MANTM_ADDRESS_FILE")]
+    pub address_file: Option<PathBuf>,
     /// A read-only credential for the dashboard alone (at least 16 bytes); the actor and
     /// evaluation tokens open it too. Without any token the dashboard is open.
     #[arg(long, env = "MANTM_DASHBOARD_TOKEN", hide_env_values = true)]
@@ -353,7 +358,11 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         builder = builder.tls_config(tonic::transport::ServerTlsConfig::new().identity(identity)).context("TLS config")?;
     }
     let listener = tokio::net::TcpListener::bind(args.listen).await.with_context(|| format!("binding {}", args.listen))?;
-    tracing::info!(grpc = %listener.local_addr()?, metrics = %http, dashboard = %format!("http://{http}/"), tls = args.tls_cert.is_some(), auth = auth.is_required(), eval_token = auth.has_evaluator(), "learner serving");
+    let grpc = listener.local_addr()?;
+    if let Some(path) = &args.address_file {
+        bound::BoundAddresses { grpc, metrics: http }.write(path)?;
+    }
+    tracing::info!(grpc = %grpc, metrics = %http, dashboard = %format!("http://{http}/"), tls = args.tls_cert.is_some(), auth = auth.is_required(), eval_token = auth.has_evaluator(), "learner serving");
 
     let stop_shared = shared.clone();
     let (hard_tx, hard_rx) = tokio::sync::oneshot::channel::<()>();

@@ -3,10 +3,12 @@
 Same layers, widths and batch shapes as the Rust network (N = 3 agents, 100 main nodes x 12 ghosts,
 20 history steps): forward at batch 1 and 32, and a training step (forward + backward + Adam) at
 batch 32, on the CPU with as many threads as cores. Run: python3 htp/benches/htp_torch.py
-Needs torch from PyPI; not part of the test path.
+(`--paired`: training steps on request, for `mantm bench htp --torch`). Needs torch from PyPI;
+not part of the test path.
 """
 import os
 import statistics
+import sys
 import time
 
 import torch
@@ -20,6 +22,9 @@ ARGS = argparse.ArgumentParser(description=__doc__)
 ARGS.add_argument("--main", type=int, default=100)
 ARGS.add_argument("--ghosts-per-main", type=int, default=12)
 ARGS.add_argument("--reps", type=int, default=5)
+ARGS.add_argument("--paired", action="store_true",
+                  help="after the forward timings, time one training step per `step` line on stdin and print its ms "
+                       "(`mantm bench htp --torch` alternates them with burn's steps)")
 OPTS = ARGS.parse_args()
 A, M, PER, HIST = 3, OPTS.main, OPTS.ghosts_per_main, 20
 G, H = M * PER, HIST * A
@@ -202,7 +207,17 @@ def main():
         loss.backward()
         opt.step()
 
-    print(f"torch train_step {tag} b32: {timed(step, OPTS.reps):.1f} ms")
+    if not OPTS.paired:
+        print(f"torch train_step {tag} b32: {timed(step, OPTS.reps):.1f} ms")
+        return
+    step()
+    print("ready", flush=True)
+    for line in sys.stdin:
+        if line.strip() != "step":
+            break
+        t = time.perf_counter()
+        step()
+        print(f"{(time.perf_counter() - t) * 1e3:.3f}", flush=True)
 
 
 if __name__ == "__main__":

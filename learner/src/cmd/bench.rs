@@ -1,7 +1,8 @@
 //! `mantm bench`: speed on this machine. `sim`: simulator agent-steps/s, single-threaded and
 //! across all cores. `htp`: the HTP network's forward (batch 1 and 32) and training step
 //! (forward + backward + Adam, batch 32) on burn's CPU backend, then, with `--torch`, the same
-//! network in PyTorch (`htp/benches/htp_torch.py`) in the same run. `mapper`: topological
+//! network in PyTorch (`htp/benches/htp_torch.py`) in the same run, the two training steps
+//! alternating so that both see the same machine. `mapper`: topological
 //! mapper update per agent-step, replayed over recorded episodes. `update`: transitions per
 //! second through one MAPPO update (all epochs) on `--episodes` synthetic episodes of
 //! `--decisions` full-team decisions, the chunk shape `mantm loadtest` sends (the in-process
@@ -65,7 +66,8 @@ pub struct BenchArgs {
     /// burn backend for `htp` and `update`.
     #[command(flatten)]
     device: DeviceArgs,
-    /// Also time the PyTorch reference (`python3 htp/benches/htp_torch.py`) in this run.
+    /// Also time the PyTorch reference (`python3 htp/benches/htp_torch.py`) in this run: its
+    /// training steps alternate with burn's, and the median ratio of the pairs is printed.
     #[arg(long)]
     torch: bool,
     /// Decisions per synthetic episode (`update`).
@@ -205,7 +207,7 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
             Ok((HtpBatch::new(&part, &device)?, a, n as f32 / 32.0))
         })
         .collect::<anyhow::Result<_>>()?;
-    let ms = median_ms(args.reps, || {
+    let mut step = || -> anyhow::Result<()> {
         let m = model.take().ok_or_else(|| anyhow::anyhow!("model lost"))?;
         let (grads, _) = parallel::sharded_gradients(&m, &device, shards.iter().collect(), parallel::Training::BOTH, |m, (batch, a, weight)| {
             let out = m.actor.forward(batch);
@@ -216,17 +218,92 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
         let HtpModel { actor, critic } = m;
         model = Some(HtpModel { actor: actor_optim.step(1e-4, actor, actor_grads), critic: critic_optim.step(1e-4, critic, critic_grads) });
         Ok(())
-    })?;
-    println!("burn {name} train_step {tag} b32: {ms:.1} ms");
-    if args.torch {
-        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../htp/benches/htp_torch.py");
-        let status = std::process::Command::new("python3")
-            .arg(script)
-            .args(["--main", &args.main.to_string(), "--ghosts-per-main", &args.ghosts_per_main.to_string(), "--reps", &args.reps.to_string()])
-            .status()?;
-        anyhow::ensure!(status.success(), "{script} failed ({status}); is torch installed (pip install torch)?");
+    };
+    if !args.torch {
+        let ms = median_ms(args.reps, step)?;
+        println!("burn {name} train_step {tag} b32: {ms:.1} ms");
+        return Ok(());
     }
+    let mut torch = TorchSteps::start(args)?;
+    step()?;
+    let mut pairs = Vec::with_capacity(args.reps);
+    for _ in 0..args.reps.max(1) {
+        std::thread::sleep(PAIR_GAP);
+        let t = Instant::now();
+        step()?;
+        let burn_ms = t.elapsed().as_secs_f64() * 1e3;
+        std::thread::sleep(PAIR_GAP);
+        pairs.push((burn_ms, torch.step()?));
+    }
+    torch.finish()?;
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let ratios: Vec<f64> = pairs.iter().map(|(b, t)| b / t).collect();
+    let (low, high) = ratios.iter().fold((f64::INFINITY, 0.0f64), |(l, h), &r| (l.min(r), h.max(r)));
+    println!("burn {name} train_step {tag} b32: {:.1} ms", median(pairs.iter().map(|p| p.0).collect()));
+    println!("torch train_step {tag} b32: {:.1} ms", median(pairs.iter().map(|p| p.1).collect()));
+    println!("burn / torch train_step, {} alternating pairs: median {:.2}×, range {low:.2}–{high:.2}×", pairs.len(), median(ratios));
     Ok(())
+}
+
+/// Pause before each timed step of a burn/PyTorch pair, so the other side's worker threads
+/// have stopped spinning and gone to sleep.
+const PAIR_GAP: Duration = Duration::from_millis(300);
+
+/// The PyTorch reference (`htp/benches/htp_torch.py --paired`) as a child process that times
+/// one training step per request, so its steps alternate with burn's and both see the same
+/// machine (a shared VM's load drifts over seconds).
+struct TorchSteps {
+    child: std::process::Child,
+    input: std::process::ChildStdin,
+    output: std::io::Lines<std::io::BufReader<std::process::ChildStdout>>,
+}
+
+impl TorchSteps {
+    /// Starts the script and passes its forward timings through until it is ready.
+    fn start(args: &BenchArgs) -> anyhow::Result<Self> {
+        use std::io::BufRead;
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../htp/benches/htp_torch.py");
+        let mut child = std::process::Command::new("python3")
+            .arg(script)
+            .args(["--main", &args.main.to_string(), "--ghosts-per-main", &args.ghosts_per_main.to_string(), "--reps", &args.reps.to_string(), "--paired"])
+            .stdin(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .map_err(|e| anyhow::anyhow!("starting python3 {script}: {e}"))?;
+        let (Some(input), Some(stdout)) = (child.stdin.take(), child.stdout.take()) else { anyhow::bail!("python3's pipes") };
+        let mut torch = Self { child, input, output: std::io::BufReader::new(stdout).lines() };
+        loop {
+            match torch.output.next().transpose()? {
+                Some(line) if line == "ready" => return Ok(torch),
+                Some(line) => println!("{line}"),
+                None => {
+                    let status = torch.child.wait()?;
+                    anyhow::bail!("{script} failed ({status}); is torch installed (pip install torch)?");
+                }
+            }
+        }
+    }
+
+    /// One timed PyTorch training step, milliseconds.
+    fn step(&mut self) -> anyhow::Result<f64> {
+        use std::io::Write;
+        writeln!(self.input, "step")?;
+        self.input.flush()?;
+        let line = self.output.next().transpose()?.ok_or_else(|| anyhow::anyhow!("the PyTorch script stopped"))?;
+        line.trim().parse().map_err(|e| anyhow::anyhow!("the PyTorch script said {line:?}: {e}"))
+    }
+
+    /// Ends the script (its stdin closes) and checks that it exited cleanly.
+    fn finish(self) -> anyhow::Result<()> {
+        let Self { mut child, input, .. } = self;
+        drop(input);
+        let status = child.wait()?;
+        anyhow::ensure!(status.success(), "the PyTorch script exited with {status}");
+        Ok(())
+    }
 }
 
 /// Replays recorded episodes through a topological map: µs per agent-step for the per-step

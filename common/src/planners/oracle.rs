@@ -11,10 +11,11 @@ use super::coscan::{CoScan, allocate};
 use crate::kmeans::kmeans;
 use super::global::{GlobalPlanner, PlanContext};
 use crate::fmm::FmmSolver;
-use crate::grid::{Cell, Grid};
-use crate::sim::Env;
+use crate::grid::Cell;
+use crate::sim::{Env, PlanSpace};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
 
 /// Unseen cells are sampled on a lattice of this pitch (cells) to keep k-means cheap.
 const SAMPLE_PITCH_CELLS: usize = 4;
@@ -23,7 +24,8 @@ const SAMPLE_PITCH_CELLS: usize = 4;
 pub struct Oracle {
     rng: ChaCha8Rng,
     solver: FmmSolver,
-    navigable: Option<Grid<bool>>,
+    /// The episode's plan (the ground truth the oracle reads).
+    space: Option<Arc<PlanSpace>>,
     unseen: Vec<Cell>,
     true_cells: Vec<Cell>,
     /// Goals when nothing unseen is reachable (the end of an episode).
@@ -36,7 +38,7 @@ impl Oracle {
         Self {
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x0BAC_1E00),
             solver: FmmSolver::new(),
-            navigable: None,
+            space: None,
             unseen: Vec::new(),
             true_cells: Vec::new(),
             coscan: CoScan::new(seed),
@@ -50,9 +52,8 @@ impl GlobalPlanner for Oracle {
     }
 
     fn observe(&mut self, env: &Env) {
-        let navigable = env.space().navigable();
-        if self.navigable.as_ref().is_none_or(|g| (g.width(), g.height()) != (navigable.width(), navigable.height())) {
-            self.navigable = Some(navigable.clone());
+        if self.space.as_ref().is_none_or(|s| !Arc::ptr_eq(s, env.shared_space())) {
+            self.space = Some(env.shared_space().clone());
         }
         self.unseen = env.tracker().unseen_on_lattice(SAMPLE_PITCH_CELLS, 0);
         self.true_cells = env.agents().iter().map(|a| Cell::from_metres(a.true_pose.x_m, a.true_pose.y_m)).collect();
@@ -60,7 +61,8 @@ impl GlobalPlanner for Oracle {
 
     fn plan(&mut self, ctx: &mut PlanContext<'_>) -> Vec<Cell> {
         let n = ctx.n_agents();
-        let Some(navigable) = &self.navigable else { return self.coscan.plan(ctx) };
+        let Some(space) = &self.space else { return self.coscan.plan(ctx) };
+        let navigable = space.navigable();
         let fields: Vec<_> = (0..n).map(|a| self.solver.solve(navigable, &[self.true_cells.get(a).copied().unwrap_or_else(|| ctx.agent_cell(a))])).collect();
         let points: Vec<Cell> = self.unseen.iter().copied().filter(|&p| fields.iter().any(|f| f.get(p).is_some())).collect();
         if points.is_empty() {

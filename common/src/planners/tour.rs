@@ -14,9 +14,10 @@ use super::global::{GlobalPlanner, PlanContext};
 use crate::grid::{Cell, Grid};
 use crate::raycast::wall_between;
 use crate::routing::{Distances, min_max_routes};
-use crate::sim::Env;
+use crate::sim::{Env, PlanSpace};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
+use std::sync::Arc;
 
 /// An unseen cell counts as seen from a viewpoint within this distance in line of sight
 /// (under the 3.2 m mapping range: the 90° fan sees a room only while facing it).
@@ -47,8 +48,7 @@ pub struct Tour {
 
 /// What stays fixed over an episode: the true plan and its routing grid.
 struct Ground {
-    navigable: Grid<bool>,
-    free: Grid<bool>,
+    space: Arc<PlanSpace>,
     blocks: Blocks,
 }
 
@@ -65,9 +65,9 @@ impl GlobalPlanner for Tour {
     }
 
     fn observe(&mut self, env: &Env) {
-        let space = env.space();
-        if self.ground.as_ref().is_none_or(|g| g.navigable != *space.navigable()) {
-            self.ground = Some(Ground { navigable: space.navigable().clone(), free: space.plan().free().clone(), blocks: Blocks::new(space.navigable()) });
+        let space = env.shared_space();
+        if self.ground.as_ref().is_none_or(|g| !Arc::ptr_eq(&g.space, space)) {
+            self.ground = Some(Ground { space: space.clone(), blocks: Blocks::new(space.navigable()) });
         }
         self.unseen = env.tracker().unseen_on_lattice(SAMPLE_PITCH_CELLS, SAMPLE_PITCH_CELLS / 2);
         self.true_cells = env.agents().iter().map(|a| Cell::from_metres(a.true_pose.x_m, a.true_pose.y_m)).collect();
@@ -123,7 +123,7 @@ fn cover(ground: &Ground, reachable: &[bool], unseen: &[Cell]) -> Vec<usize> {
                     continue;
                 }
                 let at = blocks.cell_of(node);
-                if at.distance_cells(sample) > radius || wall_between(at.centre_cells(), sample.centre_cells(), |c| !ground.free.get(c).copied().unwrap_or(false)) {
+                if at.distance_cells(sample) > radius || wall_between(at.centre_cells(), sample.centre_cells(), |c| !ground.space.plan().free().get(c).copied().unwrap_or(false)) {
                     continue;
                 }
                 let c = *index_of.entry(node).or_insert_with(|| {

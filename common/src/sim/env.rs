@@ -312,6 +312,12 @@ impl Env {
         &self.space
     }
 
+    /// The prepared plan as the shared handle the episode holds: a privileged planner keeps it
+    /// and tells a new plan by pointer, without comparing grids.
+    pub fn shared_space(&self) -> &Arc<PlanSpace> {
+        &self.space
+    }
+
     /// The episode's settings.
     pub fn config(&self) -> &EnvConfig {
         &self.cfg

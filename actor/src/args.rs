@@ -19,7 +19,7 @@ pub struct Args {
     /// Actor name, unique per process (default: `<hostname>-<pid>`).
     #[arg(long, env = "MANTM_ACTOR_ID")]
     pub actor_id: Option<String>,
-    /// Plans: files, folders, bundled ids, `bundled` or `proc:<seed>` (default: all bundled).
+    /// Plans: files, folders, bundled ids, `bundled`, `proc:<seed>` or `proc-office:<seed>` (default: all bundled).
     #[arg(long = "maps", num_args = 1.., env = "MANTM_MAPS", value_delimiter = ',')]
     pub maps: Vec<String>,
     /// Parallel envs (rayon worker threads).

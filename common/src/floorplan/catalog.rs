@@ -1,21 +1,27 @@
-//! Resolving the plan names users give: files, folders, `bundled`, bundled ids, `proc:<seed>`.
+//! Resolving the plan names users give: files, folders, `bundled`, bundled ids, `proc:<seed>`,
+//! `proc-office:<seed>`.
 
-use super::procedural::{ProceduralConfig, generate};
+use super::procedural::{ProceduralConfig, generate, office};
 use super::{FloorPlan, FloorPlanError, LoadOptions, bundled, load_path};
 use std::path::Path;
 
 /// Prefix that names a procedural plan by seed, e.g. `proc:7`.
 pub const PROCEDURAL_PREFIX: &str = "proc:";
+/// Prefix that names a large procedural office floor by seed, e.g. `proc-office:7`.
+pub const OFFICE_PREFIX: &str = "proc-office:";
 
-/// Resolves one name: an existing file or folder, `proc:<seed>`, `bundled` (all bundled plans),
+/// Resolves one name: an existing file or folder, `proc:<seed>`, `proc-office:<seed>`,
+/// `bundled` (all bundled plans),
 /// or a bundled plan id (a unique prefix is enough).
 pub fn resolve(name: &str, options: &LoadOptions) -> Result<Vec<FloorPlan>, FloorPlanError> {
-    if let Some(seed) = name.strip_prefix(PROCEDURAL_PREFIX) {
+    for prefix in [PROCEDURAL_PREFIX, OFFICE_PREFIX] {
+        let Some(seed) = name.strip_prefix(prefix) else { continue };
         let seed: u64 = seed.parse().map_err(|_| FloorPlanError::UnknownPlan {
             name: name.to_string(),
-            known: format!("`{PROCEDURAL_PREFIX}<seed>` needs a whole-number seed"),
+            known: format!("`{prefix}<seed>` needs a whole-number seed"),
         })?;
-        return Ok(vec![generate(seed, &ProceduralConfig::default())?]);
+        let plan = if prefix == OFFICE_PREFIX { office(seed)? } else { generate(seed, &ProceduralConfig::default())? };
+        return Ok(vec![plan]);
     }
     if name == "bundled" {
         return bundled::all(options);

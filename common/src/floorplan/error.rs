@@ -67,7 +67,7 @@ pub enum FloorPlanError {
     #[error("invalid procedural plan config: {0}")]
     ProceduralConfig(String),
     /// A plan name was not found among the known plans, or names the wrong number of plans.
-    #[error("unknown floor plan `{name}` (not a file, folder, `bundled`, `proc:<seed>` or bundled id); {known}")]
+    #[error("unknown floor plan `{name}` (not a file, folder, `bundled`, `proc:<seed>`, `proc-office:<seed>` or bundled id); {known}")]
     UnknownPlan {
         /// Name asked for.
         name: String,

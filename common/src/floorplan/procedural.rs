@@ -1,7 +1,8 @@
 //! Seeded procedural multi-room floor plans: a binary space partition into rooms, optional
 //! corridors, 10 cm walls with doors (every split gets at least one, so the plan is connected),
 //! an optional cut corner for L-shaped outlines, and furniture-like clutter that never
-//! disconnects the robot's free space. Same seed and config, same plan.
+//! disconnects the robot's free space. Same seed and config, same plan. [`office`] makes large
+//! office floors with the [`ProceduralConfig::office`] preset.
 
 use super::{FloorPlan, FloorPlanError};
 use crate::grid::{CELL_SIZE_M, Cell, Grid};
@@ -60,6 +61,21 @@ impl Default for ProceduralConfig {
 }
 
 impl ProceduralConfig {
+    /// Large office and institutional floors (issue 27's training lever; the paper's HM3D
+    /// "super large" scenes): outer sides of 20–45 m (roughly 300–2,000 m² free), mostly
+    /// corridors between rows of rooms up to 7 m, wider corridors and a little more clutter.
+    pub fn office() -> Self {
+        Self {
+            min_side_m: 20.0,
+            max_side_m: 45.0,
+            max_room_m: 7.0,
+            corridor_m: 1.8,
+            corridor_probability: 0.7,
+            max_clutter_per_room: 3,
+            ..Self::default()
+        }
+    }
+
     fn validate(&self) -> Result<(), FloorPlanError> {
         let bad = |m: &str| Err(FloorPlanError::ProceduralConfig(m.to_string()));
         let lengths = [
@@ -142,8 +158,17 @@ fn cells(m: f64) -> i32 {
     (m / CELL_SIZE_M).round() as i32
 }
 
-/// Generates one plan from `seed`.
+/// Generates one plan from `seed`, named `proc-<seed>`.
 pub fn generate(seed: u64, cfg: &ProceduralConfig) -> Result<FloorPlan, FloorPlanError> {
+    generate_named(format!("proc-{seed}"), seed, cfg)
+}
+
+/// A large office floor ([`ProceduralConfig::office`]) from `seed`, named `office-<seed>`.
+pub fn office(seed: u64) -> Result<FloorPlan, FloorPlanError> {
+    generate_named(format!("office-{seed}"), seed, &ProceduralConfig::office())
+}
+
+fn generate_named(name: String, seed: u64, cfg: &ProceduralConfig) -> Result<FloorPlan, FloorPlanError> {
     cfg.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let width = cells(rng.random_range(cfg.min_side_m..=cfg.max_side_m));
@@ -175,7 +200,7 @@ pub fn generate(seed: u64, cfg: &ProceduralConfig) -> Result<FloorPlan, FloorPla
     b.cut_corner(interior);
     b.keep_largest_component();
     b.add_clutter();
-    FloorPlan::new(format!("proc-{seed}"), b.free).ok_or_else(|| {
+    FloorPlan::new(name, b.free).ok_or_else(|| {
         FloorPlanError::ProceduralConfig("generated plan has no free cell".into())
     })
 }
@@ -392,6 +417,21 @@ mod tests {
             assert!(a.free_area_m2() > 30.0, "seed {seed}: {}", a.free_area_m2());
         }
         assert_ne!(generate(1, &cfg).expect("plan"), generate(2, &cfg).expect("plan"));
+    }
+
+    /// Office floors are large, connected and still reproducible.
+    #[test]
+    fn office_floors_are_large_and_connected() {
+        for seed in 0..3 {
+            let plan = office(seed).expect("plan");
+            assert_eq!(plan, office(seed).expect("plan"), "seed {seed}");
+            assert_eq!(plan.name(), format!("office-{seed}"));
+            let area = plan.free_area_m2();
+            assert!((250.0..=2_000.0).contains(&area), "seed {seed}: {area} m²");
+            let (_, sizes) = navigable(plan.free(), agent_radius_cells()).components();
+            let largest = sizes.iter().copied().max().unwrap_or(0);
+            assert!(largest as f64 >= 0.97 * sizes.iter().sum::<usize>() as f64, "seed {seed}: {sizes:?}");
+        }
     }
 
     #[test]

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 /// Arguments of `mantm export`.
 #[derive(Debug, clap::Args)]
 pub struct ExportArgs {
-    /// Plan: a file, a bundled id, or `proc:<seed>`.
+    /// Plan: a file, a bundled id, `proc:<seed>` or `proc-office:<seed>`.
     #[arg(long)]
     plan: String,
     /// Canvas size in cells, `WIDTH,HEIGHT` (default: the plan's own size).

@@ -90,8 +90,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.actors >= 1 && args.envs_per_actor >= 1, "--actors and --envs-per-actor must be at least 1");
     let dir = args.runs_dir.join(&args.name);
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let mut maps = args.maps.clone();
-    maps.extend((0..args.procedural).map(|i| format!("proc:{}", 1000 + i)));
+    let maps = args.plan_names();
     let token = run_token()?;
     // Port 0: the OS picks free ports as the learner binds them, and it writes them to this file.
     let metrics = args.dashboard_listen.map_or_else(|| "127.0.0.1:0".to_string(), |a| a.to_string());

@@ -22,7 +22,7 @@ pub mod report;
 /// The plans, team size and seeds a batch of episodes runs on (shared by `eval` and `report`).
 #[derive(Debug, clap::Args)]
 pub struct EpisodeSet {
-    /// Plans: files, folders, bundled ids, `bundled` or `proc:<seed>` (default: all bundled).
+    /// Plans: files, folders, bundled ids, `bundled`, `proc:<seed>` or `proc-office:<seed>` (default: all bundled).
     #[arg(long = "maps", num_args = 1..)]
     pub maps: Vec<String>,
     /// Agents per episode (1..=8).

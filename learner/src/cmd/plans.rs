@@ -7,7 +7,7 @@ use mantm_common::sim::{PlanSpace, default_horizon};
 /// Arguments of `mantm plans`.
 #[derive(Debug, clap::Args)]
 pub struct PlansArgs {
-    /// Plans: files, folders, bundled ids, `bundled` or `proc:<seed>` (default: all bundled).
+    /// Plans: files, folders, bundled ids, `bundled`, `proc:<seed>` or `proc-office:<seed>` (default: all bundled).
     #[arg(long = "maps", num_args = 1..)]
     maps: Vec<String>,
 }

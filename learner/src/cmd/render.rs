@@ -15,7 +15,7 @@ use std::sync::Arc;
 /// Arguments of `mantm render`.
 #[derive(Debug, clap::Args)]
 pub struct RenderArgs {
-    /// Plan: a file (HouseExpo .png/.json, ROS .yaml), a bundled id, or `proc:<seed>`.
+    /// Plan: a file (HouseExpo .png/.json, ROS .yaml), a bundled id, `proc:<seed>` or `proc-office:<seed>`.
     #[arg(long, default_value = "06bc4317")]
     plan: String,
     /// Number of agents (1..=8).

@@ -5,6 +5,7 @@
 use crate::mappo::warm_start::WarmStartConfig;
 use crate::runlog::RunInfo;
 use crate::training::local::LocalConfig;
+use mantm_common::floorplan::catalog::{OFFICE_PREFIX, PROCEDURAL_PREFIX};
 use mantm_htp::rl::reward::RewardConfig;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -34,12 +35,16 @@ pub struct TrainArgs {
     /// Training config (YAML or JSON `TrainConfig`); defaults are the official settings.
     #[arg(long, env = "MANTM_CONFIG")]
     pub config: Option<PathBuf>,
-    /// Training plans: files, folders, bundled ids, `bundled`, `proc:<seed>` (never `test/`).
+    /// Training plans: files, folders, bundled ids, `bundled`, `proc:<seed>`, `proc-office:<seed>` (never `test/`).
     #[arg(long, num_args = 1.., default_values_t = ["bundled".to_string()])]
     pub maps: Vec<String>,
     /// Also train on this many procedural plans (`proc:1000..`).
     #[arg(long, default_value_t = 0)]
     pub procedural: u64,
+    /// Also train on this many large procedural office floors (`proc-office:2000..`, about
+    /// 300–2,000 m²).
+    #[arg(long, default_value_t = 0)]
+    pub procedural_offices: u64,
     /// Agent counts, cycled one per update (a curriculum over team sizes).
     #[arg(long, value_delimiter = ',', default_values_t = [2usize, 3, 4])]
     pub agents: Vec<usize>,
@@ -100,10 +105,12 @@ pub struct TrainArgs {
 }
 
 impl TrainArgs {
-    /// The plan names to train on: `--maps` plus `--procedural` seeded plans (`proc:1000..`).
+    /// The plan names to train on: `--maps`, `--procedural` seeded plans (`proc:1000..`) and
+    /// `--procedural-offices` office floors (`proc-office:2000..`).
     pub fn plan_names(&self) -> Vec<String> {
         let mut names = self.maps.clone();
-        names.extend((0..self.procedural).map(|i| format!("proc:{}", 1000 + i)));
+        names.extend((0..self.procedural).map(|i| format!("{PROCEDURAL_PREFIX}{}", 1000 + i)));
+        names.extend((0..self.procedural_offices).map(|i| format!("{OFFICE_PREFIX}{}", 2000 + i)));
         names
     }
 
@@ -142,7 +149,7 @@ impl TrainArgs {
             name: self.name.clone(),
             mode: "local".into(),
             seed: self.seed,
-            plans: format!("{} (+{} procedural)", self.maps.join(", "), self.procedural),
+            plans: format!("{} (+{} procedural, +{} office floors)", self.maps.join(", "), self.procedural, self.procedural_offices),
             agents: self.agents.clone(),
             horizon: self.horizon,
             episodes_per_update: self.episodes_per_update,

@@ -147,7 +147,7 @@ pub struct ServeArgs {
     #[arg(long, env = "MANTM_KEEP_CHECKPOINTS", default_value_t = 3)]
     pub keep_checkpoints: usize,
     /// Maps of the Evaluation service and of the in-training evaluation: files, folders,
-    /// bundled ids, `bundled`, `proc:<seed>`.
+    /// bundled ids, `bundled`, `proc:<seed>`, `proc-office:<seed>`.
     #[arg(long, env = "MANTM_EVAL_MAPS", num_args = 1.., value_delimiter = ',', default_values_t = ["bundled".to_string()])]
     pub eval_maps: Vec<String>,
     /// Greedy evaluation of the training policy every this many updates (0: never).

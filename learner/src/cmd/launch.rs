@@ -131,14 +131,13 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let learner_log = dir.join("learner.log");
     let mut learner = serve.stdout(log_file(&learner_log)?).stderr(log_file(&learner_log)?).spawn().context("starting the learner")?;
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
-    let client = match runtime.block_on(wait_ready(&address_file, &token, &mut learner)) {
-        Ok(c) => c,
+    let (client, bound) = match runtime.block_on(wait_ready(&address_file, &token, &mut learner)) {
+        Ok(ready) => ready,
         Err(e) => {
             let _ = learner.kill();
             return Err(e.context(format!("the learner did not start; see {}", learner_log.display())));
         }
     };
-    let (client, bound) = client;
     let url = format!("http://{}", bound.grpc);
     let metrics = bound.metrics;
     let actor_exe = sibling("mantm-actor")?;

@@ -219,7 +219,7 @@ pub fn wait_bound(child: &mut std::process::Child, address_file: &std::path::Pat
         if let Ok(Some(status)) = child.try_wait() {
             panic!("mantm serve exited with {status}:\n{}", std::fs::read_to_string(log).unwrap_or_default());
         }
-        assert!(start.elapsed() < BIND_TIMEOUT, "mantm serve did not bind in {BIND_TIMEOUT:?}");
+        assert!(start.elapsed() < BIND_TIMEOUT, "mantm serve did not bind in {BIND_TIMEOUT:?}:\n{}", std::fs::read_to_string(log).unwrap_or_default());
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
 }

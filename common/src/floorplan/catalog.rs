@@ -10,18 +10,20 @@ pub const PROCEDURAL_PREFIX: &str = "proc:";
 /// Prefix that names a large procedural office floor by seed, e.g. `proc-office:7`.
 pub const OFFICE_PREFIX: &str = "proc-office:";
 
+/// Each seeded-plan prefix with the generator it names.
+const SEEDED: [(&str, fn(u64) -> Result<FloorPlan, FloorPlanError>); 2] =
+    [(PROCEDURAL_PREFIX, |seed| generate(seed, &ProceduralConfig::default())), (OFFICE_PREFIX, office)];
+
 /// Resolves one name: an existing file or folder, `proc:<seed>`, `proc-office:<seed>`,
-/// `bundled` (all bundled plans),
-/// or a bundled plan id (a unique prefix is enough).
+/// `bundled` (all bundled plans), or a bundled plan id (a unique prefix is enough).
 pub fn resolve(name: &str, options: &LoadOptions) -> Result<Vec<FloorPlan>, FloorPlanError> {
-    for prefix in [PROCEDURAL_PREFIX, OFFICE_PREFIX] {
+    for (prefix, make) in SEEDED {
         let Some(seed) = name.strip_prefix(prefix) else { continue };
         let seed: u64 = seed.parse().map_err(|_| FloorPlanError::UnknownPlan {
             name: name.to_string(),
             known: format!("`{prefix}<seed>` needs a whole-number seed"),
         })?;
-        let plan = if prefix == OFFICE_PREFIX { office(seed)? } else { generate(seed, &ProceduralConfig::default())? };
-        return Ok(vec![plan]);
+        return Ok(vec![make(seed)?]);
     }
     if name == "bundled" {
         return bundled::all(options);

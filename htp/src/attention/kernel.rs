@@ -419,8 +419,12 @@ mod simd {
         let (dh, valid, n, scale) = (dims.head_dim, keys.len(), keys.stride, dims.scale());
         let mut out = vec![0.0; dims.queries * dh];
         let mut lse = vec![0.0; dims.queries];
-        let mut probs = keep.then(|| Probs { e: vec![0.0; dims.queries * n], inv_sum: vec![0.0; dims.queries] });
+        // Rows are appended in query order below, each whole (its padding already zero).
+        let mut probs = keep.then(|| Probs { e: Vec::with_capacity(dims.queries * n), inv_sum: Vec::with_capacity(dims.queries) });
         if valid == 0 {
+            if let Some(kept) = probs.as_mut() {
+                kept.inv_sum.resize(dims.queries, 0.0);
+            }
             return HeadForward { out, lse, probs };
         }
         let (mut s, mut qb, mut sums) = (vec![0.0; ROWS * n], vec![0.0; ROWS * dh], [0.0f32; ROWS]);
@@ -433,8 +437,8 @@ mod simd {
                 sums[r] = exp_shifted::<FMA>(sr, valid, m);
                 lse[first + r] = m + sums[r].ln();
                 if let Some(kept) = probs.as_mut() {
-                    kept.e[(first + r) * n..(first + r + 1) * n].copy_from_slice(sr);
-                    kept.inv_sum[first + r] = 1.0 / sums[r];
+                    kept.e.extend_from_slice(sr);
+                    kept.inv_sum.push(1.0 / sums[r]);
                 }
             }
             for d in 0..dh {

@@ -8,11 +8,11 @@
 //! scalar `exp`. Here the forward keeps the output and one log-sum-exp per row, and the
 //! backward recomputes the probabilities ([`kernel`]), one rayon task per (graph, head), with
 //! vectorised loops; only for graphs small enough ([`kernel::keep_fits`], which training's are)
-//! does the forward keep its probabilities for the backward to reuse. It reads queries, keys and values in place from the fused projections
-//! and writes one gradient per projection, so no slice is copied out and no slice's gradient
-//! is materialised and summed. The operation is a burn backend extension: [`FusedAttention`] implemented
-//! for `Flex` (the kernel) and for `Autodiff<Flex>` (which records [`kernel::backward`] as the
-//! node's backward step). Other backends (cargo features `ndarray`, `wgpu`, `cuda`) take burn's
+//! does the forward keep its probabilities for the backward to reuse. It reads queries, keys
+//! and values in place from the fused projections and writes one gradient per projection, so
+//! no slice is copied out and no slice's gradient is materialised and summed. The operation is
+//! a burn backend extension: [`FusedAttention`] implemented for `Flex` (the kernel) and for
+//! `Autodiff<Flex>` (which records [`kernel::backward`] as the node's backward step). Other backends (cargo features `ndarray`, `wgpu`, `cuda`) take burn's
 //! own attention op, with the same result.
 
 pub mod kernel;

@@ -143,14 +143,19 @@ fn sim(args: &BenchArgs) -> anyhow::Result<()> {
 /// Median wall time of `reps` runs of `f` after one warm-up run, milliseconds.
 fn median_ms(reps: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
     f()?;
-    let mut times: Vec<Duration> = Vec::with_capacity(reps);
+    let mut times = Vec::with_capacity(reps);
     for _ in 0..reps.max(1) {
         let t = Instant::now();
         f()?;
-        times.push(t.elapsed());
+        times.push(t.elapsed().as_secs_f64() * 1e3);
     }
-    times.sort();
-    Ok(times[times.len() / 2].as_secs_f64() * 1e3)
+    Ok(median(times))
+}
+
+/// The middle value (the upper one of an even count); `values` is not empty.
+fn median(mut values: Vec<f64>) -> f64 {
+    values.sort_by(f64::total_cmp);
+    values[values.len() / 2]
 }
 
 fn update(args: &BenchArgs) -> anyhow::Result<()> {
@@ -236,10 +241,6 @@ fn htp(args: &BenchArgs) -> anyhow::Result<()> {
         pairs.push((burn_ms, torch.step()?));
     }
     torch.finish()?;
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
     let ratios: Vec<f64> = pairs.iter().map(|(b, t)| b / t).collect();
     let (low, high) = ratios.iter().fold((f64::INFINITY, 0.0f64), |(l, h), &r| (l.min(r), h.max(r)));
     println!("burn {name} train_step {tag} b32: {:.1} ms", median(pairs.iter().map(|p| p.0).collect()));

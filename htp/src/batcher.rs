@@ -7,6 +7,7 @@
 //! which is why evaluation and `train --local` call the actor directly.
 
 use crate::HtpBatch;
+use crate::config::Architecture;
 use crate::network::Htp;
 use crate::observation::HtpObservation;
 use burn::tensor::Device;
@@ -23,6 +24,7 @@ struct Request {
 /// A handle to the serving thread; it stops when the last handle is dropped.
 #[derive(Debug)]
 pub struct Batcher {
+    architecture: Architecture,
     requests: mpsc::Sender<Request>,
     forwards: std::sync::Arc<AtomicU64>,
 }
@@ -33,8 +35,14 @@ impl Batcher {
         let (requests, queue) = mpsc::channel::<Request>();
         let forwards = std::sync::Arc::new(AtomicU64::new(0));
         let counter = forwards.clone();
+        let architecture = actor.architecture();
         std::thread::Builder::new().name("htp-batcher".into()).spawn(move || serve(&actor, &device, &queue, max_batch.max(1), max_wait, &counter))?;
-        Ok(Self { requests, forwards })
+        Ok(Self { architecture, requests, forwards })
+    }
+
+    /// The network it serves (planners build that network's observations).
+    pub fn architecture(&self) -> Architecture {
+        self.architecture
     }
 
     /// Forwards run so far (fewer than the requests when batching works).

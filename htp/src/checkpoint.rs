@@ -38,6 +38,16 @@ pub enum CheckpointError {
         /// What is wrong.
         reason: String,
     },
+    /// The file holds another network than the one asked for (`ncm:` given an HTP file).
+    #[error("{path}: holds an {found} network, not {expected}")]
+    Architecture {
+        /// The file.
+        path: PathBuf,
+        /// The network asked for.
+        expected: &'static str,
+        /// The network in the file.
+        found: &'static str,
+    },
     /// The tensors do not fit the network the config describes.
     #[error("{path}: weights do not match the network: {reason}")]
     Mismatch {

@@ -3,10 +3,40 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Sizes of the Hierarchical Topological Planner and its critic.
+/// Which policy network the sizes build: both read the same graph observation and share the
+/// critic, the trainer, the wire format and the planner around them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Architecture {
+    /// The paper's Hierarchical Topological Planner over main and ghost nodes.
+    #[default]
+    Htp,
+    /// NeuralCoMapping's (Ye et al., CVPR 2022) multiplex graph network over agents and
+    /// frontier nodes, decoded by bipartite matching: the paper's NCM baseline.
+    Ncm,
+}
+
+impl Architecture {
+    /// The planner name of this network with the shipped weights.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Htp => "htp",
+            Self::Ncm => "ncm",
+        }
+    }
+
+    fn is_htp(&self) -> bool {
+        *self == Self::Htp
+    }
+}
+
+/// Sizes of the Hierarchical Topological Planner (or the NCM baseline) and its critic.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct HtpConfig {
+    /// The policy network (absent in HTP files, which stay as they were).
+    #[serde(skip_serializing_if = "Architecture::is_htp")]
+    pub architecture: Architecture,
     /// Node feature width after the shared encoder (official 32).
     pub hidden: usize,
     /// Attention heads (official 4, head width 8).
@@ -17,7 +47,8 @@ pub struct HtpConfig {
     pub relation_hidden: usize,
     /// [Individual, Relation] layer pairs in the Main Node Selector (official 1).
     pub main_layers: usize,
-    /// [Individual, Relation] layer pairs in the Ghost Node Selector (official 3).
+    /// [Individual, Relation] layer pairs in the Ghost Node Selector (official 3); in NCM the
+    /// multiplex layers (intra-graph attention, then agent–frontier message passing).
     pub ghost_layers: usize,
     /// Hidden width of the critic's value head.
     pub critic_hidden: usize,
@@ -26,6 +57,7 @@ pub struct HtpConfig {
 impl Default for HtpConfig {
     fn default() -> Self {
         Self {
+            architecture: Architecture::Htp,
             hidden: 32,
             heads: 4,
             encoder_widths: vec![32, 64, 128, 256],

@@ -1,6 +1,8 @@
 //! Building an [`HtpObservation`] from the team's topological map, the merged metric map and
-//! FMM fields, and the [`History`] of past decisions behind the history graphs.
+//! FMM fields, and the [`History`] of past decisions behind the history graphs; for the NCM
+//! baseline, from the merged map's frontier clusters instead ([`observe_frontiers`]).
 
+use crate::config::Architecture;
 use crate::observation::{
     DISTANCE_SCALE_M, GLOBAL_FEATURES, HISTORY_STEPS, HtpObservation, MAX_AGENTS, MAX_MAIN_NODES, NodeFeatures, POSITION_SCALE_M,
     UNKNOWN_RADIUS_M, UNREACHABLE_DISTANCE,
@@ -74,9 +76,11 @@ pub struct EpisodeProgress {
 }
 
 /// What an HTP-style planner keeps of an episode: the team's topological map (created at the
-/// first step), the decision history, and the step and progress of the last env step seen.
+/// first step; never for NCM, which plans on frontiers), the decision history, and the step and
+/// progress of the last env step seen.
 #[derive(Debug, Default)]
 pub struct EpisodeView {
+    architecture: Architecture,
     topo: Option<TopoMap>,
     history: History,
     episode: Option<EpisodeProgress>,
@@ -84,9 +88,16 @@ pub struct EpisodeView {
 }
 
 impl EpisodeView {
+    /// The view `architecture`'s observations are built from.
+    pub fn new(architecture: Architecture) -> Self {
+        Self { architecture, ..Self::default() }
+    }
+
     /// Follows one env step: every agent's pose into the map, and the episode's progress.
     pub fn follow(&mut self, env: &mantm_common::sim::Env) {
-        self.topo.get_or_insert_with(|| TopoMap::new(env.agents().len())).observe_team(env);
+        if self.architecture == Architecture::Htp {
+            self.topo.get_or_insert_with(|| TopoMap::new(env.agents().len())).observe_team(env);
+        }
         self.step = env.tracker().step();
         self.episode = Some(EpisodeProgress {
             coverage: env.tracker().coverage(),
@@ -95,19 +106,25 @@ impl EpisodeView {
     }
 
     /// Prunes the ghosts on the merged map and builds the decision's observation; `None` before
-    /// the first step or when no ghost is left.
+    /// the first step or when no ghost (NCM: frontier) is left.
     pub fn observe(&mut self, ctx: &mut PlanContext<'_>) -> Option<(HtpObservation, Candidates)> {
+        if self.architecture == Architecture::Ncm {
+            return observe_frontiers(ctx, self.episode?);
+        }
         let topo = self.topo.as_mut()?;
         let maps = ctx.maps;
         topo.prune_ghosts(maps.merged(), ctx.frontiers());
         observe(topo, &self.history, ctx, self.episode?)
     }
 
-    /// Records agent `a`'s choice of ghost `j` in the history and returns its goal cell.
+    /// Records agent `a`'s choice of ghost `j` in the history (the HTP's memory; NCM keeps
+    /// none) and returns its goal cell.
     pub fn commit(&mut self, ctx: &PlanContext<'_>, candidates: &Candidates, a: usize, j: usize) -> Cell {
         let here = (ctx.poses[a].x_m, ctx.poses[a].y_m);
         let g = candidates.ghosts_m[j];
-        self.history.push(here, candidates.parents_m[j], g, ctx.n_agents());
+        if self.architecture == Architecture::Htp {
+            self.history.push(here, candidates.parents_m[j], g, ctx.n_agents());
+        }
         Cell::from_metres(g.0, g.1)
     }
 
@@ -151,16 +168,62 @@ fn visible_main(topo: &TopoMap, centroid: (f64, f64)) -> Vec<(NodeIndex, (f64, f
     main
 }
 
+/// What both observations measure every node against: the team's centroid and the disc of
+/// the unexplored-fraction feature.
+struct Frame {
+    agents_m: Vec<(f64, f64)>,
+    centroid: (f64, f64),
+    disc: Vec<(i32, i32)>,
+}
+
+impl Frame {
+    fn new(ctx: &PlanContext<'_>) -> Self {
+        let agents_m: Vec<(f64, f64)> = ctx.poses.iter().map(|p| (p.x_m, p.y_m)).collect();
+        let n = agents_m.len().max(1) as f64;
+        let centroid = (agents_m.iter().map(|p| p.0).sum::<f64>() / n, agents_m.iter().map(|p| p.1).sum::<f64>() / n);
+        let disc = disc_offsets(UNKNOWN_RADIUS_M / CELL_SIZE_M)
+            .into_iter()
+            .filter(|(dr, dc)| dr % UNKNOWN_SAMPLE_STRIDE == 0 && dc % UNKNOWN_SAMPLE_STRIDE == 0)
+            .collect();
+        Self { agents_m, centroid, disc }
+    }
+
+    fn feature(&self, p: (f64, f64), history: bool, unknown: f32) -> NodeFeatures {
+        let (s1, s2) = if history { (1.0, 0.0) } else { (0.0, 1.0) };
+        [((p.0 - self.centroid.0) / POSITION_SCALE_M) as f32, ((p.1 - self.centroid.1) / POSITION_SCALE_M) as f32, s1, s2, unknown]
+    }
+
+    /// Current-graph nodes at `points`, with their unexplored fraction on `merged`.
+    fn current(&self, merged: &OccupancyMap, points: &[(f64, f64)]) -> Vec<NodeFeatures> {
+        points.iter().map(|&p| self.feature(p, false, unknown_fraction(merged, &self.disc, p))).collect()
+    }
+}
+
+/// Normalised FMM distances from every agent (through unknown space) to each of `points`,
+/// row-major agents × points, one call per agent for each list in `lists`.
+fn distances<const L: usize>(ctx: &mut PlanContext<'_>, lists: [&[(f64, f64)]; L]) -> [Vec<f32>; L] {
+    let normalise = |d: Option<f32>| d.map_or(UNREACHABLE_DISTANCE, |d| (f64::from(d) * CELL_SIZE_M / DISTANCE_SCALE_M) as f32);
+    let n = ctx.n_agents();
+    let mut out: [Vec<f32>; L] = std::array::from_fn(|i| Vec::with_capacity(n * lists[i].len()));
+    for a in 0..n {
+        let field = ctx.field_through_unknown(a);
+        for (o, points) in out.iter_mut().zip(lists) {
+            o.extend(points.iter().map(|p| normalise(field.get(Cell::from_metres(p.0, p.1)))));
+        }
+    }
+    out
+}
+
+/// The critic's globals: merged coverage, episode progress, team size and candidate count.
+fn globals(episode: EpisodeProgress, agents: usize, candidates: usize) -> [f32; GLOBAL_FEATURES] {
+    [episode.coverage as f32, episode.progress as f32, agents as f32 / MAX_AGENTS as f32, candidates as f32 / 100.0]
+}
+
 /// The HTP's observation of a decision, with the goals behind its ghost list; `None` when the
 /// map has no ghost nodes (nothing to choose).
 pub fn observe(topo: &TopoMap, history: &History, ctx: &mut PlanContext<'_>, episode: EpisodeProgress) -> Option<(HtpObservation, Candidates)> {
-    let n = ctx.n_agents();
-    let agents_m: Vec<(f64, f64)> = ctx.poses.iter().map(|p| (p.x_m, p.y_m)).collect();
-    let centroid = (
-        agents_m.iter().map(|p| p.0).sum::<f64>() / n.max(1) as f64,
-        agents_m.iter().map(|p| p.1).sum::<f64>() / n.max(1) as f64,
-    );
-    let main = visible_main(topo, centroid);
+    let frame = Frame::new(ctx);
+    let main = visible_main(topo, frame.centroid);
     let slot: std::collections::HashMap<NodeIndex, u32> = main.iter().enumerate().map(|(i, m)| (m.0, i as u32)).collect();
     let mut ghosts_m = Vec::new();
     let mut parents_m = Vec::new();
@@ -176,43 +239,57 @@ pub fn observe(topo: &TopoMap, history: &History, ctx: &mut PlanContext<'_>, epi
         return None;
     }
     let merged = ctx.maps.merged();
-    let disc: Vec<(i32, i32)> = disc_offsets(UNKNOWN_RADIUS_M / CELL_SIZE_M)
-        .into_iter()
-        .filter(|(dr, dc)| dr % UNKNOWN_SAMPLE_STRIDE == 0 && dc % UNKNOWN_SAMPLE_STRIDE == 0)
-        .collect();
-    let feature = |p: (f64, f64), history: bool, unknown: f32| -> NodeFeatures {
-        let (s1, s2) = if history { (1.0, 0.0) } else { (0.0, 1.0) };
-        [((p.0 - centroid.0) / POSITION_SCALE_M) as f32, ((p.1 - centroid.1) / POSITION_SCALE_M) as f32, s1, s2, unknown]
-    };
-    let current = |points: &[(f64, f64)]| -> Vec<NodeFeatures> {
-        points.iter().map(|&p| feature(p, false, unknown_fraction(merged, &disc, p))).collect()
-    };
-    let past = |q: &VecDeque<(f64, f64)>| -> Vec<NodeFeatures> { q.iter().map(|&p| feature(p, true, 0.0)).collect() };
+    let past = |q: &VecDeque<(f64, f64)>| -> Vec<NodeFeatures> { q.iter().map(|&p| frame.feature(p, true, 0.0)).collect() };
     let main_m: Vec<(f64, f64)> = main.iter().map(|m| m.1).collect();
-    let mut observation = HtpObservation {
-        agents: current(&agents_m),
-        main: current(&main_m),
-        ghosts: current(&ghosts_m),
+    let (agents, main, ghosts) = (frame.current(merged, &frame.agents_m), frame.current(merged, &main_m), frame.current(merged, &ghosts_m));
+    let [agent_main_distance, agent_ghost_distance] = distances(ctx, [&main_m, &ghosts_m]);
+    let observation = HtpObservation {
+        agents,
+        main,
+        ghosts,
         ghost_parent,
         agent_history: past(&history.agents),
         main_history: past(&history.main),
         ghost_history: past(&history.ghosts),
-        agent_main_distance: Vec::with_capacity(n * main_m.len()),
-        agent_ghost_distance: Vec::with_capacity(n * ghosts_m.len()),
-        globals: [0.0; GLOBAL_FEATURES],
+        agent_main_distance,
+        agent_ghost_distance,
+        globals: globals(episode, frame.agents_m.len(), ghosts_m.len()),
     };
-    let normalise = |d: Option<f32>| d.map_or(UNREACHABLE_DISTANCE, |d| (f64::from(d) * CELL_SIZE_M / DISTANCE_SCALE_M) as f32);
-    for a in 0..n {
-        let field = ctx.field_through_unknown(a);
-        let at = |p: &(f64, f64)| normalise(field.get(Cell::from_metres(p.0, p.1)));
-        observation.agent_main_distance.extend(main_m.iter().map(at));
-        observation.agent_ghost_distance.extend(ghosts_m.iter().map(at));
-    }
-    observation.globals = [
-        episode.coverage as f32,
-        episode.progress as f32,
-        n as f32 / MAX_AGENTS as f32,
-        ghosts_m.len() as f32 / 100.0,
-    ];
     Some((observation, Candidates { ghosts_m, parents_m }))
+}
+
+/// NCM's observation of a decision: the merged map's frontier clusters of at least
+/// [`MIN_CLUSTER_CELLS`](mantm_common::frontier::MIN_CLUSTER_CELLS) cells, each a node at its
+/// centre cell (the member nearest its centroid) with the HTP's node features, stand where the
+/// ghosts stand, so an action is a frontier. At most [`MAX_MAIN_NODES`] of them, those nearest
+/// the team's centroid. The main nodes are the same frontiers, each its own parent, so the
+/// shared graph critic relates agents to the frontier graph. No history: NCM has no memory.
+/// `None` when the map has no frontier left.
+pub fn observe_frontiers(ctx: &mut PlanContext<'_>, episode: EpisodeProgress) -> Option<(HtpObservation, Candidates)> {
+    let frame = Frame::new(ctx);
+    let mut frontiers_m: Vec<(f64, f64)> = ctx.frontiers().iter().map(|c| c.centre.centre_m()).collect();
+    if frontiers_m.is_empty() {
+        return None;
+    }
+    if frontiers_m.len() > MAX_MAIN_NODES {
+        let away = |p: &(f64, f64)| (p.0 - frame.centroid.0).hypot(p.1 - frame.centroid.1);
+        frontiers_m.sort_by(|a, b| away(a).total_cmp(&away(b)));
+        frontiers_m.truncate(MAX_MAIN_NODES);
+    }
+    let nodes = frame.current(ctx.maps.merged(), &frontiers_m);
+    let agents = frame.current(ctx.maps.merged(), &frame.agents_m);
+    let [agent_ghost_distance] = distances(ctx, [&frontiers_m]);
+    let observation = HtpObservation {
+        agents,
+        main: nodes.clone(),
+        ghosts: nodes,
+        ghost_parent: (0..frontiers_m.len() as u32).collect(),
+        agent_history: Vec::new(),
+        main_history: Vec::new(),
+        ghost_history: Vec::new(),
+        agent_main_distance: agent_ghost_distance.clone(),
+        agent_ghost_distance,
+        globals: globals(episode, frame.agents_m.len(), frontiers_m.len()),
+    };
+    Some((observation, Candidates { ghosts_m: frontiers_m.clone(), parents_m: frontiers_m }))
 }

@@ -3,6 +3,7 @@
 //! behaviour-cloning warm start before MAPPO. [`Candidates::label`](crate::features::Candidates::label) is that choice, also used to
 //! label the HTP's own decisions (DAgger, [`HtpPlanner::with_teacher`](crate::HtpPlanner::with_teacher)).
 
+use crate::config::Architecture;
 use crate::features::EpisodeView;
 use crate::planner::{Decision, Recorder, record};
 use mantm_common::grid::Cell;
@@ -18,9 +19,9 @@ pub struct Imitation {
 }
 
 impl Imitation {
-    /// Records `teacher`'s full-team decisions into `record`.
-    pub fn new(teacher: Box<dyn GlobalPlanner>, record: Recorder) -> Self {
-        Self { teacher, view: EpisodeView::default(), record }
+    /// Records `teacher`'s full-team decisions into `record`, as observations of `architecture`.
+    pub fn new(teacher: Box<dyn GlobalPlanner>, record: Recorder, architecture: Architecture) -> Self {
+        Self { teacher, view: EpisodeView::new(architecture), record }
     }
 }
 

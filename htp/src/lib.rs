@@ -1,4 +1,5 @@
-//! `mantm-htp`: the Hierarchical Topological Planner (paper, HTP) in burn, and what trains it.
+//! `mantm-htp`: the Hierarchical Topological Planner (paper, HTP) in burn, and what trains it;
+//! the same network struct, pipeline and planner also carry the paper's NCM baseline.
 //! Observations built from the topological map, padded batches, the network and critic,
 //! checkpoints, the HTP as a [`GlobalPlanner`](mantm_common::planners::GlobalPlanner), rollouts
 //! for reinforcement learning, and the registry of every planner name. The only crate below the
@@ -11,7 +12,7 @@
 //! | module | holds |
 //! |---|---|
 //! | [`checkpoint`] | safetensors weight files, written atomically |
-//! | [`config`] | network sizes |
+//! | [`config`] | network sizes, and which network (HTP or NCM) |
 //! | [`device`] | backend choice (flex default; others behind features) |
 //! | [`observation`] | the per-decision input as plain vectors, and its validation |
 //! | [`batch`] | observations padded into tensors with masks |
@@ -20,12 +21,12 @@
 //! | [`attention`] | fused masked attention with its own backward (burn extension) |
 //! | [`linear`] | linear layers fused with bias and ReLU, with their own backward (burn extension) |
 //! | [`layers`] | Individual Encoder, Memory Fusion cross-attention, Relation Encoder |
-//! | [`network`] | the actor, the graph critic, the model pair |
-//! | [`features`] | observations from the topological map, and the decision history |
+//! | [`network`] | the actor (HTP or NCM), the graph critic, the model pair |
+//! | [`features`] | observations from the topological map (NCM: the frontiers), and the decision history |
 //! | [`planner`] | the HTP as a global planner, with decision recording |
 //! | [`imitation`] | a teacher planner's decisions recorded as labelled observations |
 //! | [`rl`] | rewards, advantages and HTP rollouts for training |
-//! | [`registry`] | every planner and policy name: baselines, `htp`, `htp:PATH`, `ghosts:<planner>` |
+//! | [`registry`] | every planner and policy name: baselines, `htp`, `htp:PATH`, `ncm`, `ncm:PATH`, `ghosts:<planner>` |
 
 pub mod attention;
 pub mod batch;

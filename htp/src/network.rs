@@ -12,18 +12,30 @@
 //!
 //! The official code instead multiplies the main score into every ghost cross layer and runs
 //! Sinkhorn (reference §10); we follow the paper.
+//!
+//! The same struct is the NCM baseline ([`Architecture::Ncm`]): NeuralCoMapping's multiplex
+//! graph network over agents and frontier nodes (its observation puts the frontiers where the
+//! ghosts are). The shared encoder, then `ghost_layers` × [Individual Encoder within agents and
+//! within frontiers (the intra-graph layers), Relation Encoder between them with FMM distances
+//! (the inter-graph layer)]; the last relation's agent → frontier scores are the negated neural
+//! distances, `softmax` over an agent's row its policy. No memory, no main nodes: NCM has
+//! neither. Its code is in none of the repositories we have (reference §9, §12), so it takes
+//! the HTP's widths and layer count, which makes the two differ only in what the paper says
+//! they differ in.
 
 use crate::batch::{HtpBatch, MASK_BIAS, NodeSet};
-use crate::config::{ConfigError, HtpConfig};
+use crate::config::{Architecture, ConfigError, HtpConfig};
 use crate::layers::{CrossAttention, IndividualEncoder, Mlp, RelationEncoder};
 use crate::observation::{GLOBAL_FEATURES, NODE_FEATURES};
 use burn::module::Module;
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Device, Tensor};
 
-/// The HTP actor.
+/// The HTP actor (or the NCM baseline's, by [`Htp::architecture`]).
 #[derive(Module, Debug)]
 pub struct Htp {
+    #[module(skip)]
+    architecture: Architecture,
     encoder: Mlp,
     fusion_self: Vec<IndividualEncoder>,
     fusion_cross: Vec<CrossAttention>,
@@ -39,8 +51,9 @@ pub struct PolicyOutput {
     /// Log-probability of each ghost for each agent `[b, a, g]`; padding ghosts are ≈ −10⁹
     /// (probability exactly 0).
     pub log_probs: Tensor<3>,
-    /// Log-probability of each main node for each agent `[b, a, m]` (the Main Node Selector).
-    pub main_log_probs: Tensor<3>,
+    /// Log-probability of each main node for each agent `[b, a, m]` (the Main Node Selector;
+    /// `None` for NCM, which has none).
+    pub main_log_probs: Option<Tensor<3>>,
 }
 
 fn encoder_widths(config: &HtpConfig) -> Vec<usize> {
@@ -68,19 +81,33 @@ impl Htp {
     pub fn new(config: &HtpConfig, device: &Device) -> Result<Self, ConfigError> {
         config.validate()?;
         let (d, h, r) = (config.hidden, config.heads, config.relation_hidden);
+        // NCM has no memory fusion and no main-node selector.
+        let (fusion, main) = match config.architecture {
+            Architecture::Htp => (3, config.main_layers),
+            Architecture::Ncm => (0, 0),
+        };
         Ok(Self {
+            architecture: config.architecture,
             encoder: Mlp::new(&encoder_widths(config), device),
-            fusion_self: (0..3).map(|_| IndividualEncoder::new(d, h, device)).collect(),
-            fusion_cross: (0..3).map(|_| CrossAttention::new(d, h, device)).collect(),
-            main_individual: (0..config.main_layers).map(|_| IndividualEncoder::new(d, h, device)).collect(),
-            main_relation: (0..config.main_layers).map(|i| RelationEncoder::new(d, r, i + 1 < config.main_layers, device)).collect(),
+            fusion_self: (0..fusion).map(|_| IndividualEncoder::new(d, h, device)).collect(),
+            fusion_cross: (0..fusion).map(|_| CrossAttention::new(d, h, device)).collect(),
+            main_individual: (0..main).map(|_| IndividualEncoder::new(d, h, device)).collect(),
+            main_relation: (0..main).map(|i| RelationEncoder::new(d, r, i + 1 < main, device)).collect(),
             ghost_individual: (0..config.ghost_layers).map(|_| IndividualEncoder::new(d, h, device)).collect(),
             ghost_relation: (0..config.ghost_layers).map(|i| RelationEncoder::new(d, r, i + 1 < config.ghost_layers, device)).collect(),
         })
     }
 
-    /// Scores every agent's candidate ghosts.
+    /// Which network this is (its observation and decoding follow from it).
+    pub fn architecture(&self) -> Architecture {
+        self.architecture
+    }
+
+    /// Scores every agent's candidate ghosts (NCM: frontiers).
     pub fn forward(&self, batch: &HtpBatch) -> PolicyOutput {
+        if self.architecture == Architecture::Ncm {
+            return self.forward_ncm(batch);
+        }
         let current = [&batch.agents, &batch.main, &batch.ghosts];
         let history = [&batch.agent_history, &batch.main_history, &batch.ghost_history];
         let encoded = encode_sets(&self.encoder, &[current[0], current[1], current[2], history[0], history[1], history[2]]);
@@ -98,7 +125,15 @@ impl Htp {
         let parent = batch.ghost_parent.clone().unsqueeze_dim::<3>(1).repeat_dim(1, a);
         let parent_log_probs = main_log_probs.clone().gather(2, parent);
         let log_probs = log_softmax(ghost_scores + parent_log_probs + batch.ghosts.key_bias(), 2);
-        PolicyOutput { log_probs, main_log_probs }
+        PolicyOutput { log_probs, main_log_probs: Some(main_log_probs) }
+    }
+
+    /// NCM: the multiplex layers over agents and frontiers; history and main nodes unused.
+    fn forward_ncm(&self, batch: &HtpBatch) -> PolicyOutput {
+        let encoded = encode_sets(&self.encoder, &[&batch.agents, &batch.ghosts]);
+        let [agents, frontiers] = [encoded[0].clone(), encoded[1].clone()];
+        let scores = select(&self.ghost_individual, &self.ghost_relation, agents, frontiers, &batch.agents, &batch.ghosts, batch.agent_ghost_distance.clone());
+        PolicyOutput { log_probs: log_softmax(scores + batch.ghosts.key_bias(), 2), main_log_probs: None }
     }
 }
 

@@ -3,12 +3,14 @@
 //! the actor once for all agents and sends each deciding agent to its chosen ghost (for
 //! evaluation the most likely assignment of agents to distinct regions of ghosts, for training
 //! a sample per agent).
-//! Decisions can be recorded for training.
+//! Decisions can be recorded for training. An NCM network ([`Architecture::Ncm`]) makes it the
+//! NCM baseline: observations of frontiers, and for evaluation the bipartite matching of agents
+//! to distinct frontiers that minimises the sum of neural distances (−log p), as NCM assigns.
 
 use crate::HtpBatch;
 use crate::batcher::Batcher;
 use crate::checkpoint::{self, CheckpointError};
-use crate::config::HtpConfig;
+use crate::config::{Architecture, HtpConfig};
 use crate::features::EpisodeView;
 use crate::network::{Htp, HtpModel};
 use crate::observation::HtpObservation;
@@ -88,6 +90,7 @@ enum Net {
 
 /// The HTP global planner.
 pub struct HtpPlanner {
+    architecture: Architecture,
     net: Net,
     mode: ActionMode,
     view: EpisodeView,
@@ -118,10 +121,12 @@ impl std::fmt::Debug for HtpPlanner {
 impl HtpPlanner {
     /// A planner around an actor on `device`.
     pub fn new(actor: Htp, device: Device, mode: ActionMode) -> Self {
+        let architecture = actor.architecture();
         Self {
+            architecture,
             net: Net::Direct { actor: Box::new(actor), device },
             mode,
-            view: EpisodeView::default(),
+            view: EpisodeView::new(architecture),
             record: None,
             teacher: None,
         }
@@ -129,25 +134,37 @@ impl HtpPlanner {
 
     /// A planner whose forwards go through `batcher`, batched with other envs' decisions.
     pub fn batched(batcher: std::sync::Arc<Batcher>, mode: ActionMode) -> Self {
-        Self { net: Net::Batched(batcher), mode, view: EpisodeView::default(), record: None, teacher: None }
+        let architecture = batcher.architecture();
+        Self { architecture, net: Net::Batched(batcher), mode, view: EpisodeView::new(architecture), record: None, teacher: None }
     }
 
-    /// An evaluation planner ([`ActionMode::EVALUATION`]) with weights from a file, on `device`.
-    pub fn from_file(path: &Path, device: &Device) -> Result<Self, CheckpointError> {
-        let (model, _) = checkpoint::load(path, device)?;
+    /// An evaluation planner ([`ActionMode::EVALUATION`]) with weights from a file, on `device`;
+    /// the file must hold an `architecture` network.
+    pub fn from_file(architecture: Architecture, path: &Path, device: &Device) -> Result<Self, CheckpointError> {
+        let (model, config) = checkpoint::load(path, device)?;
+        Self::evaluating(architecture, path, model, &config, device)
+    }
+
+    /// An evaluation planner with the shipped `architecture` weights ([`shipped_weights_of`]),
+    /// on `device`.
+    pub fn shipped(architecture: Architecture, device: &Device) -> Result<Self, CheckpointError> {
+        let (source, bytes) = shipped_weights_of(architecture)?;
+        let (model, config) = checkpoint::from_bytes(&source, bytes, device)?;
+        Self::evaluating(architecture, &source, model, &config, device)
+    }
+
+    /// An evaluation planner around `model`, read from `source`, which must be `architecture`'s.
+    fn evaluating(architecture: Architecture, source: &Path, model: HtpModel, config: &HtpConfig, device: &Device) -> Result<Self, CheckpointError> {
+        if config.architecture != architecture {
+            return Err(CheckpointError::Architecture { path: source.to_path_buf(), expected: architecture.name(), found: config.architecture.name() });
+        }
         Ok(Self::new(model.actor, device.clone(), ActionMode::EVALUATION))
     }
 
-    /// An evaluation planner with the shipped weights ([`shipped_weights`]), on `device`.
-    pub fn shipped(device: &Device) -> Result<Self, CheckpointError> {
-        let (model, _) = shipped_model(device)?;
-        Ok(Self::new(model.actor, device.clone(), ActionMode::EVALUATION))
-    }
-
-    /// An evaluation planner with the untrained network of [`fresh_model`] on `device`
-    /// (explores poorly; the end-to-end check that needs no weight file).
-    pub fn fresh(device: &Device) -> Self {
-        let actor = fresh_model().actor.clone();
+    /// An evaluation planner with the untrained `architecture` network of [`fresh_model_of`] on
+    /// `device` (explores poorly; the end-to-end check that needs no weight file).
+    pub fn fresh(architecture: Architecture, device: &Device) -> Self {
+        let actor = fresh_model_of(architecture).actor.clone();
         let actor = if *device == Device::flex() { actor } else { actor.to_device(device) };
         Self::new(actor, device.clone(), ActionMode::EVALUATION)
     }
@@ -187,8 +204,13 @@ impl HtpPlanner {
                 let ghosts: Vec<Cell> = candidates.ghosts_m.iter().map(|&(x, y)| Cell::from_metres(x, y)).collect();
                 let taken: Vec<bool> = ghosts.iter().map(|g| busy.contains(g)).collect();
                 let rows: Vec<&[f32]> = deciding.iter().map(|&a| row(a)).collect();
-                let regions = kmeans(&ghosts, acting.len().min(ghosts.len()), &mut ChaCha8Rng::seed_from_u64(u64::from(self.view.step())));
-                region_choice(&rows, &taken, &regions).or_else(|| joint_choice(&rows, &taken))
+                match self.architecture {
+                    Architecture::Htp => {
+                        let regions = kmeans(&ghosts, acting.len().min(ghosts.len()), &mut ChaCha8Rng::seed_from_u64(u64::from(self.view.step())));
+                        region_choice(&rows, &taken, &regions).or_else(|| joint_choice(&rows, &taken))
+                    }
+                    Architecture::Ncm => joint_choice(&rows, &taken),
+                }
             }
             _ => None,
         };
@@ -218,24 +240,32 @@ impl HtpPlanner {
     }
 }
 
-/// The shipped weights (`models/htp.safetensors`), compiled into every binary as the bundled
-/// plans are, so an installed or copied binary still knows `htp`.
-static SHIPPED_WEIGHTS: &[u8] = include_bytes!("../../models/htp.safetensors");
+/// The shipped weights (`models/htp.safetensors` and `models/ncm.safetensors`, indexed by
+/// [`Architecture`]), compiled into every binary as the bundled plans are, so an installed or
+/// copied binary still knows `htp` and `ncm`.
+static SHIPPED_WEIGHTS: [&[u8]; 2] = [include_bytes!("../../models/htp.safetensors"), include_bytes!("../../models/ncm.safetensors")];
 
-/// The shipped weights and where they came from: `$MANTM_MODELS/htp.safetensors` when that is
-/// set, else the copy compiled into this binary (the name is for error messages).
+/// The shipped HTP weights ([`shipped_weights_of`]).
 pub fn shipped_weights() -> Result<(std::path::PathBuf, Vec<u8>), CheckpointError> {
+    shipped_weights_of(Architecture::Htp)
+}
+
+/// The shipped weights of `architecture` and where they came from:
+/// `$MANTM_MODELS/<name>.safetensors` when that is set, else the copy compiled into this binary
+/// (the name is for error messages).
+pub fn shipped_weights_of(architecture: Architecture) -> Result<(std::path::PathBuf, Vec<u8>), CheckpointError> {
+    let file = format!("{}.safetensors", architecture.name());
     match std::env::var_os("MANTM_MODELS") {
         Some(dir) => {
-            let path = std::path::Path::new(&dir).join("htp.safetensors");
+            let path = std::path::Path::new(&dir).join(&file);
             let bytes = std::fs::read(&path).map_err(|source| CheckpointError::Io { path: path.clone(), source })?;
             Ok((path, bytes))
         }
-        None => Ok((std::path::PathBuf::from("<compiled-in models/htp.safetensors>"), SHIPPED_WEIGHTS.to_vec())),
+        None => Ok((std::path::PathBuf::from(format!("<compiled-in models/{file}>")), SHIPPED_WEIGHTS[architecture as usize].to_vec())),
     }
 }
 
-/// The shipped model (see [`shipped_weights`]) on `device`.
+/// The shipped HTP model (see [`shipped_weights`]) on `device`.
 pub fn shipped_model(device: &Device) -> Result<(HtpModel, HtpConfig), CheckpointError> {
     let (source, bytes) = shipped_weights()?;
     checkpoint::from_bytes(&source, bytes, device)
@@ -244,12 +274,18 @@ pub fn shipped_model(device: &Device) -> Result<(HtpModel, HtpConfig), Checkpoin
 /// Seed of the untrained network behind `htp:fresh`.
 pub const FRESH_SEED: u64 = 0;
 
-/// The default-config network initialised from [`FRESH_SEED`] on the CPU, built once per
-/// process and shared (its weights drawn under [`HtpModel::seeded`]'s lock).
+/// The default-config HTP initialised from [`FRESH_SEED`] on the CPU ([`fresh_model_of`]).
 pub fn fresh_model() -> &'static HtpModel {
-    static MODEL: std::sync::OnceLock<HtpModel> = std::sync::OnceLock::new();
-    MODEL.get_or_init(|| {
-        HtpModel::seeded(&HtpConfig::default(), &Device::flex(), FRESH_SEED).unwrap_or_else(|e| unreachable!("default config is valid: {e}"))
+    fresh_model_of(Architecture::Htp)
+}
+
+/// The default-config `architecture` network initialised from [`FRESH_SEED`] on the CPU, built
+/// once per process and shared (its weights drawn under [`HtpModel::seeded`]'s lock).
+pub fn fresh_model_of(architecture: Architecture) -> &'static HtpModel {
+    static MODELS: [std::sync::OnceLock<HtpModel>; 2] = [std::sync::OnceLock::new(), std::sync::OnceLock::new()];
+    MODELS[architecture as usize].get_or_init(|| {
+        let config = HtpConfig { architecture, ..HtpConfig::default() };
+        HtpModel::seeded(&config, &Device::flex(), FRESH_SEED).unwrap_or_else(|e| unreachable!("default config is valid: {e}"))
     })
 }
 
@@ -310,7 +346,7 @@ fn fallback(ctx: &mut PlanContext<'_>, a: usize) -> Cell {
 
 impl GlobalPlanner for HtpPlanner {
     fn name(&self) -> &'static str {
-        "htp"
+        self.architecture.name()
     }
 
     fn observe(&mut self, env: &Env) {

@@ -3,6 +3,7 @@
 //! walkers. Everything that takes a `--planner` or a policy name comes through here.
 
 use crate::checkpoint::CheckpointError;
+use crate::config::Architecture;
 use crate::planner::HtpPlanner;
 use mantm_common::episodes::{EpisodesError, EpisodeOutcome, EpisodeSpec, run_episodes};
 use mantm_common::planners::{Explorer, GlobalPlanner, baseline, on_ghosts};
@@ -11,15 +12,21 @@ use mantm_common::sim::{EnvConfig, PlanSpace};
 use burn::tensor::Device;
 use std::sync::Arc;
 
-/// The planner name that loads the shipped HTP weights (the learned planner `eval --planner all`
-/// sets beside the baselines, and the default of `render`).
+/// The planner name that loads the shipped HTP weights (the default of `render`).
 pub const SHIPPED_HTP: &str = "htp";
+
+/// The planner name that loads the shipped weights of the NCM baseline.
+pub const SHIPPED_NCM: &str = "ncm";
+
+/// The learned planners with shipped weights, which `eval --planner all` and the Evaluation
+/// service's list set beside the baselines.
+pub const SHIPPED_LEARNED: [&str; 2] = [SHIPPED_HTP, SHIPPED_NCM];
 
 /// A planner or policy that cannot be built.
 #[derive(Debug, thiserror::Error)]
 pub enum PlannerError {
     /// The name is not known.
-    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, oracle, tour (privileged teachers), htp, htp:PATH, htp:fresh, ghosts:<planner>, walker, random-actions")]
+    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, oracle, tour (privileged teachers), htp, htp:PATH, htp:fresh, ncm, ncm:PATH, ncm:fresh, ghosts:<planner>, walker, random-actions")]
     Unknown(String),
     /// An HTP weight file could not be used.
     #[error("planner `{name}`: {source}")]
@@ -31,11 +38,12 @@ pub enum PlannerError {
     },
 }
 
-/// Builds a global planner by name, seeded: a baseline, `htp` (the shipped weights, see
-/// [`crate::planner::shipped_weights`]), `htp:PATH` (HTP with weights from a safetensors file,
+/// Builds a global planner by name, seeded: a baseline, `htp` or `ncm` (the shipped weights, see
+/// [`crate::planner::shipped_weights_of`]), `htp:PATH` (HTP with weights from a safetensors file,
 /// greedy), `htp:fresh` (HTP with the fixed untrained weights of
-/// [`crate::planner::fresh_model`]) or `ghosts:<name>` (that planner on ghost nodes). The HTP
-/// runs on the CPU ([`planner_on`] picks the device).
+/// [`crate::planner::fresh_model`]), `ncm:PATH` / `ncm:fresh` (the NCM baseline with weights
+/// from a file that must hold an NCM network, or fresh ones) or `ghosts:<name>` (that planner
+/// on ghost nodes). The networks run on the CPU ([`planner_on`] picks the device).
 pub fn planner_by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, PlannerError> {
     planner_on(name, seed, &Device::flex())
 }
@@ -43,16 +51,23 @@ pub fn planner_by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, 
 /// [`planner_by_name`] with the HTP's network on `device`.
 pub fn planner_on(name: &str, seed: u64, device: &Device) -> Result<Box<dyn GlobalPlanner>, PlannerError> {
     let weights = |source| PlannerError::Weights { name: name.to_string(), source };
-    if name == SHIPPED_HTP {
-        return Ok(Box::new(HtpPlanner::shipped(device).map_err(weights)?));
+    if name == SHIPPED_HTP || name == SHIPPED_NCM {
+        let architecture = if name == SHIPPED_HTP { Architecture::Htp } else { Architecture::Ncm };
+        return Ok(Box::new(HtpPlanner::shipped(architecture, device).map_err(weights)?));
     }
     if let Some(inner) = name.strip_prefix(on_ghosts::PREFIX) {
         return Ok(Box::new(on_ghosts::OnGhosts::new(planner_on(inner, seed, device)?)));
     }
     if let Some(rest) = name.strip_prefix("htp:") {
         return Ok(Box::new(match rest {
-            "fresh" => HtpPlanner::fresh(device),
-            path => HtpPlanner::from_file(std::path::Path::new(path), device).map_err(weights)?,
+            "fresh" => HtpPlanner::fresh(Architecture::Htp, device),
+            path => HtpPlanner::from_file(Architecture::Htp, std::path::Path::new(path), device).map_err(weights)?,
+        }));
+    }
+    if let Some(rest) = name.strip_prefix("ncm:") {
+        return Ok(Box::new(match rest {
+            "fresh" => HtpPlanner::fresh(Architecture::Ncm, device),
+            path => HtpPlanner::from_file(Architecture::Ncm, std::path::Path::new(path), device).map_err(weights)?,
         }));
     }
     baseline(name, seed).ok_or_else(|| PlannerError::Unknown(name.to_string()))
@@ -96,12 +111,15 @@ mod tests {
 
     #[test]
     fn every_name_resolves_and_unknown_names_say_which() {
-        for name in mantm_common::planners::PLANNER_NAMES.iter().copied().chain(["oracle", "tour", "ghosts:coscan", "htp:fresh", SHIPPED_HTP]) {
+        for name in mantm_common::planners::PLANNER_NAMES.iter().copied().chain(["oracle", "tour", "ghosts:coscan", "htp:fresh", "ncm:fresh", SHIPPED_HTP, SHIPPED_NCM]) {
             assert!(planner_by_name(name, 0).is_ok(), "{name}");
         }
         assert!(matches!(planner_by_name("ghosts:nope", 0), Err(PlannerError::Unknown(n)) if n == "nope"));
         assert!(matches!(policy_by_name("nope", 0), Err(PlannerError::Unknown(n)) if n == "nope"));
         assert!(policy_by_name("walker", 0).is_ok() && policy_by_name("random-actions", 0).is_ok());
         assert!(matches!(planner_by_name("htp:/no/such/file.safetensors", 0), Err(PlannerError::Weights { .. })));
+        assert_eq!(planner_by_name("ncm:fresh", 0).expect("ncm").name(), "ncm");
+        assert_eq!(planner_by_name(SHIPPED_NCM, 0).expect("ncm").name(), "ncm");
+        assert_eq!(planner_by_name(SHIPPED_HTP, 0).expect("htp").name(), "htp");
     }
 }

@@ -1,6 +1,7 @@
 //! Network tests: masking, shapes, gradients, checkpoints.
 
 use crate::checkpoint;
+use crate::config::Architecture;
 use crate::observation::SyntheticSizes;
 use crate::{HtpBatch, HtpConfig, HtpModel, HtpObservation};
 use burn::store::ModuleSnapshot;
@@ -85,7 +86,7 @@ fn output_shapes_follow_the_largest_graph_in_the_batch() {
         let batch = HtpBatch::new(&[&a, &b], &device).expect("valid");
         let out = model.actor.forward(&batch);
         assert_eq!(out.log_probs.dims(), [2, agents, main * per]);
-        assert_eq!(out.main_log_probs.dims(), [2, agents, main]);
+        assert_eq!(out.main_log_probs.expect("the HTP scores main nodes").dims(), [2, agents, main]);
         assert_eq!(model.critic.forward(&batch).dims(), [2, agents]);
     }
 }
@@ -102,7 +103,7 @@ fn one_adam_step_changes_every_parameter() {
     let actions = Tensor::<3, Int>::from_data(TensorData::new(vec![1i64, 5, 7, 0, 2, 11, 3, 3, 9], [3, 3, 1]), &device);
     let chosen = out.log_probs.gather(2, actions).mean();
     let values = model.critic.forward(&batch);
-    let loss = chosen.neg() + values.powi_scalar(2).mean() + out.main_log_probs.exp().powi_scalar(2).mean();
+    let loss = chosen.neg() + values.powi_scalar(2).mean() + out.main_log_probs.expect("the HTP scores main nodes").exp().powi_scalar(2).mean();
     let grads = GradientsParams::from_grads(loss.backward(), &model);
     let mut optim = AdamConfig::new().init();
     model = optim.step(1e-3, model, grads);
@@ -211,4 +212,113 @@ fn size_buckets_cover_everything_split_by_size_and_score_as_one_batch() {
             }
         }
     }
+}
+
+fn ncm_config() -> HtpConfig {
+    HtpConfig { architecture: Architecture::Ncm, ..small_config() }
+}
+
+/// NCM's observation of a synthetic graph: its ghosts as frontiers, each its own main node,
+/// no history (what `features::observe_frontiers` builds).
+fn frontier_observation(agents: usize, frontiers: usize, seed: u64) -> HtpObservation {
+    let mut o = HtpObservation::synthetic(sizes(agents, frontiers, 1, 0), seed);
+    o.main = o.ghosts.clone();
+    o.agent_main_distance = o.agent_ghost_distance.clone();
+    o
+}
+
+#[test]
+fn ncm_scores_every_frontier_with_padding_at_zero_and_ignores_what_it_has_no_use_for() {
+    let device = Device::flex();
+    let model = HtpModel::seeded(&ncm_config(), &device, 11).expect("valid config");
+    assert_eq!(model.actor.architecture(), Architecture::Ncm);
+    let (small, big) = (frontier_observation(2, 3, 1), frontier_observation(4, 9, 2));
+    let alone = values(model.actor.forward(&HtpBatch::new(&[&small], &device).expect("valid")).log_probs.exp());
+    let out = model.actor.forward(&HtpBatch::new(&[&small, &big], &device).expect("valid"));
+    assert!(out.main_log_probs.is_none(), "NCM has no main-node selector");
+    assert_eq!(out.log_probs.dims(), [2, 4, 9]);
+    let padded = values(out.log_probs.exp());
+    for agent in 0..small.n_agents() {
+        let row = &padded[agent * 9..(agent + 1) * 9];
+        assert!(row[3..].iter().all(|&p| p == 0.0), "padding frontiers have probability: {row:?}");
+        assert!((row.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+        for j in 0..3 {
+            assert!((row[j] - alone[agent * 3 + j]).abs() < 1e-5, "padding changed agent {agent}'s frontier {j}");
+        }
+    }
+    // No memory: a history in the observation changes nothing.
+    let mut remembering = small.clone();
+    remembering.agent_history = vec![[0.3, -0.2, 1.0, 0.0, 0.0]; 4];
+    remembering.ghost_history = vec![[0.1, 0.4, 1.0, 0.0, 0.0]; 4];
+    let with_history = values(model.actor.forward(&HtpBatch::new(&[&remembering], &device).expect("valid")).log_probs.exp());
+    assert_eq!(alone, with_history);
+    // Distances do: they are NCM's edge features.
+    let mut farther = small.clone();
+    farther.agent_ghost_distance[0] += 1.0;
+    let moved = values(model.actor.forward(&HtpBatch::new(&[&farther], &device).expect("valid")).log_probs.exp());
+    assert_ne!(alone[..3], moved[..3]);
+}
+
+/// The NCM actor's autodiff gradient with respect to its frontier features and distances
+/// agrees with central finite differences of the same loss.
+#[test]
+fn ncm_gradients_match_finite_differences() {
+    let device = Device::flex().autodiff();
+    let model = HtpModel::seeded(&ncm_config(), &device, 12).expect("valid config");
+    let obs = [frontier_observation(3, 5, 3), frontier_observation(2, 4, 4)];
+    let batch = HtpBatch::new(&[&obs[0], &obs[1]], &device).expect("valid");
+    let actions = Tensor::<3, Int>::from_data(TensorData::new(vec![1i64, 4, 0, 2, 3, 0], [2, 3, 1]), &device);
+    let loss_of = |features: Tensor<3>, distance: Tensor<3>| {
+        let mut b = batch.clone();
+        b.ghosts.features = features;
+        b.agent_ghost_distance = distance;
+        model.actor.forward(&b).log_probs.gather(2, actions.clone()).sum()
+    };
+    let (features, distance) = (batch.ghosts.features.clone().require_grad(), batch.agent_ghost_distance.clone().require_grad());
+    let grads = loss_of(features.clone(), distance.clone()).backward();
+    let flat = |t: Tensor<3>| t.into_data().try_to_vec::<f32>().expect("f32");
+    for (leaf, which) in [(features, 0), (distance, 1)] {
+        let grad = flat(leaf.grad(&grads).expect("gradient"));
+        let base = flat(leaf.clone().detach());
+        let dims = leaf.dims();
+        for k in (0..base.len()).step_by(3) {
+            let at = |delta: f32| {
+                let mut v = base.clone();
+                v[k] += delta;
+                let t = Tensor::<3>::from_data(TensorData::new(v, dims), &device);
+                let (f, d) = if which == 0 { (t, batch.agent_ghost_distance.clone()) } else { (batch.ghosts.features.clone(), t) };
+                f64::from(loss_of(f, d).into_data().try_to_vec::<f32>().expect("f32")[0])
+            };
+            // ReLUs make the loss piecewise smooth: where a kink lies within h, the gradient is
+            // one side's slope, so it must lie between the one-sided differences (with slack).
+            let (h, centre) = (1e-2, at(0.0));
+            let (forward, backward) = ((at(h as f32) - centre) / h, (centre - at(-h as f32)) / h);
+            let analytic = f64::from(grad[k]);
+            let slack = 2e-3 + 2e-2 * analytic.abs();
+            assert!(
+                analytic >= forward.min(backward) - slack && analytic <= forward.max(backward) + slack,
+                "input {which} entry {k}: one-sided differences {backward} and {forward}, autodiff {analytic}"
+            );
+        }
+    }
+}
+
+#[test]
+fn ncm_checkpoints_keep_their_architecture_and_htp_files_do_not_name_one() {
+    let device = Device::flex();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("ncm.safetensors");
+    let model = HtpModel::seeded(&ncm_config(), &device, 13).expect("valid config");
+    checkpoint::save(&path, &model, &ncm_config()).expect("save");
+    let (loaded, config) = checkpoint::load(&path, &device).expect("load");
+    assert_eq!(config, ncm_config());
+    assert_eq!(loaded.actor.architecture(), Architecture::Ncm);
+    assert_eq!(params(&model), params(&loaded));
+    let htp_json = serde_json::to_string(&small_config()).expect("json");
+    assert!(!htp_json.contains("architecture"), "{htp_json}");
+    let old: HtpConfig = serde_json::from_str(&htp_json).expect("an HTP file's config");
+    assert_eq!(old.architecture, Architecture::Htp);
+    // An NCM file's tensors do not fit an HTP network.
+    let bytes = checkpoint::to_bytes(&model, &small_config()).expect("bytes");
+    assert!(checkpoint::from_bytes(&path, bytes, &device).is_err());
 }

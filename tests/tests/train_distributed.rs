@@ -1,21 +1,29 @@
-//! `mantm train` without `--local`: the real learner and two real actor processes on loopback;
-//! the policy version advances, the learner stops cleanly on SIGTERM and leaves the run report.
+//! `mantm train` without `--local`: the real learner and real actor processes on loopback; the
+//! policy version advances, the learner stops cleanly on SIGTERM and leaves the run report. The
+//! NCM baseline trains through the same service.
 
+use mantm_htp::config::Architecture;
 use mantm_tests::{run, stderr};
+
+/// Runs `mantm train` with `actors` actor processes for `updates` updates (plus `extra`
+/// arguments) into `dir/d`, checks it succeeded, and returns its stdout.
+fn train_remote(dir: &std::path::Path, actors: usize, updates: u64, extra: &[&str]) -> String {
+    let runs = dir.to_str().expect("utf8");
+    let (actors, updates) = (actors.to_string(), updates.to_string());
+    let mut args = vec![
+        "train", "--actors", &actors, "--name", "d", "--runs-dir", runs, "--maps", "61b1d655", "--agents", "2", "--horizon", "40",
+        "--episodes-per-update", "2", "--max-updates", &updates, "--eval-every", "2", "--eval-episodes", "1", "--minutes", "10",
+    ];
+    args.extend_from_slice(extra);
+    let o = run("mantm", &args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
 
 #[test]
 fn learner_and_two_actors_train_and_write_the_report() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let runs = dir.path().to_str().expect("utf8");
-    let o = run(
-        "mantm",
-        &[
-            "train", "--actors", "2", "--name", "d", "--runs-dir", runs, "--maps", "61b1d655", "--agents", "2", "--horizon", "40",
-            "--episodes-per-update", "2", "--max-updates", "3", "--eval-every", "2", "--eval-episodes", "1", "--minutes", "10",
-        ],
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let out = String::from_utf8_lossy(&o.stdout);
+    let out = train_remote(dir.path(), 2, 3, &[]);
     let version: u64 = out
         .split("policy version ")
         .nth(1)
@@ -37,4 +45,16 @@ fn learner_and_two_actors_train_and_write_the_report() {
     }
     let learner = std::fs::read_to_string(run_dir.join("learner.log")).expect("learner log");
     assert!(learner.contains("SIGTERM") && learner.contains("training stopped"), "{learner}");
+}
+
+#[test]
+fn the_ncm_baseline_trains_with_a_remote_actor() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/ncm.yaml");
+    let out = train_remote(dir.path(), 1, 2, &["--config", config]);
+    assert!(out.contains("policy version"), "{out}");
+    let (model, network) = mantm_htp::checkpoint::load(&dir.path().join("d/htp.safetensors"), &burn::tensor::Device::flex()).expect("the run's weights");
+    assert_eq!((network.architecture, model.actor.architecture()), (Architecture::Ncm, Architecture::Ncm));
+    let csv = std::fs::read_to_string(dir.path().join("d/metrics.csv")).expect("csv");
+    assert!(csv.lines().count() >= 3, "header + 2 updates:\n{csv}");
 }

@@ -258,15 +258,16 @@ fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, re
 }
 
 /// Runs one episode driven by `teacher` and returns its labelled decisions (behaviour cloning
-/// data), its metrics and the env steps it took.
+/// data, observations of `architecture`), its metrics and the env steps it took.
 pub fn teacher_episode(
     space: Arc<PlanSpace>,
     cfg: EnvConfig,
     seed: u64,
     teacher: Box<dyn mantm_common::planners::GlobalPlanner>,
+    architecture: crate::config::Architecture,
 ) -> Result<(Vec<Decision>, EpisodeMetrics, u64), SimError> {
     let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
-    labelled(space, cfg, seed, Box::new(crate::imitation::Imitation::new(teacher, recorder.clone())), &recorder)
+    labelled(space, cfg, seed, Box::new(crate::imitation::Imitation::new(teacher, recorder.clone(), architecture)), &recorder)
 }
 
 /// Runs one episode driven by `actor` (decoded by `mode`) with every decision labelled by
@@ -360,7 +361,7 @@ mod tests {
         assert!(labelled.iter().zip(&own).any(|(l, o)| l.actions != o.actions), "labels are the student's own choices");
 
         // At the first decision both episodes are in the same state: the labels are the teacher's.
-        let (taught, _, _) = teacher_episode(space, cfg, 3, teacher()).expect("teacher episode");
+        let (taught, _, _) = teacher_episode(space, cfg, 3, teacher(), crate::config::Architecture::Htp).expect("teacher episode");
         assert_eq!(labelled[0].observation, taught[0].observation);
         assert_eq!(labelled[0].actions, taught[0].actions);
     }
@@ -380,5 +381,45 @@ mod tests {
         assert!((f64::from(tail.globals[1]) - 1.0).abs() < 1e-6, "progress at the horizon is 1: {}", tail.globals[1]);
         let again = run();
         assert_eq!((again.decisions(), again.samples(), again.tail()), (r.decisions(), r.samples(), r.tail()), "the same seed gives the same rollout");
+    }
+
+    /// NCM end to end: its rollouts decide among the merged map's frontiers, with no memory,
+    /// valid for the learner and reproducible; its evaluation planner gives the team distinct
+    /// frontiers at each team decision and explores.
+    #[test]
+    fn ncm_decides_among_frontiers_in_rollouts_and_evaluation() {
+        use crate::config::Architecture;
+        use crate::planner::fresh_model_of;
+        let space = Arc::new(PlanSpace::new(generate(23, &ProceduralConfig::default()).expect("plan")).expect("space"));
+        let cfg = EnvConfig { n_agents: 3, horizon: 120, ..EnvConfig::default() };
+        let actor = || fresh_model_of(Architecture::Ncm).actor.clone();
+        let r = rollout(space.clone(), cfg, 5, actor(), Device::flex(), &RewardConfig::default()).expect("rollout");
+        assert!(r.decisions().len() >= 2 && !r.samples().is_empty());
+        for d in r.decisions() {
+            let o = &d.observation;
+            o.validate().expect("a valid observation");
+            assert!(o.agent_history.is_empty() && o.main_history.is_empty() && o.ghost_history.is_empty(), "NCM has no memory");
+            assert_eq!((&o.main, &o.agent_main_distance), (&o.ghosts, &o.agent_ghost_distance), "frontiers are their own main nodes");
+            assert!(o.ghost_parent.iter().enumerate().all(|(j, &p)| p as usize == j));
+        }
+        let again = rollout(space.clone(), cfg, 5, actor(), Device::flex(), &RewardConfig::default()).expect("rollout");
+        assert_eq!((again.decisions(), again.samples()), (r.decisions(), r.samples()), "the same seed gives the same rollout");
+
+        let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
+        let planner = HtpPlanner::new(actor(), Device::flex(), ActionMode::EVALUATION).with_recorder(recorder.clone());
+        assert_eq!(mantm_common::planners::GlobalPlanner::name(&planner), "ncm");
+        let mut explorer = Explorer::new(Box::new(planner));
+        let mut env = Env::new(space, cfg, 5).expect("env");
+        let metrics = mantm_common::policy::run_to_horizon(&mut env, &mut explorer, |_| {}).expect("episode");
+        // The first step sees 4 % of this plan; untrained weights from ten seeds reach 32–46 %.
+        assert!(metrics.coverage > 0.2, "the team explores: coverage {}", metrics.coverage);
+        let team: Vec<Decision> = drain(&recorder).into_iter().filter(|d| d.acting.iter().all(|&a| a) && d.observation.n_ghosts() >= 3).collect();
+        assert!(!team.is_empty());
+        for d in &team {
+            let mut chosen = d.actions.clone();
+            chosen.sort_unstable();
+            chosen.dedup();
+            assert_eq!(chosen.len(), 3, "a team decision sends the agents to distinct frontiers: {:?}", d.actions);
+        }
     }
 }

@@ -7,7 +7,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::chart::BarPanel;
 use mantm_common::episodes::{EpisodeOutcome, Summary};
 use mantm_common::planners::PLANNER_NAMES;
-use mantm_htp::registry::{SHIPPED_HTP, run_named};
+use mantm_htp::registry::{SHIPPED_LEARNED, run_named};
 use mantm_common::sim::EnvConfig;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -16,8 +16,8 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
     /// Planner: nearest, utility, coscan, voronoi, tf, random, htp (the shipped weights), htp:PATH
-    /// (HTP weights), htp:fresh (untrained HTP), walker, random-actions, or `all` (every baseline
-    /// and `htp`).
+    /// (HTP weights), htp:fresh (untrained HTP), ncm, ncm:PATH, ncm:fresh (the NCM baseline),
+    /// walker, random-actions, or `all` (every baseline, `htp` and `ncm`).
     #[arg(long, default_value = "all")]
     planner: String,
     #[command(flatten)]
@@ -66,7 +66,7 @@ impl PlannerResult {
 /// Runs the evaluation and reports it.
 pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let names: Vec<String> = if args.planner == "all" {
-        PLANNER_NAMES.iter().chain(&[SHIPPED_HTP]).map(|s| s.to_string()).collect()
+        PLANNER_NAMES.iter().chain(&SHIPPED_LEARNED).map(|s| s.to_string()).collect()
     } else {
         vec![args.planner.clone()]
     };

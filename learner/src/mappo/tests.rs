@@ -7,6 +7,7 @@ use super::trainer::Trainer;
 use burn::store::ModuleSnapshot;
 use burn::tensor::Device;
 use mantm_common::floorplan::procedural::{ProceduralConfig, generate};
+use mantm_htp::config::Architecture;
 use mantm_htp::rl::rollout::{Rollout, rollout};
 use mantm_common::sim::{EnvConfig, PlanSpace};
 use std::sync::Arc;
@@ -163,7 +164,7 @@ fn imitation_fits_the_teachers_labels() {
         .flat_map(|seed| {
             let cfg = EnvConfig { n_agents: 2, horizon: 60, ..EnvConfig::default() };
             let teacher = mantm_htp::registry::planner_by_name("nearest", seed).expect("planner");
-            mantm_htp::rl::rollout::teacher_episode(space.clone(), cfg, seed, teacher).expect("episode").0
+            mantm_htp::rl::rollout::teacher_episode(space.clone(), cfg, seed, teacher, Architecture::Htp).expect("episode").0
         })
         .collect();
     assert!(decisions.len() >= 8, "{} decisions", decisions.len());

@@ -12,6 +12,7 @@ use burn::tensor::Device;
 use mantm_htp::{ActionMode, Decision, checkpoint};
 use mantm_common::metrics::EpisodeMetrics;
 use mantm_htp::registry::planner_by_name;
+use mantm_htp::config::Architecture;
 use mantm_htp::rl::rollout::{student_episode, teacher_episode};
 use mantm_common::sim::PlanSpace;
 use rayon::prelude::*;
@@ -94,7 +95,7 @@ pub fn run(trainer: &mut Trainer, args: &WarmStartConfig, spaces: &[Arc<PlanSpac
     let mut env_steps = 0;
     let mut data: Vec<Decision> = Vec::new();
     for round in 0..=args.dagger_rounds {
-        let (episodes, count) = if round == 0 { (teacher_episodes(args, teacher, spaces)?, args.bc_episodes) } else { (student_episodes(trainer, args, teacher, spaces, round)?, args.dagger_episodes) };
+        let (episodes, count) = if round == 0 { (teacher_episodes(args, teacher, spaces, network.architecture)?, args.bc_episodes) } else { (student_episodes(trainer, args, teacher, spaces, round)?, args.dagger_episodes) };
         if count == 0 {
             continue;
         }
@@ -131,14 +132,14 @@ fn write_rounds(dir: &Path, rounds: &[Round]) -> anyhow::Result<()> {
 }
 
 /// The teacher's own episodes (behaviour cloning data), team sizes and plans cycled.
-fn teacher_episodes(args: &WarmStartConfig, teacher: &str, spaces: &[Arc<PlanSpace>]) -> anyhow::Result<Vec<Labelled>> {
+fn teacher_episodes(args: &WarmStartConfig, teacher: &str, spaces: &[Arc<PlanSpace>], architecture: Architecture) -> anyhow::Result<Vec<Labelled>> {
     (0..args.bc_episodes)
         .into_par_iter()
         .map(|i| {
             let space = spaces[i as usize % spaces.len()].clone();
             let cfg = episode_config(&space, args.agents[i as usize % args.agents.len()], args.horizon);
             let planner = planner_by_name(teacher, episode_seed(0, args.seed, i))?;
-            Ok(teacher_episode(space, cfg, episode_seed(TEACHER_SEED, args.seed, i), planner)?)
+            Ok(teacher_episode(space, cfg, episode_seed(TEACHER_SEED, args.seed, i), planner, architecture)?)
         })
         .collect()
 }

@@ -1,8 +1,9 @@
-//! The `mantm.v1.Evaluation` service: seeded episodes of a baseline planner, the learner's
-//! current HTP (`htp`), a kept checkpoint (`htp@<version>`) or the untrained HTP (`htp:fresh`)
-//! on named maps, answered with every episode's metrics and their summary (`EvaluateStream`:
-//! one message per finished episode, then the whole answer). Requests are checked
-//! before anything runs (agents, map names, an episode cap), and at most `concurrency`
+//! The `mantm.v1.Evaluation` service: seeded episodes of a baseline planner, the shipped HTP
+//! (`htp`) or NCM baseline (`ncm`), the learner's current network (`htp@latest`), a kept
+//! checkpoint (`htp@<version>`), the untrained HTP (`htp:fresh`) or the untrained NCM baseline
+//! (`ncm:fresh`) on named maps, answered with every episode's metrics and their summary
+//! (`EvaluateStream`: one message per finished episode, then the whole answer). Requests are
+//! checked before anything runs (agents, map names, an episode cap), and at most `concurrency`
 //! evaluations run at once; the rest wait their turn.
 //!
 //! The cap holds however clients behave: the slot is taken before any weights are read, and
@@ -14,7 +15,8 @@
 use super::state::Shared;
 use burn::tensor::Device;
 use mantm_common::episodes::{EpisodeOutcome, EpisodeSpec, Summary, run_episodes};
-use mantm_htp::registry::SHIPPED_HTP;
+use mantm_htp::config::Architecture;
+use mantm_htp::registry::{SHIPPED_HTP, SHIPPED_LEARNED, SHIPPED_NCM};
 use mantm_htp::{ActionMode, Htp, HtpPlanner, checkpoint};
 use mantm_common::planners::{Explorer, PLANNER_NAMES};
 use mantm_common::episodes::EpisodesError;
@@ -83,8 +85,10 @@ impl EvaluationApi {
         }
         let bytes = match name {
             LATEST => self.shared.weights().bytes.to_vec(),
-            SHIPPED_HTP => mantm_htp::planner::shipped_weights().map_err(|e| Status::internal(e.to_string()))?.1,
+            SHIPPED_HTP => mantm_htp::planner::shipped_weights_of(Architecture::Htp).map_err(|e| Status::internal(e.to_string()))?.1,
+            SHIPPED_NCM => mantm_htp::planner::shipped_weights_of(Architecture::Ncm).map_err(|e| Status::internal(e.to_string()))?.1,
             "htp:fresh" => return Ok(Choice::Htp(mantm_htp::planner::fresh_model().actor.clone())),
+            "ncm:fresh" => return Ok(Choice::Htp(mantm_htp::planner::fresh_model_of(Architecture::Ncm).actor.clone())),
             other => {
                 let version: u64 = other
                     .strip_prefix("htp@")
@@ -280,9 +284,10 @@ impl Evaluation for EvaluationApi {
 
     async fn list_planners(&self, _request: Request<v1::ListPlannersRequest>) -> Result<Response<v1::ListPlannersResponse>, Status> {
         let mut planners: Vec<String> = PLANNER_NAMES.iter().map(|s| s.to_string()).collect();
-        planners.push(SHIPPED_HTP.into());
+        planners.extend(SHIPPED_LEARNED.iter().map(|s| s.to_string()));
         planners.push(LATEST.into());
         planners.push("htp:fresh".into());
+        planners.push("ncm:fresh".into());
         planners.extend(crate::mappo::checkpoint::kept_versions(&self.shared.checkpoint_dir, self.shared.run).into_iter().map(|v| format!("htp@{v}")));
         Ok(Response::new(v1::ListPlannersResponse { planners }))
     }

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# The recipe behind the shipped learned planners, from fresh weights on the training plans only
+# (never `test/`): behaviour cloning of CoScan with 2 DAgger rounds, one round of DAgger with the
+# privileged oracle as teacher, then 107 MAPPO updates of 16 episodes each (models/README.md).
+# Usage: deploy/local/train-recipe.sh NETWORK [RUN_PREFIX]: NETWORK is `htp` (train-htp.sh) or
+# `ncm` (train-ncm.sh), whose network config is models/ncm.yaml; the prefix defaults to NETWORK.
+# The weights end in runs/<prefix>-mappo/htp.safetensors (the run folder's file name for either
+# network). A cloning stage whose output exists is not run again; the MAPPO stage resumes from
+# its checkpoint.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+network="${1:?usage: train-recipe.sh htp|ncm [RUN_PREFIX]}"
+prefix="${2:-$network}"
+case "$network" in
+  htp) clone_config=(); finetune=models/htp-finetune.yaml ;;
+  ncm) clone_config=(--config models/ncm.yaml); finetune=models/ncm-finetune.yaml ;;
+  *) echo "unknown network \`$network\` (htp or ncm)" >&2; exit 2 ;;
+esac
+cargo build --release --workspace
+mantm=./target/release/mantm
+plans=(--maps ../shared/floorplans/train --procedural 8)
+clone=(--horizon 0 --agents 2,3,4 --max-updates 0 --eval-episodes 8 --dagger-episodes 64 --dagger-epochs 3 --fresh "${clone_config[@]}")
+if [ ! -f "runs/$prefix-coscan/htp-dagger-2.safetensors" ]; then
+  "$mantm" train --local --name "$prefix-coscan" "${plans[@]}" "${clone[@]}" \
+    --teacher coscan --bc-episodes 96 --bc-epochs 10 --dagger-rounds 2 --seed 81
+fi
+if [ ! -f "runs/$prefix-oracle/htp-dagger-1.safetensors" ]; then
+  "$mantm" train --local --name "$prefix-oracle" "${plans[@]}" "${clone[@]}" \
+    --init "runs/$prefix-coscan/htp-dagger-2.safetensors" --teacher oracle --bc-episodes 64 --bc-epochs 3 --dagger-rounds 1 --seed 82
+fi
+"$mantm" train --local --name "$prefix-mappo" "${plans[@]}" --horizon 300 --agents 3,4 \
+  --init "runs/$prefix-oracle/htp-dagger-1.safetensors" --config "$finetune" \
+  --episodes-per-update 16 --max-updates 107 --minutes 120 --eval-every 5 --eval-episodes 6 --seed 84
+echo "weights: runs/$prefix-mappo/htp.safetensors"

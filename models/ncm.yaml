@@ -1,0 +1,5 @@
+# The NCM baseline's network (NeuralCoMapping's multiplex graph network over agents and frontier
+# nodes; htp/src/network.rs): the HTP's widths and layer count, which make the two differ only
+# where the paper says they differ. The cloning stages of deploy/local/train-ncm.sh use it.
+network:
+  architecture: ncm

@@ -29,7 +29,7 @@ impl Distances<'_> {
     }
 
     /// Distance from the node before position `pos` of `route` (the start at 0) to `stop`.
-    fn from_previous(&self, agent: usize, route: &[usize], pos: usize, stop: usize) -> f32 {
+    fn leg_to(&self, agent: usize, route: &[usize], pos: usize, stop: usize) -> f32 {
         match pos.checked_sub(1) {
             None => self.from_start[agent][stop],
             Some(p) => self.between[route[p]][stop],
@@ -55,10 +55,10 @@ impl Distances<'_> {
     /// What passing through `stop` between the node before position `pos` and `next` (none at
     /// a route's end) adds over going straight there.
     fn detour(&self, agent: usize, route: &[usize], pos: usize, stop: usize, next: Option<usize>) -> f32 {
-        let before = self.from_previous(agent, route, pos, stop);
+        let before = self.leg_to(agent, route, pos, stop);
         match next {
             None => before,
-            Some(next) => before + self.between[stop][next] - self.from_previous(agent, route, pos, next),
+            Some(next) => before + self.between[stop][next] - self.leg_to(agent, route, pos, next),
         }
     }
 }
@@ -122,8 +122,8 @@ fn two_opt(d: Distances<'_>, agent: usize, route: &mut [usize]) {
         improved = false;
         for i in 0..k {
             for j in i + 1..k {
-                let before_i = d.from_previous(agent, route, i, route[i]);
-                let after_i = d.from_previous(agent, route, i, route[j]);
+                let before_i = d.leg_to(agent, route, i, route[i]);
+                let after_i = d.leg_to(agent, route, i, route[j]);
                 let (old_tail, new_tail) = match route.get(j + 1) {
                     None => (0.0, 0.0),
                     Some(&next) => (d.between[route[j]][next], d.between[route[i]][next]),

@@ -267,7 +267,12 @@ pub fn shipped_weights_of(architecture: Architecture) -> Result<(std::path::Path
 
 /// The shipped HTP model (see [`shipped_weights`]) on `device`.
 pub fn shipped_model(device: &Device) -> Result<(HtpModel, HtpConfig), CheckpointError> {
-    let (source, bytes) = shipped_weights()?;
+    shipped_model_of(Architecture::Htp, device)
+}
+
+/// The shipped `architecture` model (see [`shipped_weights_of`]) on `device`.
+pub fn shipped_model_of(architecture: Architecture, device: &Device) -> Result<(HtpModel, HtpConfig), CheckpointError> {
+    let (source, bytes) = shipped_weights_of(architecture)?;
     checkpoint::from_bytes(&source, bytes, device)
 }
 

@@ -283,7 +283,7 @@ mod tests {
         let config = RewardConfig { goal_proximity: 0.25, ..RewardConfig::default() };
         let wire = v1::RewardConfig::from(&config);
         assert_eq!(RewardConfig::try_from(&wire).expect("valid"), config);
-        let e = RewardConfig::try_from(&v1::RewardConfig { bonus_95: f64::NAN, ..wire.clone() }).expect_err("NaN");
+        let e = RewardConfig::try_from(&v1::RewardConfig { bonus_95: f64::NAN, ..wire }).expect_err("NaN");
         assert_eq!(e.field, "bonus_95");
         let e = RewardConfig::try_from(&v1::RewardConfig { individual_weight: 1.5, ..wire }).expect_err("weight");
         assert_eq!(e.field, "individual_weight");

@@ -186,7 +186,7 @@ fn module_graph(src: &Path) -> BTreeMap<String, BTreeSet<String>> {
     let resolve = |path: &[String]| -> Option<Vec<String>> {
         let mut best: Option<Vec<String>> = None;
         for len in 1..=path.len().min(2) {
-            if known.contains(&path[..len].to_vec()) {
+            if known.contains(&path[..len]) {
                 best = Some(path[..len].to_vec());
             }
         }

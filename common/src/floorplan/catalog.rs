@@ -10,8 +10,11 @@ pub const PROCEDURAL_PREFIX: &str = "proc:";
 /// Prefix that names a large procedural office floor by seed, e.g. `proc-office:7`.
 pub const OFFICE_PREFIX: &str = "proc-office:";
 
+/// A generator of plans by seed.
+type Generator = fn(u64) -> Result<FloorPlan, FloorPlanError>;
+
 /// Each seeded-plan prefix with the generator it names.
-const SEEDED: [(&str, fn(u64) -> Result<FloorPlan, FloorPlanError>); 2] =
+const SEEDED: [(&str, Generator); 2] =
     [(PROCEDURAL_PREFIX, |seed| generate(seed, &ProceduralConfig::default())), (OFFICE_PREFIX, office)];
 
 /// Resolves one name: an existing file or folder, `proc:<seed>`, `proc-office:<seed>`,

@@ -642,6 +642,7 @@ mod tests {
     /// values read from one `[batch, keys, 2 · width]` tensor (as a fused `W_KV` projection
     /// makes them) and their gradients written into one such tensor; the backward pass reuses
     /// the forward's [`Kept`] work when `keep`, and recomputes it otherwise.
+    #[allow(clippy::too_many_arguments)]
     fn run(dims: Dims, q: &[f32], k: &[f32], v: &[f32], valid: &[f32], d_out: &[f32], packed: bool, keep: bool) -> [Vec<f32>; 4] {
         let w = dims.width();
         let fresh = || vec![0.0; k.len()];

@@ -89,7 +89,8 @@ pub struct ServeArgs {
     /// Training config (YAML or JSON `TrainConfig`); defaults are the official settings.
     #[arg(long, env = "MANTM_CONFIG")]
     pub config: Option<PathBuf>,
-    /// Initial weights when there is no checkpoint (default: the shipped `models/htp.safetensors`).
+    /// Initial weights when there is no checkpoint (default: the shipped weights of the config's
+    /// network, `models/htp.safetensors` or `models/ncm.safetensors`).
     #[arg(long, env = "MANTM_INIT")]
     pub init: Option<PathBuf>,
     /// Start from fresh random weights when there is no checkpoint.
@@ -217,10 +218,11 @@ fn initial_trainer(args: &ServeArgs, config: TrainConfig) -> anyhow::Result<(Tra
     let on = device.clone().autodiff();
     let loaded = match &args.init {
         Some(path) => checkpoint::load(path, &on),
-        None => mantm_htp::planner::shipped_model(&on),
+        // The shipped weights of the network the config names (`htp` or `ncm`).
+        None => mantm_htp::planner::shipped_model_of(config.network.architecture, &on),
     };
     let (model, network) = loaded.with_context(|| "initial weights (use --fresh for fresh ones)".to_string())?;
-    let source = args.init.as_ref().map_or_else(|| "the shipped weights".to_string(), |p| p.display().to_string());
+    let source = args.init.as_ref().map_or_else(|| format!("the shipped {} weights", config.network.architecture.name()), |p| p.display().to_string());
     anyhow::ensure!(network == config.network, "{source}: its network config differs from the training config");
     tracing::info!(weights = source, "starting from weights");
     Ok((Trainer::with_model(model, config, args.seed, &device), 0))

@@ -17,12 +17,21 @@ pub enum Architecture {
 }
 
 impl Architecture {
-    /// The planner name of this network with the shipped weights.
-    pub fn name(self) -> &'static str {
+    /// Every network, in discriminant order (the index of its shipped and fresh weights).
+    pub const ALL: [Self; 2] = [Self::Htp, Self::Ncm];
+
+    /// The planner name of this network with the shipped weights (`NAME:PATH` and `NAME:fresh`
+    /// name it with other weights).
+    pub const fn name(self) -> &'static str {
         match self {
             Self::Htp => "htp",
             Self::Ncm => "ncm",
         }
+    }
+
+    /// The network whose planner name is `name`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|a| a.name() == name)
     }
 
     fn is_htp(&self) -> bool {

@@ -245,11 +245,6 @@ impl HtpPlanner {
 /// copied binary still knows `htp` and `ncm`.
 static SHIPPED_WEIGHTS: [&[u8]; 2] = [include_bytes!("../../models/htp.safetensors"), include_bytes!("../../models/ncm.safetensors")];
 
-/// The shipped HTP weights ([`shipped_weights_of`]).
-pub fn shipped_weights() -> Result<(std::path::PathBuf, Vec<u8>), CheckpointError> {
-    shipped_weights_of(Architecture::Htp)
-}
-
 /// The shipped weights of `architecture` and where they came from:
 /// `$MANTM_MODELS/<name>.safetensors` when that is set, else the copy compiled into this binary
 /// (the name is for error messages).
@@ -263,11 +258,6 @@ pub fn shipped_weights_of(architecture: Architecture) -> Result<(std::path::Path
         }
         None => Ok((std::path::PathBuf::from(format!("<compiled-in models/{file}>")), SHIPPED_WEIGHTS[architecture as usize].to_vec())),
     }
-}
-
-/// The shipped HTP model (see [`shipped_weights`]) on `device`.
-pub fn shipped_model(device: &Device) -> Result<(HtpModel, HtpConfig), CheckpointError> {
-    shipped_model_of(Architecture::Htp, device)
 }
 
 /// The shipped `architecture` model (see [`shipped_weights_of`]) on `device`.

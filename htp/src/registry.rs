@@ -13,14 +13,14 @@ use burn::tensor::Device;
 use std::sync::Arc;
 
 /// The planner name that loads the shipped HTP weights (the default of `render`).
-pub const SHIPPED_HTP: &str = "htp";
+pub const SHIPPED_HTP: &str = Architecture::Htp.name();
 
-/// The planner name that loads the shipped weights of the NCM baseline.
-pub const SHIPPED_NCM: &str = "ncm";
+/// The learned planners with shipped weights (one per [`Architecture`]), which `eval --planner
+/// all` and the Evaluation service's list set beside the baselines.
+pub const SHIPPED_LEARNED: [&str; 2] = [Architecture::ALL[0].name(), Architecture::ALL[1].name()];
 
-/// The learned planners with shipped weights, which `eval --planner all` and the Evaluation
-/// service's list set beside the baselines.
-pub const SHIPPED_LEARNED: [&str; 2] = [SHIPPED_HTP, SHIPPED_NCM];
+/// What follows a network's name for its untrained weights, as in `htp:fresh`.
+pub const FRESH: &str = "fresh";
 
 /// A planner or policy that cannot be built.
 #[derive(Debug, thiserror::Error)]
@@ -51,23 +51,18 @@ pub fn planner_by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, 
 /// [`planner_by_name`] with the HTP's network on `device`.
 pub fn planner_on(name: &str, seed: u64, device: &Device) -> Result<Box<dyn GlobalPlanner>, PlannerError> {
     let weights = |source| PlannerError::Weights { name: name.to_string(), source };
-    if name == SHIPPED_HTP || name == SHIPPED_NCM {
-        let architecture = if name == SHIPPED_HTP { Architecture::Htp } else { Architecture::Ncm };
+    if let Some(architecture) = Architecture::from_name(name) {
         return Ok(Box::new(HtpPlanner::shipped(architecture, device).map_err(weights)?));
     }
     if let Some(inner) = name.strip_prefix(on_ghosts::PREFIX) {
         return Ok(Box::new(on_ghosts::OnGhosts::new(planner_on(inner, seed, device)?)));
     }
-    if let Some(rest) = name.strip_prefix("htp:") {
+    if let Some((network, rest)) = name.split_once(':')
+        && let Some(architecture) = Architecture::from_name(network)
+    {
         return Ok(Box::new(match rest {
-            "fresh" => HtpPlanner::fresh(Architecture::Htp, device),
-            path => HtpPlanner::from_file(Architecture::Htp, std::path::Path::new(path), device).map_err(weights)?,
-        }));
-    }
-    if let Some(rest) = name.strip_prefix("ncm:") {
-        return Ok(Box::new(match rest {
-            "fresh" => HtpPlanner::fresh(Architecture::Ncm, device),
-            path => HtpPlanner::from_file(Architecture::Ncm, std::path::Path::new(path), device).map_err(weights)?,
+            FRESH => HtpPlanner::fresh(architecture, device),
+            path => HtpPlanner::from_file(architecture, std::path::Path::new(path), device).map_err(weights)?,
         }));
     }
     baseline(name, seed).ok_or_else(|| PlannerError::Unknown(name.to_string()))
@@ -111,7 +106,7 @@ mod tests {
 
     #[test]
     fn every_name_resolves_and_unknown_names_say_which() {
-        for name in mantm_common::planners::PLANNER_NAMES.iter().copied().chain(["oracle", "tour", "ghosts:coscan", "htp:fresh", "ncm:fresh", SHIPPED_HTP, SHIPPED_NCM]) {
+        for name in mantm_common::planners::PLANNER_NAMES.iter().copied().chain(["oracle", "tour", "ghosts:coscan", "htp:fresh", "ncm:fresh", "htp", "ncm"]) {
             assert!(planner_by_name(name, 0).is_ok(), "{name}");
         }
         assert!(matches!(planner_by_name("ghosts:nope", 0), Err(PlannerError::Unknown(n)) if n == "nope"));
@@ -119,7 +114,8 @@ mod tests {
         assert!(policy_by_name("walker", 0).is_ok() && policy_by_name("random-actions", 0).is_ok());
         assert!(matches!(planner_by_name("htp:/no/such/file.safetensors", 0), Err(PlannerError::Weights { .. })));
         assert_eq!(planner_by_name("ncm:fresh", 0).expect("ncm").name(), "ncm");
-        assert_eq!(planner_by_name(SHIPPED_NCM, 0).expect("ncm").name(), "ncm");
-        assert_eq!(planner_by_name(SHIPPED_HTP, 0).expect("htp").name(), "htp");
+        assert_eq!(planner_by_name("ncm", 0).expect("ncm").name(), "ncm");
+        assert_eq!(planner_by_name("htp", 0).expect("htp").name(), "htp");
+        assert_eq!(SHIPPED_LEARNED, ["htp", "ncm"]);
     }
 }

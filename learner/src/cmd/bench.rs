@@ -92,7 +92,7 @@ const REAL_BATCH_HORIZON: u32 = 300;
 fn real_rollouts(episodes: u64) -> anyhow::Result<Vec<Rollout>> {
     let spaces = bundled_spaces()?;
     let device = burn::tensor::Device::flex();
-    let (model, _) = mantm_htp::planner::shipped_model(&device)?;
+    let (model, _) = mantm_htp::planner::shipped_model_of(mantm_htp::config::Architecture::Htp, &device)?;
     let rewards = crate::mappo::config::TrainConfig::default().rewards;
     (0..episodes)
         .into_par_iter()

@@ -16,7 +16,7 @@ use super::state::Shared;
 use burn::tensor::Device;
 use mantm_common::episodes::{EpisodeOutcome, EpisodeSpec, Summary, run_episodes};
 use mantm_htp::config::Architecture;
-use mantm_htp::registry::{SHIPPED_HTP, SHIPPED_LEARNED, SHIPPED_NCM};
+use mantm_htp::registry::{FRESH, SHIPPED_LEARNED};
 use mantm_htp::{ActionMode, Htp, HtpPlanner, checkpoint};
 use mantm_common::planners::{Explorer, PLANNER_NAMES};
 use mantm_common::episodes::EpisodesError;
@@ -83,22 +83,22 @@ impl EvaluationApi {
         if PLANNER_NAMES.contains(&name) {
             return Ok(Choice::Baseline(name.to_string()));
         }
-        let bytes = match name {
-            LATEST => self.shared.weights().bytes.to_vec(),
-            SHIPPED_HTP => mantm_htp::planner::shipped_weights_of(Architecture::Htp).map_err(|e| Status::internal(e.to_string()))?.1,
-            SHIPPED_NCM => mantm_htp::planner::shipped_weights_of(Architecture::Ncm).map_err(|e| Status::internal(e.to_string()))?.1,
-            "htp:fresh" => return Ok(Choice::Htp(mantm_htp::planner::fresh_model().actor.clone())),
-            "ncm:fresh" => return Ok(Choice::Htp(mantm_htp::planner::fresh_model_of(Architecture::Ncm).actor.clone())),
-            other => {
-                let version: u64 = other
-                    .strip_prefix("htp@")
-                    .and_then(|v| v.parse().ok())
-                    .ok_or_else(|| Status::not_found(format!("unknown planner `{other}`: ListPlanners lists the names")))?;
-                let (dir, run) = (self.shared.checkpoint_dir.clone(), self.shared.run);
-                tokio::task::spawn_blocking(move || super::learner_api::kept_weights(&dir, run, version))
-                    .await
-                    .map_err(|e| Status::internal(e.to_string()))??
-            }
+        if let Some(architecture) = name.strip_suffix(FRESH).and_then(|n| n.strip_suffix(':')).and_then(Architecture::from_name) {
+            return Ok(Choice::Htp(mantm_htp::planner::fresh_model_of(architecture).actor.clone()));
+        }
+        let bytes = if name == LATEST {
+            self.shared.weights().bytes.to_vec()
+        } else if let Some(architecture) = Architecture::from_name(name) {
+            mantm_htp::planner::shipped_weights_of(architecture).map_err(|e| Status::internal(e.to_string()))?.1
+        } else {
+            let version: u64 = name
+                .strip_prefix("htp@")
+                .and_then(|v| v.parse().ok())
+                .ok_or_else(|| Status::not_found(format!("unknown planner `{name}`: ListPlanners lists the names")))?;
+            let (dir, run) = (self.shared.checkpoint_dir.clone(), self.shared.run);
+            tokio::task::spawn_blocking(move || super::learner_api::kept_weights(&dir, run, version))
+                .await
+                .map_err(|e| Status::internal(e.to_string()))??
         };
         let (model, _) = checkpoint::from_bytes(std::path::Path::new(name), bytes, &Device::flex()).map_err(|e| Status::internal(e.to_string()))?;
         Ok(Choice::Htp(model.actor))
@@ -286,8 +286,7 @@ impl Evaluation for EvaluationApi {
         let mut planners: Vec<String> = PLANNER_NAMES.iter().map(|s| s.to_string()).collect();
         planners.extend(SHIPPED_LEARNED.iter().map(|s| s.to_string()));
         planners.push(LATEST.into());
-        planners.push("htp:fresh".into());
-        planners.push("ncm:fresh".into());
+        planners.extend(SHIPPED_LEARNED.iter().map(|s| format!("{s}:{FRESH}")));
         planners.extend(crate::mappo::checkpoint::kept_versions(&self.shared.checkpoint_dir, self.shared.run).into_iter().map(|v| format!("htp@{v}")));
         Ok(Response::new(v1::ListPlannersResponse { planners }))
     }

@@ -6,7 +6,7 @@
 //! fused attention, which skips padding keys. Empty history graphs hold a
 //! [`START_TOKEN`], so no set is ever all padding.
 
-use crate::observation::{GLOBAL_FEATURES, HtpObservation, NODE_FEATURES, NodeFeatures, ObservationError};
+use crate::observation::{GLOBAL_FEATURES, HtpObservation, MAP_VALUES, NODE_FEATURES, NodeFeatures, ObservationError};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 /// Additive attention bias for padding; `exp(-1e9)` is exactly zero in f32.
@@ -61,6 +61,9 @@ pub struct HtpBatch {
     pub agent_ghost_distance: Tensor<3>,
     /// Critic globals `[batch, GLOBAL_FEATURES]`.
     pub globals: Tensor<2>,
+    /// ANS-Merge's map images `[batch, agents, MAP_VALUES]` in 0..1 when any observation has
+    /// them (zeros for padding agents and for observations without), else `None`.
+    pub maps: Option<Tensor<3>>,
 }
 
 /// The node an empty history graph holds: a history-labelled node at the team centroid, so
@@ -126,7 +129,18 @@ impl HtpBatch {
         let am: Vec<_> = obs.iter().map(|o| (o.agent_main_distance.as_slice(), o.n_agents(), o.main.len())).collect();
         let ag: Vec<_> = obs.iter().map(|o| (o.agent_ghost_distance.as_slice(), o.n_agents(), o.n_ghosts())).collect();
         let globals: Vec<f32> = obs.iter().flat_map(|o| o.globals).collect();
+        let maps = obs.iter().any(|o| !o.maps.is_empty()).then(|| {
+            let mut values = vec![0.0f32; b * a * MAP_VALUES];
+            for (i, o) in obs.iter().enumerate() {
+                let dst = &mut values[i * a * MAP_VALUES..][..o.maps.len()];
+                for (v, &q) in dst.iter_mut().zip(&o.maps) {
+                    *v = f32::from(q) / 255.0;
+                }
+            }
+            Tensor::from_data(TensorData::new(values, [b, a, MAP_VALUES]), device)
+        });
         Self {
+            maps,
             agent_history: set(|o| &o.agent_history),
             main_history: set(|o| &o.main_history),
             ghost_history: set(|o| &o.ghost_history),

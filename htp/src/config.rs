@@ -3,8 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Which policy network the sizes build: both read the same graph observation and share the
-/// critic, the trainer, the wire format and the planner around them.
+/// Which policy network the sizes build: all read the same observation type (ANS-Merge adds its
+/// map channels) and share the critic, the trainer, the wire format and the planner around them.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Architecture {
@@ -14,11 +14,15 @@ pub enum Architecture {
     /// NeuralCoMapping's (Ye et al., CVPR 2022) multiplex graph network over agents and
     /// frontier nodes, decoded by bipartite matching: the paper's NCM baseline.
     Ncm,
+    /// Active Neural SLAM's global policy (Chaplot et al., ICLR 2020) on the team's merged map:
+    /// a CNN over metric-map channels choosing a goal region, the paper's ANS-Merge baseline.
+    #[serde(rename = "ans-merge")]
+    AnsMerge,
 }
 
 impl Architecture {
     /// Every network, in discriminant order (the index of its shipped and fresh weights).
-    pub const ALL: [Self; 2] = [Self::Htp, Self::Ncm];
+    pub const ALL: [Self; 3] = [Self::Htp, Self::Ncm, Self::AnsMerge];
 
     /// The planner name of this network with the shipped weights (`NAME:PATH` and `NAME:fresh`
     /// name it with other weights).
@@ -26,6 +30,7 @@ impl Architecture {
         match self {
             Self::Htp => "htp",
             Self::Ncm => "ncm",
+            Self::AnsMerge => "ans-merge",
         }
     }
 

@@ -1,8 +1,10 @@
 //! Building an [`HtpObservation`] from the team's topological map, the merged metric map and
 //! FMM fields, and the [`History`] of past decisions behind the history graphs; for the NCM
-//! baseline, from the merged map's frontier clusters instead ([`observe_frontiers`]).
+//! baseline, from the merged map's frontier clusters instead ([`observe_frontiers`]); for the
+//! ANS-Merge baseline, from map images and a goal grid ([`observe_map`]).
 
 use crate::config::Architecture;
+use crate::map_image::{GlobalFrame, MergedView, map_images};
 use crate::observation::{
     DISTANCE_SCALE_M, GLOBAL_FEATURES, HISTORY_STEPS, HtpObservation, MAX_AGENTS, MAX_MAIN_NODES, NodeFeatures, POSITION_SCALE_M,
     UNKNOWN_RADIUS_M, UNREACHABLE_DISTANCE,
@@ -76,7 +78,7 @@ pub struct EpisodeProgress {
 }
 
 /// What an HTP-style planner keeps of an episode: the team's topological map (created at the
-/// first step; never for NCM, which plans on frontiers), the decision history, and the step and
+/// first step; never for NCM and ANS-Merge, which plan on frontiers and map images), the decision history, and the step and
 /// progress of the last env step seen.
 #[derive(Debug, Default)]
 pub struct EpisodeView {
@@ -108,8 +110,10 @@ impl EpisodeView {
     /// Prunes the ghosts on the merged map and builds the decision's observation; `None` before
     /// the first step or when no ghost (NCM: frontier) is left.
     pub fn observe(&mut self, ctx: &mut PlanContext<'_>) -> Option<(HtpObservation, Candidates)> {
-        if self.architecture == Architecture::Ncm {
-            return observe_frontiers(ctx, self.episode?);
+        match self.architecture {
+            Architecture::Ncm => return observe_frontiers(ctx, self.episode?),
+            Architecture::AnsMerge => return observe_map(ctx, self.episode?),
+            Architecture::Htp => {}
         }
         let topo = self.topo.as_mut()?;
         let maps = ctx.maps;
@@ -254,8 +258,27 @@ pub fn observe(topo: &TopoMap, history: &History, ctx: &mut PlanContext<'_>, epi
         agent_main_distance,
         agent_ghost_distance,
         globals: globals(episode, frame.agents_m.len(), ghosts_m.len()),
+        maps: Vec::new(),
     };
     Some((observation, Candidates { ghosts_m, parents_m }))
+}
+
+/// An observation with no history whose candidates are also its main nodes, each its own
+/// parent (NCM's and ANS-Merge's), so the shared graph critic relates agents to them.
+fn flat_observation(agents: Vec<NodeFeatures>, nodes: Vec<NodeFeatures>, agent_distance: Vec<f32>, globals: [f32; GLOBAL_FEATURES], maps: Vec<u8>) -> HtpObservation {
+    HtpObservation {
+        agents,
+        main: nodes.clone(),
+        ghost_parent: (0..nodes.len() as u32).collect(),
+        ghosts: nodes,
+        agent_history: Vec::new(),
+        main_history: Vec::new(),
+        ghost_history: Vec::new(),
+        agent_main_distance: agent_distance.clone(),
+        agent_ghost_distance: agent_distance,
+        globals,
+        maps,
+    }
 }
 
 /// NCM's observation of a decision: the merged map's frontier clusters of at least
@@ -279,17 +302,58 @@ pub fn observe_frontiers(ctx: &mut PlanContext<'_>, episode: EpisodeProgress) ->
     let nodes = frame.current(ctx.maps.merged(), &frontiers_m);
     let agents = frame.current(ctx.maps.merged(), &frame.agents_m);
     let [agent_ghost_distance] = distances(ctx, [&frontiers_m]);
-    let observation = HtpObservation {
-        agents,
-        main: nodes.clone(),
-        ghosts: nodes,
-        ghost_parent: (0..frontiers_m.len() as u32).collect(),
-        agent_history: Vec::new(),
-        main_history: Vec::new(),
-        ghost_history: Vec::new(),
-        agent_main_distance: agent_ghost_distance.clone(),
-        agent_ghost_distance,
-        globals: globals(episode, frame.agents_m.len(), frontiers_m.len()),
-    };
+    let observation = flat_observation(agents, nodes, agent_ghost_distance, globals(episode, frame.agents_m.len(), frontiers_m.len()), Vec::new());
     Some((observation, Candidates { ghosts_m: frontiers_m.clone(), parents_m: frontiers_m }))
+}
+
+/// An observation that is not shaped as a network's planner builds them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("an observation {what} does not fit the {network} network")]
+pub struct NetworkMismatch {
+    /// What the observation holds or lacks.
+    pub what: &'static str,
+    /// The network it was given to.
+    pub network: &'static str,
+}
+
+/// Checks that `o` is shaped as `architecture`'s observations are: ANS-Merge's hold a map
+/// image per agent and one candidate per goal region, the graph networks' no map images. A
+/// learner checks what actors send with it, so it never trains one network on another's inputs
+/// (the HTP's and NCM's observations share one shape and are not told apart).
+pub fn fits(architecture: Architecture, o: &HtpObservation) -> Result<(), NetworkMismatch> {
+    let what = match architecture {
+        Architecture::AnsMerge if o.maps.is_empty() => Some("without map images"),
+        Architecture::AnsMerge if o.n_ghosts() != crate::observation::GOAL_CELLS => Some("whose candidates are not the goal grid's regions"),
+        Architecture::Htp | Architecture::Ncm if !o.maps.is_empty() => Some("with map images"),
+        _ => None,
+    };
+    what.map_or(Ok(()), |what| Err(NetworkMismatch { what, network: architecture.name() }))
+}
+
+/// ANS-Merge's observation of a decision: every agent's map image
+/// ([`map_images`](crate::map_image::map_images)), and the [`GOAL_CELLS`](crate::observation::GOAL_CELLS) regions of the goal
+/// grid as the ghosts, in action order. Neural-SLAM's planner heads for its goal cell through
+/// unknown space; our FMM local planner takes known cells, so a region's goal is the frontier
+/// cluster centre nearest the region's centre (an explored region thus points at the nearest
+/// unexplored edge). Each region is a node at its goal with the HTP's node features and FMM
+/// distances, and the main nodes are the same, each its own parent, for the shared graph critic.
+/// `None` when the map has no frontier left.
+pub fn observe_map(ctx: &mut PlanContext<'_>, episode: EpisodeProgress) -> Option<(HtpObservation, Candidates)> {
+    let frame = Frame::new(ctx);
+    let frontiers: Vec<(f64, f64)> = ctx.frontiers().iter().map(|c| c.centre.centre_m()).collect();
+    if frontiers.is_empty() {
+        return None;
+    }
+    let merged = ctx.maps.merged();
+    let nearest = |p: (f64, f64)| frontiers.iter().copied().min_by(|a, b| (a.0 - p.0).hypot(a.1 - p.1).total_cmp(&(b.0 - p.0).hypot(b.1 - p.1)));
+    let goals_m: Vec<(f64, f64)> = GlobalFrame::of(merged.explored()).region_centres_m().into_iter().filter_map(nearest).collect();
+    let trails: Vec<_> = (0..ctx.n_agents()).map(|a| ctx.maps.agent(a).visited()).collect();
+    let view = MergedView { obstacle: merged.obstacle(), explored: merged.explored() };
+    let frontier_cells: Vec<Cell> = ctx.frontiers().iter().flat_map(|c| c.cells.iter().copied()).collect();
+    let maps = map_images(view, &trails, &frame.agents_m, frontier_cells);
+    let nodes = frame.current(merged, &goals_m);
+    let agents = frame.current(merged, &frame.agents_m);
+    let [agent_ghost_distance] = distances(ctx, [&goals_m]);
+    let observation = flat_observation(agents, nodes, agent_ghost_distance, globals(episode, frame.agents_m.len(), frontiers.len()), maps);
+    Some((observation, Candidates { ghosts_m: goals_m.clone(), parents_m: goals_m }))
 }

@@ -22,16 +22,21 @@
 //! neither. Its code is in none of the repositories we have (reference §9, §12), so it takes
 //! the HTP's widths and layer count, which makes the two differ only in what the paper says
 //! they differ in.
+//!
+//! It is also the ANS-Merge baseline's ([`Architecture::AnsMerge`]): a [`MapPolicy`] (a CNN over
+//! each agent's map image) scores the regions of a goal grid, which its observation puts where
+//! the ghosts are; none of the graph layers exist in it.
 
 use crate::batch::{HtpBatch, MASK_BIAS, NodeSet};
 use crate::config::{Architecture, ConfigError, HtpConfig};
 use crate::layers::{CrossAttention, IndividualEncoder, Mlp, RelationEncoder};
-use crate::observation::{GLOBAL_FEATURES, NODE_FEATURES};
+use crate::map_policy::MapPolicy;
+use crate::observation::{GLOBAL_FEATURES, GOAL_CELLS, MAP_VALUES, NODE_FEATURES};
 use burn::module::Module;
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Device, Tensor};
 
-/// The HTP actor (or the NCM baseline's, by [`Htp::architecture`]).
+/// The HTP actor (or the NCM or ANS-Merge baseline's, by [`Htp::architecture`]).
 #[derive(Module, Debug)]
 pub struct Htp {
     #[module(skip)]
@@ -43,6 +48,7 @@ pub struct Htp {
     main_relation: Vec<RelationEncoder>,
     ghost_individual: Vec<IndividualEncoder>,
     ghost_relation: Vec<RelationEncoder>,
+    map_policy: Option<MapPolicy>,
 }
 
 /// The actor's outputs for a batch.
@@ -52,7 +58,7 @@ pub struct PolicyOutput {
     /// (probability exactly 0).
     pub log_probs: Tensor<3>,
     /// Log-probability of each main node for each agent `[b, a, m]` (the Main Node Selector;
-    /// `None` for NCM, which has none).
+    /// `None` for NCM and ANS-Merge, which have none).
     pub main_log_probs: Option<Tensor<3>>,
 }
 
@@ -81,20 +87,23 @@ impl Htp {
     pub fn new(config: &HtpConfig, device: &Device) -> Result<Self, ConfigError> {
         config.validate()?;
         let (d, h, r) = (config.hidden, config.heads, config.relation_hidden);
-        // NCM has no memory fusion and no main-node selector.
-        let (fusion, main) = match config.architecture {
-            Architecture::Htp => (3, config.main_layers),
-            Architecture::Ncm => (0, 0),
+        // NCM has no memory fusion and no main-node selector; ANS-Merge no graph layer at all.
+        let (fusion, main, ghost) = match config.architecture {
+            Architecture::Htp => (3, config.main_layers, config.ghost_layers),
+            Architecture::Ncm => (0, 0, config.ghost_layers),
+            Architecture::AnsMerge => (0, 0, 0),
         };
+        let map = config.architecture == Architecture::AnsMerge;
         Ok(Self {
             architecture: config.architecture,
-            encoder: Mlp::new(&encoder_widths(config), device),
+            encoder: Mlp::new(&if map { Vec::new() } else { encoder_widths(config) }, device),
             fusion_self: (0..fusion).map(|_| IndividualEncoder::new(d, h, device)).collect(),
             fusion_cross: (0..fusion).map(|_| CrossAttention::new(d, h, device)).collect(),
             main_individual: (0..main).map(|_| IndividualEncoder::new(d, h, device)).collect(),
             main_relation: (0..main).map(|i| RelationEncoder::new(d, r, i + 1 < main, device)).collect(),
-            ghost_individual: (0..config.ghost_layers).map(|_| IndividualEncoder::new(d, h, device)).collect(),
-            ghost_relation: (0..config.ghost_layers).map(|i| RelationEncoder::new(d, r, i + 1 < config.ghost_layers, device)).collect(),
+            ghost_individual: (0..ghost).map(|_| IndividualEncoder::new(d, h, device)).collect(),
+            ghost_relation: (0..ghost).map(|i| RelationEncoder::new(d, r, i + 1 < ghost, device)).collect(),
+            map_policy: map.then(|| MapPolicy::new(device)),
         })
     }
 
@@ -103,8 +112,11 @@ impl Htp {
         self.architecture
     }
 
-    /// Scores every agent's candidate ghosts (NCM: frontiers).
+    /// Scores every agent's candidate ghosts (NCM: frontiers; ANS-Merge: goal regions).
     pub fn forward(&self, batch: &HtpBatch) -> PolicyOutput {
+        if let Some(policy) = &self.map_policy {
+            return forward_map(policy, batch);
+        }
         if self.architecture == Architecture::Ncm {
             return self.forward_ncm(batch);
         }
@@ -135,6 +147,24 @@ impl Htp {
         let scores = select(&self.ghost_individual, &self.ghost_relation, agents, frontiers, &batch.agents, &batch.ghosts, batch.agent_ghost_distance.clone());
         PolicyOutput { log_probs: log_softmax(scores + batch.ghosts.key_bias(), 2), main_log_probs: None }
     }
+}
+
+/// ANS-Merge: the CNN's region scores, fitted to the batch's ghost list (always
+/// [`GOAL_CELLS`] long from our observations; a foreign batch's extra candidates score 0 and
+/// missing ones are dropped, so no input makes the shapes disagree), with padding removed.
+/// A batch without map images scores blank ones.
+fn forward_map(policy: &MapPolicy, batch: &HtpBatch) -> PolicyOutput {
+    let [b, a] = batch.agents.mask.dims();
+    let g = batch.ghosts.len();
+    let device = batch.globals.device();
+    let maps = batch.maps.clone().unwrap_or_else(|| Tensor::zeros([b, a, MAP_VALUES], &device));
+    let scores = policy.forward(maps);
+    let scores = match g.cmp(&GOAL_CELLS) {
+        std::cmp::Ordering::Less => scores.narrow(2, 0, g),
+        std::cmp::Ordering::Equal => scores,
+        std::cmp::Ordering::Greater => Tensor::cat(vec![scores, Tensor::zeros([b, a, g - GOAL_CELLS], &device)], 2),
+    };
+    PolicyOutput { log_probs: log_softmax(scores + batch.ghosts.key_bias(), 2), main_log_probs: None }
 }
 
 /// One selector: [Individual, Relation] layers over agents and nodes; returns the last scores.

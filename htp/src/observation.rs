@@ -33,6 +33,19 @@ pub const MAX_MAIN_NODES: usize = 100;
 /// Most agents in one observation.
 pub const MAX_AGENTS: usize = 8;
 
+/// Channels of each agent's map image (ANS-Merge's input; see
+/// [`observe_map`](crate::features::observe_map)).
+pub const MAP_CHANNELS: usize = 8;
+/// Side of every map channel, in map-image pixels.
+pub const MAP_SIDE: usize = 32;
+/// Numbers in one agent's map image, `[channel, row, col]` row-major.
+pub const MAP_VALUES: usize = MAP_CHANNELS * MAP_SIDE * MAP_SIDE;
+/// Side of ANS-Merge's goal grid over the global map: its actions are the
+/// `GOAL_GRID_SIDE²` regions, row-major.
+pub const GOAL_GRID_SIDE: usize = 8;
+/// ANS-Merge's actions per agent (its observation's ghost count).
+pub const GOAL_CELLS: usize = GOAL_GRID_SIDE * GOAL_GRID_SIDE;
+
 /// One node's features.
 pub type NodeFeatures = [f32; NODE_FEATURES];
 
@@ -60,6 +73,11 @@ pub struct HtpObservation {
     /// Critic-only globals: merged coverage, episode progress, agent count ÷ [`MAX_AGENTS`],
     /// ghost count ÷ 100.
     pub globals: [f32; GLOBAL_FEATURES],
+    /// ANS-Merge's map images, agents × [`MAP_VALUES`], each number 0..=255 standing for
+    /// 0..1 (a quarter of f32's size on the wire and in the learner's buffers); empty for the
+    /// graph networks.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub maps: Vec<u8>,
 }
 
 /// Why an observation is not usable.
@@ -154,6 +172,9 @@ impl HtpObservation {
                 return Err(ObservationError::Length { field, got, expected });
             }
         }
+        if !self.maps.is_empty() && self.maps.len() != a * MAP_VALUES {
+            return Err(ObservationError::Length { field: "maps", got: self.maps.len(), expected: a * MAP_VALUES });
+        }
         let max_history = HISTORY_STEPS * MAX_AGENTS;
         for (field, got) in [
             ("agent_history", self.agent_history.len()),
@@ -229,6 +250,7 @@ impl HtpObservation {
             agent_main_distance,
             agent_ghost_distance,
             globals: [rng.random_range(0.0..1.0), rng.random_range(0.0..1.0), a as f32 / MAX_AGENTS as f32, g as f32 / 100.0],
+            maps: Vec::new(),
         }
     }
 }

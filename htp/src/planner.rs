@@ -210,6 +210,8 @@ impl HtpPlanner {
                         region_choice(&rows, &taken, &regions).or_else(|| joint_choice(&rows, &taken))
                     }
                     Architecture::Ncm => joint_choice(&rows, &taken),
+                    // Not reached: ANS-Merge samples (see `observe`); its agents choose alone.
+                    Architecture::AnsMerge => None,
                 }
             }
             _ => None,
@@ -240,10 +242,11 @@ impl HtpPlanner {
     }
 }
 
-/// The shipped weights (`models/htp.safetensors` and `models/ncm.safetensors`, indexed by
-/// [`Architecture`]), compiled into every binary as the bundled plans are, so an installed or
-/// copied binary still knows `htp` and `ncm`.
-static SHIPPED_WEIGHTS: [&[u8]; 2] = [include_bytes!("../../models/htp.safetensors"), include_bytes!("../../models/ncm.safetensors")];
+/// The shipped weights (`models/<name>.safetensors` of each [`Architecture`], indexed by it),
+/// compiled into every binary as the bundled plans are, so an installed or copied binary still
+/// knows `htp`, `ncm` and `ans-merge`.
+static SHIPPED_WEIGHTS: [&[u8]; Architecture::ALL.len()] =
+    [include_bytes!("../../models/htp.safetensors"), include_bytes!("../../models/ncm.safetensors"), include_bytes!("../../models/ans-merge.safetensors")];
 
 /// The shipped weights of `architecture` and where they came from:
 /// `$MANTM_MODELS/<name>.safetensors` when that is set, else the copy compiled into this binary
@@ -277,7 +280,7 @@ pub fn fresh_model() -> &'static HtpModel {
 /// The default-config `architecture` network initialised from [`FRESH_SEED`] on the CPU, built
 /// once per process and shared (its weights drawn under [`HtpModel::seeded`]'s lock).
 pub fn fresh_model_of(architecture: Architecture) -> &'static HtpModel {
-    static MODELS: [std::sync::OnceLock<HtpModel>; 2] = [std::sync::OnceLock::new(), std::sync::OnceLock::new()];
+    static MODELS: [std::sync::OnceLock<HtpModel>; Architecture::ALL.len()] = [const { std::sync::OnceLock::new() }; Architecture::ALL.len()];
     MODELS[architecture as usize].get_or_init(|| {
         let config = HtpConfig { architecture, ..HtpConfig::default() };
         HtpModel::seeded(&config, &Device::flex(), FRESH_SEED).unwrap_or_else(|e| unreachable!("default config is valid: {e}"))
@@ -334,6 +337,10 @@ fn pick(row: &[f32], mode: &mut ActionMode) -> usize {
     }
 }
 
+/// Mixed into the episode seed for ANS-Merge's evaluation samples, so they are not the env's
+/// own random stream.
+const ANS_SAMPLING_SALT: u64 = 0x414e_535f_4d45_5247;
+
 /// The goal when the HTP cannot choose: the nearest frontier, else stay.
 fn fallback(ctx: &mut PlanContext<'_>, a: usize) -> Cell {
     nearest_goal(ctx, a).unwrap_or_else(|| fallback_goal(ctx, a))
@@ -345,6 +352,13 @@ impl GlobalPlanner for HtpPlanner {
     }
 
     fn observe(&mut self, env: &Env) {
+        // ANS's global policy samples its goals in evaluation too (Neural-SLAM `main.py` acts
+        // with `deterministic=False` throughout), so ANS-Merge decodes by a sample seeded from
+        // the episode; its agents, which see nearly the same merged map, would otherwise all
+        // take the same most likely region (Mutual Overlap 0.85 in a rendered episode).
+        if self.architecture == Architecture::AnsMerge && matches!(self.mode, ActionMode::Assign) {
+            self.mode = ActionMode::Sample(Box::new(ChaCha8Rng::seed_from_u64(env.seed() ^ ANS_SAMPLING_SALT)));
+        }
         self.view.follow(env);
         if let Some(teacher) = &mut self.teacher {
             teacher.observe(env);

@@ -214,6 +214,33 @@ fn size_buckets_cover_everything_split_by_size_and_score_as_one_batch() {
     }
 }
 
+/// Checks an autodiff gradient against one-sided finite differences of the same loss, `at(δ)`
+/// being the loss with the input moved by δ. ReLUs (and max-pools) make the loss piecewise
+/// smooth: where a kink lies within h, the gradient is one side's slope, so it must lie between
+/// the one-sided differences (with slack).
+fn assert_between_one_sided(analytic: f64, at: impl Fn(f32) -> f64, what: String) {
+    let (h, centre) = (1e-2, at(0.0));
+    let (forward, backward) = ((at(h as f32) - centre) / h, (centre - at(-h as f32)) / h);
+    let slack = 2e-3 + 2e-2 * analytic.abs();
+    assert!(
+        analytic >= forward.min(backward) - slack && analytic <= forward.max(backward) + slack,
+        "{what}: one-sided differences {backward} and {forward}, autodiff {analytic}"
+    );
+}
+
+/// Saves `model` with `config` and loads it back: the config and every tensor survive.
+/// Returns the file (and the folder that holds it while alive).
+fn round_trip(model: &HtpModel, config: &HtpConfig) -> (tempfile::TempDir, std::path::PathBuf) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("model.safetensors");
+    checkpoint::save(&path, model, config).expect("save");
+    let (loaded, back) = checkpoint::load(&path, &Device::flex()).expect("load");
+    assert_eq!(&back, config);
+    assert_eq!(loaded.actor.architecture(), config.architecture);
+    assert_eq!(params(model), params(&loaded));
+    (dir, path)
+}
+
 fn ncm_config() -> HtpConfig {
     HtpConfig { architecture: Architecture::Ncm, ..small_config() }
 }
@@ -289,16 +316,7 @@ fn ncm_gradients_match_finite_differences() {
                 let (f, d) = if which == 0 { (t, batch.agent_ghost_distance.clone()) } else { (batch.ghosts.features.clone(), t) };
                 f64::from(loss_of(f, d).into_data().try_to_vec::<f32>().expect("f32")[0])
             };
-            // ReLUs make the loss piecewise smooth: where a kink lies within h, the gradient is
-            // one side's slope, so it must lie between the one-sided differences (with slack).
-            let (h, centre) = (1e-2, at(0.0));
-            let (forward, backward) = ((at(h as f32) - centre) / h, (centre - at(-h as f32)) / h);
-            let analytic = f64::from(grad[k]);
-            let slack = 2e-3 + 2e-2 * analytic.abs();
-            assert!(
-                analytic >= forward.min(backward) - slack && analytic <= forward.max(backward) + slack,
-                "input {which} entry {k}: one-sided differences {backward} and {forward}, autodiff {analytic}"
-            );
+            assert_between_one_sided(f64::from(grad[k]), at, format!("input {which} entry {k}"));
         }
     }
 }
@@ -306,14 +324,8 @@ fn ncm_gradients_match_finite_differences() {
 #[test]
 fn ncm_checkpoints_keep_their_architecture_and_htp_files_do_not_name_one() {
     let device = Device::flex();
-    let dir = tempfile::tempdir().expect("tempdir");
-    let path = dir.path().join("ncm.safetensors");
     let model = HtpModel::seeded(&ncm_config(), &device, 13).expect("valid config");
-    checkpoint::save(&path, &model, &ncm_config()).expect("save");
-    let (loaded, config) = checkpoint::load(&path, &device).expect("load");
-    assert_eq!(config, ncm_config());
-    assert_eq!(loaded.actor.architecture(), Architecture::Ncm);
-    assert_eq!(params(&model), params(&loaded));
+    let (_dir, path) = round_trip(&model, &ncm_config());
     let htp_json = serde_json::to_string(&small_config()).expect("json");
     assert!(!htp_json.contains("architecture"), "{htp_json}");
     let old: HtpConfig = serde_json::from_str(&htp_json).expect("an HTP file's config");
@@ -321,4 +333,117 @@ fn ncm_checkpoints_keep_their_architecture_and_htp_files_do_not_name_one() {
     // An NCM file's tensors do not fit an HTP network.
     let bytes = checkpoint::to_bytes(&model, &small_config()).expect("bytes");
     assert!(checkpoint::from_bytes(&path, bytes, &device).is_err());
+}
+
+fn ans_merge_config() -> HtpConfig {
+    HtpConfig { architecture: Architecture::AnsMerge, ..HtpConfig::default() }
+}
+
+/// ANS-Merge's observation of a synthetic graph: one node per goal region (each its own main
+/// node) and a seeded map image per agent (what `features::observe_map` builds).
+fn map_observation(agents: usize, seed: u64) -> HtpObservation {
+    use crate::observation::{GOAL_CELLS, MAP_VALUES};
+    let mut o = HtpObservation::synthetic(sizes(agents, GOAL_CELLS, 1, 0), seed);
+    o.main = o.ghosts.clone();
+    o.agent_main_distance = o.agent_ghost_distance.clone();
+    o.maps = (0..agents * MAP_VALUES).map(|i| ((i as u64 * 2_654_435_761 + seed * 97) >> 7) as u8).collect();
+    o
+}
+
+#[test]
+fn ans_merge_scores_each_agents_regions_from_its_own_map_image_alone() {
+    use crate::observation::{GOAL_CELLS, MAP_VALUES};
+    let device = Device::flex();
+    let model = HtpModel::seeded(&ans_merge_config(), &device, 21).expect("valid config");
+    assert_eq!(model.actor.architecture(), Architecture::AnsMerge);
+    let (small, big) = (map_observation(2, 1), map_observation(4, 2));
+    let probs = |o: &[&HtpObservation]| values(model.actor.forward(&HtpBatch::new(o, &device).expect("valid")).log_probs.exp());
+    let alone = probs(&[&small]);
+    let out = model.actor.forward(&HtpBatch::new(&[&small, &big], &device).expect("valid"));
+    assert!(out.main_log_probs.is_none(), "ANS-Merge has no main-node selector");
+    assert_eq!(out.log_probs.dims(), [2, 4, GOAL_CELLS]);
+    let padded = values(out.log_probs.exp());
+    for agent in 0..small.n_agents() {
+        let row = &padded[agent * GOAL_CELLS..(agent + 1) * GOAL_CELLS];
+        assert!((row.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+        for (j, p) in row.iter().enumerate() {
+            assert!((p - alone[agent * GOAL_CELLS + j]).abs() < 1e-5, "padding agents changed agent {agent}'s region {j}");
+        }
+    }
+    // An agent's row reads its own image only; node features and distances are not its input.
+    let mut other_image = small.clone();
+    for v in &mut other_image.maps[MAP_VALUES..MAP_VALUES + 500] {
+        *v = 255 - *v;
+    }
+    other_image.ghosts[0][0] += 1.0;
+    other_image.agent_ghost_distance[3] += 1.0;
+    let changed = probs(&[&other_image]);
+    assert_eq!(alone[..GOAL_CELLS], changed[..GOAL_CELLS], "agent 0's image is unchanged");
+    assert_ne!(alone[GOAL_CELLS..], changed[GOAL_CELLS..], "agent 1's image changed");
+    // Foreign candidate lists and missing images change the shapes, never panic.
+    let mut short = small.clone();
+    (short.ghosts, short.main, short.ghost_parent) = (short.ghosts[..5].to_vec(), short.main[..5].to_vec(), (0..5).collect());
+    (short.agent_ghost_distance, short.agent_main_distance) = (vec![0.5; 10], vec![0.5; 10]);
+    short.maps.clear();
+    let out = model.actor.forward(&HtpBatch::new(&[&short], &device).expect("valid")).log_probs;
+    assert_eq!(out.dims(), [1, 2, 5]);
+    assert!(values(out.exp()).chunks(5).all(|row| (row.iter().sum::<f32>() - 1.0).abs() < 1e-5));
+}
+
+/// The ANS-Merge actor's autodiff gradient with respect to its map images lies between
+/// one-sided finite differences of the same loss (ReLUs and max-pools are piecewise linear).
+#[test]
+fn ans_merge_gradients_match_finite_differences() {
+    let device = Device::flex().autodiff();
+    let model = HtpModel::seeded(&ans_merge_config(), &device, 22).expect("valid config");
+    let obs = [map_observation(3, 3), map_observation(2, 4)];
+    let batch = HtpBatch::new(&[&obs[0], &obs[1]], &device).expect("valid");
+    let actions = Tensor::<3, Int>::from_data(TensorData::new(vec![1i64, 40, 63, 2, 17, 0], [2, 3, 1]), &device);
+    let loss_of = |maps: Tensor<3>| {
+        let mut b = batch.clone();
+        b.maps = Some(maps);
+        model.actor.forward(&b).log_probs.gather(2, actions.clone()).sum()
+    };
+    let maps = batch.maps.clone().expect("images").require_grad();
+    let grads = loss_of(maps.clone()).backward();
+    let flat = |t: Tensor<3>| t.into_data().try_to_vec::<f32>().expect("f32");
+    let grad = flat(maps.grad(&grads).expect("gradient"));
+    let base = flat(maps.clone().detach());
+    let dims = maps.dims();
+    let mut nonzero = 0;
+    for k in (0..base.len()).step_by(613) {
+        let at = |delta: f32| {
+            let mut v = base.clone();
+            v[k] += delta;
+            f64::from(loss_of(Tensor::<3>::from_data(TensorData::new(v, dims), &device)).into_data().try_to_vec::<f32>().expect("f32")[0])
+        };
+        nonzero += usize::from(grad[k] != 0.0);
+        assert_between_one_sided(f64::from(grad[k]), at, format!("image entry {k}"));
+    }
+    assert!(nonzero > 5, "the images reach the loss ({nonzero} nonzero gradients sampled)");
+}
+
+#[test]
+fn ans_merge_checkpoints_keep_their_architecture() {
+    let device = Device::flex();
+    let model = HtpModel::seeded(&ans_merge_config(), &device, 23).expect("valid config");
+    let (_dir, path) = round_trip(&model, &ans_merge_config());
+    assert!(params(&model).iter().all(|(name, _)| name.starts_with("critic.") || name.starts_with("actor.map_policy.")), "no graph layers in the actor");
+    let refused = crate::HtpPlanner::from_file(Architecture::Htp, &path, &device).map(|_| ());
+    assert!(matches!(refused, Err(checkpoint::CheckpointError::Architecture { expected: "htp", found: "ans-merge", .. })), "{refused:?}");
+}
+
+#[test]
+fn observations_fit_only_the_network_whose_planner_builds_them() {
+    use crate::features::fits;
+    let graph = HtpObservation::synthetic(sizes(2, 4, 3, 1), 1);
+    let map = map_observation(2, 2);
+    assert!(fits(Architecture::Htp, &graph).is_ok() && fits(Architecture::Ncm, &graph).is_ok());
+    assert!(fits(Architecture::AnsMerge, &map).is_ok());
+    assert_eq!(fits(Architecture::AnsMerge, &graph).map_err(|e| e.what), Err("without map images"));
+    assert!(fits(Architecture::Htp, &map).is_err() && fits(Architecture::Ncm, &map).is_err());
+    let mut few = map.clone();
+    few.ghosts.truncate(5);
+    let e = fits(Architecture::AnsMerge, &few).expect_err("not the goal grid");
+    assert_eq!(e.to_string(), "an observation whose candidates are not the goal grid's regions does not fit the ans-merge network");
 }

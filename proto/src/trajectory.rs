@@ -45,6 +45,7 @@ impl From<&HtpObservation> for v1::Observation {
             agent_main_distance: o.agent_main_distance.clone(),
             agent_ghost_distance: o.agent_ghost_distance.clone(),
             globals: o.globals.to_vec(),
+            maps: o.maps.clone(),
         }
     }
 }
@@ -84,6 +85,7 @@ impl TryFrom<&v1::Observation> for HtpObservation {
             agent_main_distance: o.agent_main_distance.clone(),
             agent_ghost_distance: o.agent_ghost_distance.clone(),
             globals,
+            maps: o.maps.clone(),
         };
         obs.validate().map_err(|e| err("Observation", "shape", e.to_string()))?;
         Ok(obs)
@@ -232,7 +234,7 @@ fn rollout_error(e: RolloutError) -> ConversionError {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mantm_htp::observation::SyntheticSizes;
+    use mantm_htp::observation::{MAP_VALUES, SyntheticSizes};
     use mantm_common::metrics::EpisodeMetrics;
     use prost::Message;
 
@@ -241,7 +243,11 @@ mod tests {
         let decisions: Vec<Decision> = (0..3)
             .map(|k| Decision {
                 step: k * 15,
-                observation: HtpObservation::synthetic(sizes, u64::from(k)),
+                // ANS-Merge's map images on one decision, so they cross the wire too.
+                observation: HtpObservation {
+                    maps: if k == 0 { (0..2 * MAP_VALUES).map(|i| (i % 251) as u8).collect() } else { Vec::new() },
+                    ..HtpObservation::synthetic(sizes, u64::from(k))
+                },
                 acting: vec![true, k != 1],
                 actions: vec![k, 2 * k],
                 log_probs: vec![-1.5, -0.25],
@@ -272,6 +278,7 @@ mod tests {
         assert_eq!(h, header());
         assert_eq!((record.map.as_str(), record.seed), ("06bc4317", 5));
         assert_eq!(back.decisions(), r.decisions());
+        assert_eq!(back.decisions()[0].observation.maps.len(), 2 * MAP_VALUES);
         assert_eq!(back.samples(), r.samples());
         assert_eq!(back.env_steps(), 40);
         assert_eq!(back.tail(), r.tail(), "the tail observation too");
@@ -293,7 +300,8 @@ mod tests {
     fn every_kind_of_damage_is_refused_with_its_field() {
         let good = chunk_from_rollout(&rollout(), &header(), "m", 0);
         type Damage = (&'static str, fn(&mut v1::TrajectoryChunk));
-        let cases: [Damage; 11] = [
+        let cases: [Damage; 12] = [
+            ("shape", |c| c.decisions[0].observation.as_mut().expect("obs").maps.truncate(100)),
             ("done", |c| c.samples[0].done = true),
             ("tail", |c| c.tail.as_mut().expect("tail").agents = 3),
             ("shape", |c| c.decisions[0].observation.as_mut().expect("obs").nodes[3] = f32::NAN),

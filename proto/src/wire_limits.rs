@@ -117,6 +117,8 @@ fn observation_bytes(buf: &[u8]) -> Result<usize, WireLimitError> {
             7 | 9 | 10 | 11 => 4 * elements(&value, Some(4)),
             // ghost_parent: uint32 varints.
             8 => 4 * elements(&value, None),
+            // maps: bytes.
+            12 => elements(&value, Some(1)),
             _ => 0,
         };
         Ok(())

@@ -76,8 +76,14 @@ async fn chunks_are_checked_counted_and_never_double_counted() {
     let mut huge = good.clone();
     huge.sequence = 1;
     huge.decisions[0].observation.as_mut().expect("obs").nodes = vec![0.5; 400_000];
+    // ANS-Merge's map images, sent to a learner that trains the HTP.
+    let mut images = good.clone();
+    images.sequence = 1;
+    let o = images.decisions[0].observation.as_mut().expect("obs");
+    o.maps = vec![128; o.agents as usize * mantm_htp::observation::MAP_VALUES];
     let cases = [
         ("NaN in an observation", nan, Code::InvalidArgument, "non-finite"),
+        ("another network's observation", images, Code::InvalidArgument, "does not fit the htp network"),
         ("action out of range", action, Code::InvalidArgument, "actions"),
         ("infinite reward", infinite, Code::InvalidArgument, "team"),
         ("huge node count", counts, Code::InvalidArgument, "nodes"),
@@ -93,7 +99,7 @@ async fn chunks_are_checked_counted_and_never_double_counted() {
     }
     let after = status(client.status(v1::StatusRequest {}).await.expect("status").into_inner());
     assert_eq!((after.0, after.1), (before.0, before.1), "refusals change nothing accepted");
-    assert_eq!(after.2, 7, "seven refusals reach the service (the oversized one is refused by the transport)");
+    assert_eq!(after.2, 8, "eight refusals reach the service (the oversized one is refused by the transport)");
 
     let mut next = chunk_from_rollout(&episode(6), &header(1), "61b1d6555f6ba6281deed0bd6fc33571", 6);
     let mut bad = next.clone();
@@ -108,7 +114,7 @@ async fn chunks_are_checked_counted_and_never_double_counted() {
     assert_eq!((summary.chunks, summary.duplicates), (1, 0));
 
     let metrics = learner.metrics();
-    for reason in ["invalid_shape", "invalid_actions", "future_version", "unknown_session", "other_incarnation"] {
+    for reason in ["invalid_shape", "invalid_network", "invalid_actions", "future_version", "unknown_session", "other_incarnation"] {
         assert!(metrics.contains(&format!("mantm_chunks_rejected_total{{reason=\"{reason}\"}} 1")), "{reason} not counted:\n{metrics}");
     }
 

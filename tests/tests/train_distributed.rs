@@ -1,6 +1,6 @@
 //! `mantm train` without `--local`: the real learner and real actor processes on loopback; the
 //! policy version advances, the learner stops cleanly on SIGTERM and leaves the run report. The
-//! NCM baseline trains through the same service.
+//! NCM and ANS-Merge baselines train through the same service.
 
 use mantm_htp::config::Architecture;
 use mantm_tests::{run, stderr};
@@ -48,13 +48,15 @@ fn learner_and_two_actors_train_and_write_the_report() {
 }
 
 #[test]
-fn the_ncm_baseline_trains_with_a_remote_actor() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/ncm.yaml");
-    let out = train_remote(dir.path(), 1, 2, &["--config", config]);
-    assert!(out.contains("policy version"), "{out}");
-    let (model, network) = mantm_htp::checkpoint::load(&dir.path().join("d/htp.safetensors"), &burn::tensor::Device::flex()).expect("the run's weights");
-    assert_eq!((network.architecture, model.actor.architecture()), (Architecture::Ncm, Architecture::Ncm));
-    let csv = std::fs::read_to_string(dir.path().join("d/metrics.csv")).expect("csv");
-    assert!(csv.lines().count() >= 3, "header + 2 updates:\n{csv}");
+fn the_learned_baselines_train_with_a_remote_actor() {
+    for (file, architecture) in [("ncm.yaml", Architecture::Ncm), ("ans-merge.yaml", Architecture::AnsMerge)] {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let config = format!("{}/../models/{file}", env!("CARGO_MANIFEST_DIR"));
+        let out = train_remote(dir.path(), 1, 2, &["--config", &config]);
+        assert!(out.contains("policy version"), "{file}: {out}");
+        let (model, network) = mantm_htp::checkpoint::load(&dir.path().join("d/htp.safetensors"), &burn::tensor::Device::flex()).expect("the run's weights");
+        assert_eq!((network.architecture, model.actor.architecture()), (architecture, architecture));
+        let csv = std::fs::read_to_string(dir.path().join("d/metrics.csv")).expect("csv");
+        assert!(csv.lines().count() >= 3, "{file}: header + 2 updates:\n{csv}");
+    }
 }

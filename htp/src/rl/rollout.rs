@@ -383,27 +383,39 @@ mod tests {
         assert_eq!((again.decisions(), again.samples(), again.tail()), (r.decisions(), r.samples(), r.tail()), "the same seed gives the same rollout");
     }
 
+    /// A 120-step rollout of `architecture`'s fresh network on a procedural plan (N = 3), after
+    /// checking that its decisions are valid and the same seed repeats it exactly.
+    fn fresh_rollout(architecture: crate::config::Architecture) -> (Arc<PlanSpace>, EnvConfig, Rollout) {
+        let space = Arc::new(PlanSpace::new(generate(23, &ProceduralConfig::default()).expect("plan")).expect("space"));
+        let cfg = EnvConfig { n_agents: 3, horizon: 120, ..EnvConfig::default() };
+        let run = || {
+            let actor = crate::planner::fresh_model_of(architecture).actor.clone();
+            rollout(space.clone(), cfg, 5, actor, Device::flex(), &RewardConfig::default()).expect("rollout")
+        };
+        let r = run();
+        assert!(r.decisions().len() >= 2 && !r.samples().is_empty());
+        for d in r.decisions() {
+            d.observation.validate().expect("a valid observation");
+        }
+        let again = run();
+        assert_eq!((again.decisions(), again.samples()), (r.decisions(), r.samples()), "the same seed gives the same rollout");
+        (space, cfg, r)
+    }
+
     /// NCM end to end: its rollouts decide among the merged map's frontiers, with no memory,
     /// valid for the learner and reproducible; its evaluation planner gives the team distinct
     /// frontiers at each team decision and explores.
     #[test]
     fn ncm_decides_among_frontiers_in_rollouts_and_evaluation() {
         use crate::config::Architecture;
-        use crate::planner::fresh_model_of;
-        let space = Arc::new(PlanSpace::new(generate(23, &ProceduralConfig::default()).expect("plan")).expect("space"));
-        let cfg = EnvConfig { n_agents: 3, horizon: 120, ..EnvConfig::default() };
-        let actor = || fresh_model_of(Architecture::Ncm).actor.clone();
-        let r = rollout(space.clone(), cfg, 5, actor(), Device::flex(), &RewardConfig::default()).expect("rollout");
-        assert!(r.decisions().len() >= 2 && !r.samples().is_empty());
+        let (space, cfg, r) = fresh_rollout(Architecture::Ncm);
+        let actor = || crate::planner::fresh_model_of(Architecture::Ncm).actor.clone();
         for d in r.decisions() {
             let o = &d.observation;
-            o.validate().expect("a valid observation");
             assert!(o.agent_history.is_empty() && o.main_history.is_empty() && o.ghost_history.is_empty(), "NCM has no memory");
             assert_eq!((&o.main, &o.agent_main_distance), (&o.ghosts, &o.agent_ghost_distance), "frontiers are their own main nodes");
             assert!(o.ghost_parent.iter().enumerate().all(|(j, &p)| p as usize == j));
         }
-        let again = rollout(space.clone(), cfg, 5, actor(), Device::flex(), &RewardConfig::default()).expect("rollout");
-        assert_eq!((again.decisions(), again.samples()), (r.decisions(), r.samples()), "the same seed gives the same rollout");
 
         let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
         let planner = HtpPlanner::new(actor(), Device::flex(), ActionMode::EVALUATION).with_recorder(recorder.clone());
@@ -421,5 +433,31 @@ mod tests {
             chosen.dedup();
             assert_eq!(chosen.len(), 3, "a team decision sends the agents to distinct frontiers: {:?}", d.actions);
         }
+    }
+
+    /// ANS-Merge end to end: its rollouts carry a map image per agent and one candidate per
+    /// goal region, valid for the learner and reproducible; its evaluation planner explores.
+    #[test]
+    fn ans_merge_decides_among_goal_regions_from_map_images() {
+        use crate::config::Architecture;
+        use crate::observation::{GOAL_CELLS, MAP_VALUES};
+        let (space, cfg, r) = fresh_rollout(Architecture::AnsMerge);
+        let actor = || crate::planner::fresh_model_of(Architecture::AnsMerge).actor.clone();
+        for d in r.decisions() {
+            let o = &d.observation;
+            assert_eq!((o.n_ghosts(), o.maps.len()), (GOAL_CELLS, 3 * MAP_VALUES));
+            assert!(o.agent_history.is_empty() && o.ghost_history.is_empty(), "ANS-Merge has no graph memory");
+            let images: Vec<&[u8]> = o.maps.chunks(MAP_VALUES).collect();
+            assert!(images.iter().all(|i| i.iter().any(|&v| v > 0)), "every image shows some map");
+            assert_ne!(images[0], images[1], "each agent has its own image");
+        }
+
+        let planner = HtpPlanner::new(actor(), Device::flex(), ActionMode::EVALUATION);
+        assert_eq!(mantm_common::planners::GlobalPlanner::name(&planner), "ans-merge");
+        let mut explorer = Explorer::new(Box::new(planner));
+        let mut env = Env::new(space, cfg, 5).expect("env");
+        let metrics = mantm_common::policy::run_to_horizon(&mut env, &mut explorer, |_| {}).expect("episode");
+        // The first step sees 4 % of this plan.
+        assert!(metrics.coverage > 0.2, "the team explores: coverage {}", metrics.coverage);
     }
 }

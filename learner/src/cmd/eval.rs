@@ -17,7 +17,8 @@ use std::path::{Path, PathBuf};
 pub struct EvalArgs {
     /// Planner: nearest, utility, coscan, voronoi, tf, random, htp (the shipped weights), htp:PATH
     /// (HTP weights), htp:fresh (untrained HTP), ncm, ncm:PATH, ncm:fresh (the NCM baseline),
-    /// walker, random-actions, or `all` (every baseline, `htp` and `ncm`).
+    /// ans-merge, ans-merge:PATH, ans-merge:fresh (the ANS-Merge baseline), walker,
+    /// random-actions, or `all` (every baseline, `htp`, `ncm` and `ans-merge`).
     #[arg(long, default_value = "all")]
     planner: String,
     #[command(flatten)]

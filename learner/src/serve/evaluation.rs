@@ -1,7 +1,7 @@
 //! The `mantm.v1.Evaluation` service: seeded episodes of a baseline planner, the shipped HTP
-//! (`htp`) or NCM baseline (`ncm`), the learner's current network (`htp@latest`), a kept
-//! checkpoint (`htp@<version>`), the untrained HTP (`htp:fresh`) or the untrained NCM baseline
-//! (`ncm:fresh`) on named maps, answered with every episode's metrics and their summary
+//! (`htp`) or learned baselines (`ncm`, `ans-merge`), the learner's current network
+//! (`htp@latest`), a kept checkpoint (`htp@<version>`), or the untrained networks (`htp:fresh`,
+//! `ncm:fresh`, `ans-merge:fresh`) on named maps, answered with every episode's metrics and their summary
 //! (`EvaluateStream`: one message per finished episode, then the whole answer). Requests are
 //! checked before anything runs (agents, map names, an episode cap), and at most `concurrency`
 //! evaluations run at once; the rest wait their turn.
@@ -61,7 +61,7 @@ pub const LATEST: &str = "htp@latest";
 /// Which policy an evaluation runs.
 enum Choice {
     Baseline(String),
-    Htp(Htp),
+    Htp(Box<Htp>),
 }
 
 /// The Evaluation service.
@@ -84,7 +84,7 @@ impl EvaluationApi {
             return Ok(Choice::Baseline(name.to_string()));
         }
         if let Some(architecture) = name.strip_suffix(FRESH).and_then(|n| n.strip_suffix(':')).and_then(Architecture::from_name) {
-            return Ok(Choice::Htp(mantm_htp::planner::fresh_model_of(architecture).actor.clone()));
+            return Ok(Choice::Htp(Box::new(mantm_htp::planner::fresh_model_of(architecture).actor.clone())));
         }
         let bytes = if name == LATEST {
             self.shared.weights().bytes.to_vec()
@@ -101,14 +101,14 @@ impl EvaluationApi {
                 .map_err(|e| Status::internal(e.to_string()))??
         };
         let (model, _) = checkpoint::from_bytes(std::path::Path::new(name), bytes, &Device::flex()).map_err(|e| Status::internal(e.to_string()))?;
-        Ok(Choice::Htp(model.actor))
+        Ok(Choice::Htp(Box::new(model.actor)))
     }
 }
 
 fn policy_of(choice: &Choice, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, EpisodesError> {
     match choice {
         Choice::Baseline(name) => mantm_htp::registry::policy_by_name(name, seed).map_err(|e| EpisodesError::Policy(Box::new(e))),
-        Choice::Htp(actor) => Ok(Box::new(Explorer::new(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::EVALUATION))))),
+        Choice::Htp(actor) => Ok(Box::new(Explorer::new(Box::new(HtpPlanner::new(actor.as_ref().clone(), Device::flex(), ActionMode::EVALUATION))))),
     }
 }
 

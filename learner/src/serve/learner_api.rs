@@ -12,6 +12,7 @@
 use super::state::{Accepted, Claim, PushOutcome, SEQUENCE_WINDOW, Shared, Weights, Work};
 use mantm_proto::auth::Role;
 use mantm_proto::refusal::Refusal;
+use mantm_htp::features::fits;
 use mantm_proto::trajectory::{MAX_ACTOR_ID_BYTES, rollout_from_chunk};
 use mantm_proto::v1;
 use mantm_proto::v1::learner_server::Learner;
@@ -89,6 +90,9 @@ impl LearnerApi {
         let (header, record, rollout) = rollout_from_chunk(&chunk).map_err(|e| self.reject_as(format!("invalid_{}", e.field), Refusal::Invalid, e.to_string()))?;
         // Only the rollout is kept while the chunk waits for room.
         drop(chunk);
+        if let Some(e) = rollout.decisions().iter().map(|d| &d.observation).chain(rollout.tail()).find_map(|o| fits(shared.network, o).err()) {
+            return Err(self.reject_as("invalid_network".into(), Refusal::Invalid, e.to_string()));
+        }
         let current = shared.weights().version;
         if header.policy_incarnation != shared.incarnation() {
             return Err(self.reject(

@@ -90,7 +90,7 @@ pub struct ServeArgs {
     #[arg(long, env = "MANTM_CONFIG")]
     pub config: Option<PathBuf>,
     /// Initial weights when there is no checkpoint (default: the shipped weights of the config's
-    /// network, `models/htp.safetensors` or `models/ncm.safetensors`).
+    /// network, `models/<network>.safetensors`).
     #[arg(long, env = "MANTM_INIT")]
     pub init: Option<PathBuf>,
     /// Start from fresh random weights when there is no checkpoint.
@@ -218,7 +218,7 @@ fn initial_trainer(args: &ServeArgs, config: TrainConfig) -> anyhow::Result<(Tra
     let on = device.clone().autodiff();
     let loaded = match &args.init {
         Some(path) => checkpoint::load(path, &on),
-        // The shipped weights of the network the config names (`htp` or `ncm`).
+        // The shipped weights of the network the config names (`htp`, `ncm` or `ans-merge`).
         None => mantm_htp::planner::shipped_model_of(config.network.architecture, &on),
     };
     let (model, network) = loaded.with_context(|| "initial weights (use --fresh for fresh ones)".to_string())?;
@@ -271,7 +271,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.episodes_per_update >= 1, "--episodes-per-update must be at least 1");
     anyhow::ensure!(args.queue_capacity >= 1, "--queue-capacity must be at least 1");
     let config = TrainConfig::load(args.config.as_deref())?;
-    let rewards = config.rewards.clone();
+    let (rewards, network) = (config.rewards.clone(), config.network.architecture);
     let plans = catalog::resolve_all(&args.eval_maps, &LoadOptions::default())?;
     let spaces: Vec<Arc<PlanSpace>> = plans.into_iter().map(|p| PlanSpace::new(p).map(Arc::new)).collect::<Result<_, _>>()?;
     let maps = Arc::new(MapCatalog::new(spaces)?);
@@ -288,7 +288,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         message_deadline: Duration::from_millis(args.push_deadline_ms),
         max_weight_streams: args.max_weight_streams,
     };
-    let shared = Arc::new(Shared::new(ingest, (args.checkpoint_dir.clone(), trainer.run), rewards, weights_rx, queue_tx));
+    let shared = Arc::new(Shared::new(ingest, (args.checkpoint_dir.clone(), trainer.run), (rewards, network), weights_rx, queue_tx));
     let metrics_handle = telemetry::install()?;
     metrics::gauge!("mantm_policy_version").set(trainer.updates as f64);
     tokio::spawn(telemetry::sample(shared.clone(), metrics_handle.clone()));

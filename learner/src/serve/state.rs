@@ -2,6 +2,7 @@
 //! registry and the counters. The training thread is the only writer of weights.
 
 use crate::clock::unix_micros;
+use mantm_htp::config::Architecture;
 use mantm_htp::rl::reward::RewardConfig;
 use mantm_htp::rl::rollout::Rollout;
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
@@ -216,6 +217,8 @@ pub struct Shared {
     pub run: u64,
     /// The reward settings every actor must use.
     pub rewards: RewardConfig,
+    /// The network trained, whose observations alone are accepted.
+    pub network: Architecture,
     weights: watch::Receiver<Weights>,
     queue: mpsc::Sender<Work>,
     queue_bytes: Arc<Semaphore>,
@@ -236,7 +239,13 @@ pub struct Shared {
 
 impl Shared {
     /// State around the weights channel and the ingest queue.
-    pub fn new(ingest: IngestSettings, (checkpoint_dir, run): (PathBuf, u64), rewards: RewardConfig, weights: watch::Receiver<Weights>, queue: mpsc::Sender<Work>) -> Self {
+    pub fn new(
+        ingest: IngestSettings,
+        (checkpoint_dir, run): (PathBuf, u64),
+        (rewards, network): (RewardConfig, Architecture),
+        weights: watch::Receiver<Weights>,
+        queue: mpsc::Sender<Work>,
+    ) -> Self {
         // Sessions and versions from an earlier run of the learner must not match: this run is
         // named by its start time.
         let incarnation = unix_micros().max(1);
@@ -244,6 +253,7 @@ impl Shared {
             checkpoint_dir,
             run,
             rewards,
+            network,
             weights,
             queue,
             queue_bytes: Arc::new(Semaphore::new(ingest.queue_kib.max(1) as usize)),
@@ -436,7 +446,7 @@ mod tests {
         let (_weights_tx, weights_rx) = watch::channel(Weights { version: 0, bytes: Vec::new().into(), stopping: false, published_unix_micros: 0 });
         let (queue_tx, _queue_rx) = mpsc::channel(4);
         let ingest = IngestSettings { max_policy_lag: 4, push_timeout: Duration::from_millis(10), queue_capacity: 4, max_message_bytes: 1 << 20, queue_kib: 1024, message_deadline: Duration::from_secs(1), max_weight_streams: 4 };
-        Shared::new(ingest, (PathBuf::from("unused"), 1), RewardConfig::default(), weights_rx, queue_tx)
+        Shared::new(ingest, (PathBuf::from("unused"), 1), (RewardConfig::default(), Architecture::Htp), weights_rx, queue_tx)
     }
 
     #[test]

@@ -5,7 +5,7 @@
 # Usage: deploy/local/train-recipe.sh NETWORK [RUN_PREFIX]: NETWORK is `htp` (train-htp.sh),
 # `ncm` (train-ncm.sh) or `ans-merge` (train-ans-merge.sh), whose network configs are
 # models/NETWORK.yaml; the prefix defaults to NETWORK.
-# The weights end in runs/<prefix>-mappo/htp.safetensors (the run folder's file name for either
+# The weights end in runs/<prefix>-mappo/htp.safetensors (the run folder's file name for every
 # network). A cloning stage whose output exists is not run again; the MAPPO stage resumes from
 # its checkpoint.
 set -euo pipefail

@@ -331,8 +331,9 @@ pub fn fits(architecture: Architecture, o: &HtpObservation) -> Result<(), Networ
 }
 
 /// ANS-Merge's observation of a decision: every agent's map image
-/// ([`map_images`](crate::map_image::map_images)), and the [`GOAL_CELLS`](crate::observation::GOAL_CELLS) regions of the goal
-/// grid as the ghosts, in action order. Neural-SLAM's planner heads for its goal cell through
+/// ([`map_images`](crate::map_image::map_images)), and the
+/// [`GOAL_CELLS`](crate::observation::GOAL_CELLS) regions of the goal grid as the ghosts, in
+/// action order. Neural-SLAM's planner heads for its goal cell through
 /// unknown space; our FMM local planner takes known cells, so a region's goal is the frontier
 /// cluster centre nearest the region's centre (an explored region thus points at the nearest
 /// unexplored edge). Each region is a node at its goal with the HTP's node features and FMM

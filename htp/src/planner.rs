@@ -197,24 +197,22 @@ impl HtpPlanner {
         let g = observation.n_ghosts();
         let deciding: Vec<usize> = acting.iter().enumerate().filter(|(_, on)| **on).map(|(a, _)| a).collect();
         let row = |a: usize| &log_probs[a * g..(a + 1) * g];
-        let joint = match self.mode {
-            ActionMode::Assign => {
+        let joint = match (&self.mode, self.architecture) {
+            // ANS-Merge's agents choose alone (in evaluation by a sample too: see `observe`).
+            (ActionMode::Sample(_), _) | (_, Architecture::AnsMerge) => None,
+            (ActionMode::Assign, network) => {
                 // Ghosts that an agent not deciding now is already heading to are taken too.
                 let busy: Vec<Cell> = (0..acting.len()).filter(|&a| !acting[a]).filter_map(|a| ctx.previous_goals.get(a).copied().flatten()).collect();
                 let ghosts: Vec<Cell> = candidates.ghosts_m.iter().map(|&(x, y)| Cell::from_metres(x, y)).collect();
                 let taken: Vec<bool> = ghosts.iter().map(|g| busy.contains(g)).collect();
                 let rows: Vec<&[f32]> = deciding.iter().map(|&a| row(a)).collect();
-                match self.architecture {
-                    Architecture::Htp => {
-                        let regions = kmeans(&ghosts, acting.len().min(ghosts.len()), &mut ChaCha8Rng::seed_from_u64(u64::from(self.view.step())));
-                        region_choice(&rows, &taken, &regions).or_else(|| joint_choice(&rows, &taken))
-                    }
-                    Architecture::Ncm => joint_choice(&rows, &taken),
-                    // Not reached: ANS-Merge samples (see `observe`); its agents choose alone.
-                    Architecture::AnsMerge => None,
+                if network == Architecture::Htp {
+                    let regions = kmeans(&ghosts, acting.len().min(ghosts.len()), &mut ChaCha8Rng::seed_from_u64(u64::from(self.view.step())));
+                    region_choice(&rows, &taken, &regions).or_else(|| joint_choice(&rows, &taken))
+                } else {
+                    joint_choice(&rows, &taken)
                 }
             }
-            _ => None,
         };
         let mut actions = vec![0u32; acting.len()];
         let mut chosen = vec![0.0f32; acting.len()];

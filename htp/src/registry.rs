@@ -22,6 +22,29 @@ pub const SHIPPED_LEARNED: [&str; 3] = [Architecture::ALL[0].name(), Architectur
 /// What follows a network's name for its untrained weights, as in `htp:fresh`.
 pub const FRESH: &str = "fresh";
 
+/// Where the weights of a learned planner's name come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LearnedWeights<'a> {
+    /// `NAME`: the shipped weights.
+    Shipped,
+    /// `NAME:fresh`: the untrained network.
+    Fresh,
+    /// `NAME:PATH`: a weight file.
+    File(&'a str),
+}
+
+/// A learned planner's name split into its network and weights (`NAME`, `NAME:fresh`,
+/// `NAME:PATH` for a network of [`Architecture`]); `None` for every other name. The registry
+/// and the Evaluation service (which refuses files) read names through it.
+pub fn learned_name(name: &str) -> Option<(Architecture, LearnedWeights<'_>)> {
+    if let Some(architecture) = Architecture::from_name(name) {
+        return Some((architecture, LearnedWeights::Shipped));
+    }
+    let (network, rest) = name.split_once(':')?;
+    let weights = if rest == FRESH { LearnedWeights::Fresh } else { LearnedWeights::File(rest) };
+    Some((Architecture::from_name(network)?, weights))
+}
+
 /// A planner or policy that cannot be built.
 #[derive(Debug, thiserror::Error)]
 pub enum PlannerError {
@@ -51,19 +74,15 @@ pub fn planner_by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, 
 /// [`planner_by_name`] with the HTP's network on `device`.
 pub fn planner_on(name: &str, seed: u64, device: &Device) -> Result<Box<dyn GlobalPlanner>, PlannerError> {
     let weights = |source| PlannerError::Weights { name: name.to_string(), source };
-    if let Some(architecture) = Architecture::from_name(name) {
-        return Ok(Box::new(HtpPlanner::shipped(architecture, device).map_err(weights)?));
+    if let Some((architecture, source)) = learned_name(name) {
+        return Ok(Box::new(match source {
+            LearnedWeights::Shipped => HtpPlanner::shipped(architecture, device).map_err(weights)?,
+            LearnedWeights::Fresh => HtpPlanner::fresh(architecture, device),
+            LearnedWeights::File(path) => HtpPlanner::from_file(architecture, std::path::Path::new(path), device).map_err(weights)?,
+        }));
     }
     if let Some(inner) = name.strip_prefix(on_ghosts::PREFIX) {
         return Ok(Box::new(on_ghosts::OnGhosts::new(planner_on(inner, seed, device)?)));
-    }
-    if let Some((network, rest)) = name.split_once(':')
-        && let Some(architecture) = Architecture::from_name(network)
-    {
-        return Ok(Box::new(match rest {
-            FRESH => HtpPlanner::fresh(architecture, device),
-            path => HtpPlanner::from_file(architecture, std::path::Path::new(path), device).map_err(weights)?,
-        }));
     }
     baseline(name, seed).ok_or_else(|| PlannerError::Unknown(name.to_string()))
 }
@@ -118,5 +137,10 @@ mod tests {
         assert_eq!(planner_by_name("htp", 0).expect("htp").name(), "htp");
         assert_eq!(planner_by_name("ans-merge", 0).expect("ans-merge").name(), "ans-merge");
         assert_eq!(SHIPPED_LEARNED, ["htp", "ncm", "ans-merge"]);
+        assert_eq!(learned_name("ncm"), Some((Architecture::Ncm, LearnedWeights::Shipped)));
+        assert_eq!(learned_name("ans-merge:fresh"), Some((Architecture::AnsMerge, LearnedWeights::Fresh)));
+        assert_eq!(learned_name("htp:a:b.safetensors"), Some((Architecture::Htp, LearnedWeights::File("a:b.safetensors"))));
+        assert_eq!(learned_name("ghosts:coscan"), None);
+        assert_eq!(learned_name("htp@latest"), None);
     }
 }

@@ -402,6 +402,16 @@ mod tests {
         (space, cfg, r)
     }
 
+    /// Runs `planner`, which must be named `name`, for one episode of [`fresh_rollout`]'s plan
+    /// and seed, and checks that the team explores: the first step sees 4 % of this plan.
+    fn explores(planner: HtpPlanner, name: &str, space: Arc<PlanSpace>, cfg: EnvConfig) {
+        assert_eq!(mantm_common::planners::GlobalPlanner::name(&planner), name);
+        let mut explorer = Explorer::new(Box::new(planner));
+        let mut env = Env::new(space, cfg, 5).expect("env");
+        let metrics = mantm_common::policy::run_to_horizon(&mut env, &mut explorer, |_| {}).expect("episode");
+        assert!(metrics.coverage > 0.2, "the team explores: coverage {}", metrics.coverage);
+    }
+
     /// NCM end to end: its rollouts decide among the merged map's frontiers, with no memory,
     /// valid for the learner and reproducible; its evaluation planner gives the team distinct
     /// frontiers at each team decision and explores.
@@ -409,7 +419,6 @@ mod tests {
     fn ncm_decides_among_frontiers_in_rollouts_and_evaluation() {
         use crate::config::Architecture;
         let (space, cfg, r) = fresh_rollout(Architecture::Ncm);
-        let actor = || crate::planner::fresh_model_of(Architecture::Ncm).actor.clone();
         for d in r.decisions() {
             let o = &d.observation;
             assert!(o.agent_history.is_empty() && o.main_history.is_empty() && o.ghost_history.is_empty(), "NCM has no memory");
@@ -418,13 +427,9 @@ mod tests {
         }
 
         let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
-        let planner = HtpPlanner::new(actor(), Device::flex(), ActionMode::EVALUATION).with_recorder(recorder.clone());
-        assert_eq!(mantm_common::planners::GlobalPlanner::name(&planner), "ncm");
-        let mut explorer = Explorer::new(Box::new(planner));
-        let mut env = Env::new(space, cfg, 5).expect("env");
-        let metrics = mantm_common::policy::run_to_horizon(&mut env, &mut explorer, |_| {}).expect("episode");
-        // The first step sees 4 % of this plan; untrained weights from ten seeds reach 32–46 %.
-        assert!(metrics.coverage > 0.2, "the team explores: coverage {}", metrics.coverage);
+        // Untrained NCM weights from ten seeds reach 32–46 %.
+        let actor = crate::planner::fresh_model_of(Architecture::Ncm).actor.clone();
+        explores(HtpPlanner::new(actor, Device::flex(), ActionMode::EVALUATION).with_recorder(recorder.clone()), "ncm", space, cfg);
         let team: Vec<Decision> = drain(&recorder).into_iter().filter(|d| d.acting.iter().all(|&a| a) && d.observation.n_ghosts() >= 3).collect();
         assert!(!team.is_empty());
         for d in &team {
@@ -442,7 +447,6 @@ mod tests {
         use crate::config::Architecture;
         use crate::observation::{GOAL_CELLS, MAP_VALUES};
         let (space, cfg, r) = fresh_rollout(Architecture::AnsMerge);
-        let actor = || crate::planner::fresh_model_of(Architecture::AnsMerge).actor.clone();
         for d in r.decisions() {
             let o = &d.observation;
             assert_eq!((o.n_ghosts(), o.maps.len()), (GOAL_CELLS, 3 * MAP_VALUES));
@@ -452,12 +456,7 @@ mod tests {
             assert_ne!(images[0], images[1], "each agent has its own image");
         }
 
-        let planner = HtpPlanner::new(actor(), Device::flex(), ActionMode::EVALUATION);
-        assert_eq!(mantm_common::planners::GlobalPlanner::name(&planner), "ans-merge");
-        let mut explorer = Explorer::new(Box::new(planner));
-        let mut env = Env::new(space, cfg, 5).expect("env");
-        let metrics = mantm_common::policy::run_to_horizon(&mut env, &mut explorer, |_| {}).expect("episode");
-        // The first step sees 4 % of this plan.
-        assert!(metrics.coverage > 0.2, "the team explores: coverage {}", metrics.coverage);
+        let actor = crate::planner::fresh_model_of(Architecture::AnsMerge).actor.clone();
+        explores(HtpPlanner::new(actor, Device::flex(), ActionMode::EVALUATION), "ans-merge", space, cfg);
     }
 }

@@ -15,8 +15,7 @@
 use super::state::Shared;
 use burn::tensor::Device;
 use mantm_common::episodes::{EpisodeOutcome, EpisodeSpec, Summary, run_episodes};
-use mantm_htp::config::Architecture;
-use mantm_htp::registry::{FRESH, SHIPPED_LEARNED};
+use mantm_htp::registry::{FRESH, LearnedWeights, SHIPPED_LEARNED, learned_name};
 use mantm_htp::{ActionMode, Htp, HtpPlanner, checkpoint};
 use mantm_common::planners::{Explorer, PLANNER_NAMES};
 use mantm_common::episodes::EpisodesError;
@@ -83,14 +82,16 @@ impl EvaluationApi {
         if PLANNER_NAMES.contains(&name) {
             return Ok(Choice::Baseline(name.to_string()));
         }
-        if let Some(architecture) = name.strip_suffix(FRESH).and_then(|n| n.strip_suffix(':')).and_then(Architecture::from_name) {
+        let learned = learned_name(name);
+        if let Some((architecture, LearnedWeights::Fresh)) = learned {
             return Ok(Choice::Htp(Box::new(mantm_htp::planner::fresh_model_of(architecture).actor.clone())));
         }
         let bytes = if name == LATEST {
             self.shared.weights().bytes.to_vec()
-        } else if let Some(architecture) = Architecture::from_name(name) {
+        } else if let Some((architecture, LearnedWeights::Shipped)) = learned {
             mantm_htp::planner::shipped_weights_of(architecture).map_err(|e| Status::internal(e.to_string()))?.1
         } else {
+            // A client names no files here (`NAME:PATH` is unknown to the service).
             let version: u64 = name
                 .strip_prefix("htp@")
                 .and_then(|v| v.parse().ok())

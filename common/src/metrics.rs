@@ -129,6 +129,12 @@ impl CoverageTracker {
         sum / f64::from(pairs)
     }
 
+    /// Explorable cells `agent` shares with its teammates, summed over them: Σ over other
+    /// agents `b` of the cells both have seen (MAANS's overlap penalty grows with it).
+    pub fn shared_count(&self, agent: usize) -> usize {
+        (0..self.n_agents).filter(|&b| b != agent).map(|b| self.pair_counts[agent.min(b)][agent.max(b)]).sum()
+    }
+
     /// Explorable cells seen by one agent.
     pub fn agent_count(&self, agent: usize) -> usize {
         self.per_agent[agent]

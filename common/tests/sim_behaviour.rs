@@ -118,6 +118,30 @@ fn walker_explores_a_real_plan_and_spawns_close_together() {
     assert!(coverage > 0.2, "a bouncing walker should see a fifth of a home in 300 steps: {coverage}");
 }
 
+/// Each step's shared-cell growth is what the tracker's shared counts gained over the step
+/// (the first scans, at reset, are no step's), and teammates share cells as they explore.
+#[test]
+fn step_reports_add_up_to_the_trackers_shared_cells() {
+    let space = bundled_space(1);
+    let cfg = EnvConfig { n_agents: 3, horizon: 40, ..EnvConfig::default() };
+    let mut env = Env::new(space, cfg, 3).expect("env");
+    let mut walker = BounceWalker::new(3);
+    let at_reset: Vec<u64> = (0..3).map(|a| env.tracker().shared_count(a) as u64).collect();
+    let mut total = [0u64; 3];
+    while !env.is_done() {
+        let actions = walker.act(&env);
+        let report = env.step(&actions).expect("step");
+        assert_eq!(report.new_shared_cells.len(), 3);
+        for (t, &n) in total.iter_mut().zip(&report.new_shared_cells) {
+            *t += u64::from(n);
+        }
+    }
+    for (a, &t) in total.iter().enumerate() {
+        assert_eq!(at_reset[a] + t, env.tracker().shared_count(a) as u64, "agent {a}");
+        assert!(t > 0, "agent {a} shares cells with its teammates");
+    }
+}
+
 #[test]
 fn corridor_explorable_area_is_known_by_hand() {
     // A 0.6 m × 8 m corridor (12 × 160 cells) inside a 1-character wall ring of 4 cells.
@@ -199,6 +223,7 @@ fn tracker_metrics_by_hand() {
     assert!((m.coverage - 1.0).abs() < 1e-12);
     // Both saw cells 4 and 5: 2 of the 10 explored cells.
     assert!((m.mutual_overlap - 0.2).abs() < 1e-12);
+    assert_eq!((t.shared_count(0), t.shared_count(1)), (2, 2));
     // Never reaching 90 %: Steps is the horizon, overlap taken at the end.
     let mut t = CoverageTracker::new(Grid::filled(10, 1, true), 2).expect("tracker");
     t.mark(0, 0);

@@ -3,19 +3,19 @@
 # (never `test/`): behaviour cloning of CoScan with 2 DAgger rounds, one round of DAgger with the
 # privileged oracle as teacher, then 107 MAPPO updates of 16 episodes each (models/README.md).
 # Usage: deploy/local/train-recipe.sh NETWORK [RUN_PREFIX]: NETWORK is `htp` (train-htp.sh),
-# `ncm` (train-ncm.sh) or `ans-merge` (train-ans-merge.sh), whose network configs are
-# models/NETWORK.yaml; the prefix defaults to NETWORK.
+# `ncm` (train-ncm.sh), `ans-merge` (train-ans-merge.sh) or `maans` (train-maans.sh), whose
+# network configs are models/NETWORK.yaml; the prefix defaults to NETWORK.
 # The weights end in runs/<prefix>-mappo/htp.safetensors (the run folder's file name for every
 # network). A cloning stage whose output exists is not run again; the MAPPO stage resumes from
 # its checkpoint.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-network="${1:?usage: train-recipe.sh htp|ncm|ans-merge [RUN_PREFIX]}"
+network="${1:?usage: train-recipe.sh htp|ncm|ans-merge|maans [RUN_PREFIX]}"
 prefix="${2:-$network}"
 case "$network" in
   htp) clone_config=(); finetune=models/htp-finetune.yaml ;;
-  ncm | ans-merge) clone_config=(--config "models/$network.yaml"); finetune="models/$network-finetune.yaml" ;;
-  *) echo "unknown network \`$network\` (htp, ncm or ans-merge)" >&2; exit 2 ;;
+  ncm | ans-merge | maans) clone_config=(--config "models/$network.yaml"); finetune="models/$network-finetune.yaml" ;;
+  *) echo "unknown network \`$network\` (htp, ncm, ans-merge or maans)" >&2; exit 2 ;;
 esac
 cargo build --release --workspace
 mantm=./target/release/mantm

@@ -3,8 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Which policy network the sizes build: all read the same observation type (ANS-Merge adds its
-/// map channels) and share the critic, the trainer, the wire format and the planner around them.
+/// Which policy network the sizes build: all read the same observation type (ANS-Merge and MAANS add
+/// their map channels) and share the critic, the trainer, the wire format and the planner around them.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Architecture {
@@ -18,11 +18,15 @@ pub enum Architecture {
     /// a CNN over metric-map channels choosing a goal region, the paper's ANS-Merge baseline.
     #[serde(rename = "ans-merge")]
     AnsMerge,
+    /// MAANS's Spatial-TeamFormer (Yu et al., IROS 2023) over the same metric-map channels:
+    /// spatial attention within each agent's map tokens and team attention across agents,
+    /// choosing a goal region; the paper's MAANS baseline.
+    Maans,
 }
 
 impl Architecture {
     /// Every network, in discriminant order (the index of its shipped and fresh weights).
-    pub const ALL: [Self; 3] = [Self::Htp, Self::Ncm, Self::AnsMerge];
+    pub const ALL: [Self; 4] = [Self::Htp, Self::Ncm, Self::AnsMerge, Self::Maans];
 
     /// The planner name of this network with the shipped weights (`NAME:PATH` and `NAME:fresh`
     /// name it with other weights).
@@ -31,7 +35,14 @@ impl Architecture {
             Self::Htp => "htp",
             Self::Ncm => "ncm",
             Self::AnsMerge => "ans-merge",
+            Self::Maans => "maans",
         }
+    }
+
+    /// Whether the network reads map images and chooses among the goal grid's regions
+    /// (ANS-Merge, MAANS) rather than among graph nodes.
+    pub const fn reads_maps(self) -> bool {
+        matches!(self, Self::AnsMerge | Self::Maans)
     }
 
     /// The network whose planner name is `name`.

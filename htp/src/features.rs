@@ -112,7 +112,7 @@ impl EpisodeView {
     pub fn observe(&mut self, ctx: &mut PlanContext<'_>) -> Option<(HtpObservation, Candidates)> {
         match self.architecture {
             Architecture::Ncm => return observe_frontiers(ctx, self.episode?),
-            Architecture::AnsMerge => return observe_map(ctx, self.episode?),
+            Architecture::AnsMerge | Architecture::Maans => return observe_map(ctx, self.episode?),
             Architecture::Htp => {}
         }
         let topo = self.topo.as_mut()?;
@@ -316,21 +316,21 @@ pub struct NetworkMismatch {
     pub network: &'static str,
 }
 
-/// Checks that `o` is shaped as `architecture`'s observations are: ANS-Merge's hold a map
-/// image per agent and one candidate per goal region, the graph networks' no map images. A
+/// Checks that `o` is shaped as `architecture`'s observations are: ANS-Merge's and MAANS's hold
+/// a map image per agent and one candidate per goal region, the graph networks' no map images. A
 /// learner checks what actors send with it, so it never trains one network on another's inputs
 /// (the HTP's and NCM's observations share one shape and are not told apart).
 pub fn fits(architecture: Architecture, o: &HtpObservation) -> Result<(), NetworkMismatch> {
     let what = match architecture {
-        Architecture::AnsMerge if o.maps.is_empty() => Some("without map images"),
-        Architecture::AnsMerge if o.n_ghosts() != crate::observation::GOAL_CELLS => Some("whose candidates are not the goal grid's regions"),
+        Architecture::AnsMerge | Architecture::Maans if o.maps.is_empty() => Some("without map images"),
+        Architecture::AnsMerge | Architecture::Maans if o.n_ghosts() != crate::observation::GOAL_CELLS => Some("whose candidates are not the goal grid's regions"),
         Architecture::Htp | Architecture::Ncm if !o.maps.is_empty() => Some("with map images"),
         _ => None,
     };
     what.map_or(Ok(()), |what| Err(NetworkMismatch { what, network: architecture.name() }))
 }
 
-/// ANS-Merge's observation of a decision: every agent's map image
+/// ANS-Merge's and MAANS's observation of a decision: every agent's map image
 /// ([`map_images`](crate::map_image::map_images)), and the
 /// [`GOAL_CELLS`](crate::observation::GOAL_CELLS) regions of the goal grid as the ghosts, in
 /// action order. Neural-SLAM's planner heads for its goal cell through

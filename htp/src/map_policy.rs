@@ -30,6 +30,12 @@ const POOLED_CONVS: usize = 2;
 /// Side of the last feature map.
 const FEATURE_SIDE: usize = MAP_SIDE >> POOLED_CONVS;
 
+/// 3 × 3 same-size convolutions from the [`MAP_CHANNELS`] image channels through `channels`.
+pub fn map_convs(channels: &[usize], device: &Device) -> Vec<Conv2d> {
+    let inputs = std::iter::once(MAP_CHANNELS).chain(channels.iter().copied());
+    inputs.zip(channels).map(|(i, &o)| Conv2dConfig::new([i, o], [3, 3]).with_padding(PaddingConfig2d::Same).init(device)).collect()
+}
+
 /// ANS's global policy: convolutions over the map image, then an MLP to one logit per region.
 #[derive(Module, Debug)]
 pub struct MapPolicy {
@@ -42,15 +48,9 @@ pub struct MapPolicy {
 impl MapPolicy {
     /// A freshly initialised policy.
     pub fn new(device: &Device) -> Self {
-        let mut inputs = vec![MAP_CHANNELS];
-        inputs.extend(&CONV_CHANNELS[..CONV_CHANNELS.len() - 1]);
         let flat = CONV_CHANNELS[CONV_CHANNELS.len() - 1] * FEATURE_SIDE * FEATURE_SIDE;
         Self {
-            convs: inputs
-                .iter()
-                .zip(CONV_CHANNELS)
-                .map(|(&i, o)| Conv2dConfig::new([i, o], [3, 3]).with_padding(PaddingConfig2d::Same).init(device))
-                .collect(),
+            convs: map_convs(&CONV_CHANNELS, device),
             pool: MaxPool2dConfig::new([2, 2]).init(),
             hidden: vec![LinearConfig::new(flat, HEAD_HIDDEN).init(device), LinearConfig::new(HEAD_HIDDEN, HEAD_HIDDEN).init(device)],
             out: LinearConfig::new(HEAD_HIDDEN, GOAL_CELLS).init(device),

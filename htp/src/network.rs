@@ -25,18 +25,20 @@
 //!
 //! It is also the ANS-Merge baseline's ([`Architecture::AnsMerge`]): a [`MapPolicy`] (a CNN over
 //! each agent's map image) scores the regions of a goal grid, which its observation puts where
-//! the ghosts are; none of the graph layers exist in it.
+//! the ghosts are; none of the graph layers exist in it. The MAANS baseline
+//! ([`Architecture::Maans`]) scores the same regions with a [`TeamFormer`] over the same images.
 
 use crate::batch::{HtpBatch, MASK_BIAS, NodeSet};
 use crate::config::{Architecture, ConfigError, HtpConfig};
 use crate::layers::{CrossAttention, IndividualEncoder, Mlp, RelationEncoder};
 use crate::map_policy::MapPolicy;
+use crate::team_former::TeamFormer;
 use crate::observation::{GLOBAL_FEATURES, GOAL_CELLS, MAP_VALUES, NODE_FEATURES};
 use burn::module::Module;
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Device, Tensor};
 
-/// The HTP actor (or the NCM or ANS-Merge baseline's, by [`Htp::architecture`]).
+/// The HTP actor (or the NCM, ANS-Merge or MAANS baseline's, by [`Htp::architecture`]).
 #[derive(Module, Debug)]
 pub struct Htp {
     #[module(skip)]
@@ -49,6 +51,7 @@ pub struct Htp {
     ghost_individual: Vec<IndividualEncoder>,
     ghost_relation: Vec<RelationEncoder>,
     map_policy: Option<MapPolicy>,
+    team_former: Option<TeamFormer>,
 }
 
 /// The actor's outputs for a batch.
@@ -58,7 +61,7 @@ pub struct PolicyOutput {
     /// (probability exactly 0).
     pub log_probs: Tensor<3>,
     /// Log-probability of each main node for each agent `[b, a, m]` (the Main Node Selector;
-    /// `None` for NCM and ANS-Merge, which have none).
+    /// `None` for NCM, ANS-Merge and MAANS, which have none).
     pub main_log_probs: Option<Tensor<3>>,
 }
 
@@ -87,13 +90,14 @@ impl Htp {
     pub fn new(config: &HtpConfig, device: &Device) -> Result<Self, ConfigError> {
         config.validate()?;
         let (d, h, r) = (config.hidden, config.heads, config.relation_hidden);
-        // NCM has no memory fusion and no main-node selector; ANS-Merge no graph layer at all.
+        // NCM has no memory fusion and no main-node selector; ANS-Merge and MAANS no graph
+        // layer at all.
         let (fusion, main, ghost) = match config.architecture {
             Architecture::Htp => (3, config.main_layers, config.ghost_layers),
             Architecture::Ncm => (0, 0, config.ghost_layers),
-            Architecture::AnsMerge => (0, 0, 0),
+            Architecture::AnsMerge | Architecture::Maans => (0, 0, 0),
         };
-        let map = config.architecture == Architecture::AnsMerge;
+        let map = config.architecture.reads_maps();
         Ok(Self {
             architecture: config.architecture,
             encoder: Mlp::new(&if map { Vec::new() } else { encoder_widths(config) }, device),
@@ -103,7 +107,8 @@ impl Htp {
             main_relation: (0..main).map(|i| RelationEncoder::new(d, r, i + 1 < main, device)).collect(),
             ghost_individual: (0..ghost).map(|_| IndividualEncoder::new(d, h, device)).collect(),
             ghost_relation: (0..ghost).map(|i| RelationEncoder::new(d, r, i + 1 < ghost, device)).collect(),
-            map_policy: map.then(|| MapPolicy::new(device)),
+            map_policy: (config.architecture == Architecture::AnsMerge).then(|| MapPolicy::new(device)),
+            team_former: (config.architecture == Architecture::Maans).then(|| TeamFormer::new(d, h, device)),
         })
     }
 
@@ -112,10 +117,13 @@ impl Htp {
         self.architecture
     }
 
-    /// Scores every agent's candidate ghosts (NCM: frontiers; ANS-Merge: goal regions).
+    /// Scores every agent's candidate ghosts (NCM: frontiers; ANS-Merge, MAANS: goal regions).
     pub fn forward(&self, batch: &HtpBatch) -> PolicyOutput {
         if let Some(policy) = &self.map_policy {
-            return forward_map(policy, batch);
+            return forward_map(batch, |maps| policy.forward(maps));
+        }
+        if let Some(former) = &self.team_former {
+            return forward_map(batch, |maps| former.forward(maps, batch.agents.mask.clone()));
         }
         if self.architecture == Architecture::Ncm {
             return self.forward_ncm(batch);
@@ -149,16 +157,16 @@ impl Htp {
     }
 }
 
-/// ANS-Merge: the CNN's region scores, fitted to the batch's ghost list (always
-/// [`GOAL_CELLS`] long from our observations; a foreign batch's extra candidates score 0 and
-/// missing ones are dropped, so no input makes the shapes disagree), with padding removed.
-/// A batch without map images scores blank ones.
-fn forward_map(policy: &MapPolicy, batch: &HtpBatch) -> PolicyOutput {
+/// ANS-Merge and MAANS: the region scores `score` gives from the map images, fitted to the
+/// batch's ghost list (always [`GOAL_CELLS`] long from our observations; a foreign batch's
+/// extra candidates score 0 and missing ones are dropped, so no input makes the shapes
+/// disagree), with padding removed. A batch without map images scores blank ones.
+fn forward_map(batch: &HtpBatch, score: impl FnOnce(Tensor<3>) -> Tensor<3>) -> PolicyOutput {
     let [b, a] = batch.agents.mask.dims();
     let g = batch.ghosts.len();
     let device = batch.globals.device();
     let maps = batch.maps.clone().unwrap_or_else(|| Tensor::zeros([b, a, MAP_VALUES], &device));
-    let scores = policy.forward(maps);
+    let scores = score(maps);
     let scores = match g.cmp(&GOAL_CELLS) {
         std::cmp::Ordering::Less => scores.narrow(2, 0, g),
         std::cmp::Ordering::Equal => scores,

@@ -199,6 +199,8 @@ impl HtpPlanner {
         let row = |a: usize| &log_probs[a * g..(a + 1) * g];
         let joint = match (&self.mode, self.architecture) {
             // ANS-Merge's agents choose alone (in evaluation by a sample too: see `observe`).
+            // MAANS decodes as the HTP and NCM do: MAPPO evaluates its policy greedily, and the
+            // joint choice is the greedy one with no two agents sent to one region.
             (ActionMode::Sample(_), _) | (_, Architecture::AnsMerge) => None,
             (ActionMode::Assign, network) => {
                 // Ghosts that an agent not deciding now is already heading to are taken too.
@@ -242,9 +244,13 @@ impl HtpPlanner {
 
 /// The shipped weights (`models/<name>.safetensors` of each [`Architecture`], indexed by it),
 /// compiled into every binary as the bundled plans are, so an installed or copied binary still
-/// knows `htp`, `ncm` and `ans-merge`.
-static SHIPPED_WEIGHTS: [&[u8]; Architecture::ALL.len()] =
-    [include_bytes!("../../models/htp.safetensors"), include_bytes!("../../models/ncm.safetensors"), include_bytes!("../../models/ans-merge.safetensors")];
+/// knows `htp`, `ncm`, `ans-merge` and `maans`.
+static SHIPPED_WEIGHTS: [&[u8]; Architecture::ALL.len()] = [
+    include_bytes!("../../models/htp.safetensors"),
+    include_bytes!("../../models/ncm.safetensors"),
+    include_bytes!("../../models/ans-merge.safetensors"),
+    include_bytes!("../../models/maans.safetensors"),
+];
 
 /// The shipped weights of `architecture` and where they came from:
 /// `$MANTM_MODELS/<name>.safetensors` when that is set, else the copy compiled into this binary

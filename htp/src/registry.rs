@@ -17,7 +17,15 @@ pub const SHIPPED_HTP: &str = Architecture::Htp.name();
 
 /// The learned planners with shipped weights (one per [`Architecture`]), which `eval --planner
 /// all` and the Evaluation service's list set beside the baselines.
-pub const SHIPPED_LEARNED: [&str; 3] = [Architecture::ALL[0].name(), Architecture::ALL[1].name(), Architecture::ALL[2].name()];
+pub const SHIPPED_LEARNED: [&str; Architecture::ALL.len()] = {
+    let mut names = [""; Architecture::ALL.len()];
+    let mut i = 0;
+    while i < names.len() {
+        names[i] = Architecture::ALL[i].name();
+        i += 1;
+    }
+    names
+};
 
 /// What follows a network's name for its untrained weights, as in `htp:fresh`.
 pub const FRESH: &str = "fresh";
@@ -49,7 +57,7 @@ pub fn learned_name(name: &str) -> Option<(Architecture, LearnedWeights<'_>)> {
 #[derive(Debug, thiserror::Error)]
 pub enum PlannerError {
     /// The name is not known.
-    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, oracle, tour (privileged teachers), htp, htp:PATH, htp:fresh, ncm, ncm:PATH, ncm:fresh, ans-merge, ans-merge:PATH, ans-merge:fresh, ghosts:<planner>, walker, random-actions")]
+    #[error("unknown planner `{0}`; known: nearest, utility, coscan, voronoi, tf, random, oracle, tour (privileged teachers), htp, htp:PATH, htp:fresh, ncm, ncm:PATH, ncm:fresh, ans-merge, ans-merge:PATH, ans-merge:fresh, maans, maans:PATH, maans:fresh, ghosts:<planner>, walker, random-actions")]
     Unknown(String),
     /// An HTP weight file could not be used.
     #[error("planner `{name}`: {source}")]
@@ -61,11 +69,11 @@ pub enum PlannerError {
     },
 }
 
-/// Builds a global planner by name, seeded: a baseline, `htp`, `ncm` or `ans-merge` (the
+/// Builds a global planner by name, seeded: a baseline, `htp`, `ncm`, `ans-merge` or `maans` (the
 /// shipped weights, see [`crate::planner::shipped_weights_of`]), `htp:PATH` (HTP with weights
 /// from a safetensors file, greedy), `htp:fresh` (HTP with the fixed untrained weights of
-/// [`crate::planner::fresh_model`]), `ncm:PATH` / `ncm:fresh` and `ans-merge:PATH` /
-/// `ans-merge:fresh` (those baselines with weights from a file that must hold their network,
+/// [`crate::planner::fresh_model`]), `ncm:PATH` / `ncm:fresh`, `ans-merge:PATH` /
+/// `ans-merge:fresh` and `maans:PATH` / `maans:fresh` (those baselines with weights from a file that must hold their network,
 /// or fresh ones) or `ghosts:<name>` (that planner on ghost nodes). The networks run on the CPU ([`planner_on`] picks the device).
 pub fn planner_by_name(name: &str, seed: u64) -> Result<Box<dyn GlobalPlanner>, PlannerError> {
     planner_on(name, seed, &Device::flex())
@@ -125,7 +133,7 @@ mod tests {
 
     #[test]
     fn every_name_resolves_and_unknown_names_say_which() {
-        for name in mantm_common::planners::PLANNER_NAMES.iter().copied().chain(["oracle", "tour", "ghosts:coscan", "htp:fresh", "ncm:fresh", "ans-merge:fresh", "htp", "ncm", "ans-merge"]) {
+        for name in mantm_common::planners::PLANNER_NAMES.iter().copied().chain(["oracle", "tour", "ghosts:coscan", "htp:fresh", "ncm:fresh", "ans-merge:fresh", "maans:fresh", "htp", "ncm", "ans-merge", "maans"]) {
             assert!(planner_by_name(name, 0).is_ok(), "{name}");
         }
         assert!(matches!(planner_by_name("ghosts:nope", 0), Err(PlannerError::Unknown(n)) if n == "nope"));
@@ -136,7 +144,9 @@ mod tests {
         assert_eq!(planner_by_name("ncm", 0).expect("ncm").name(), "ncm");
         assert_eq!(planner_by_name("htp", 0).expect("htp").name(), "htp");
         assert_eq!(planner_by_name("ans-merge", 0).expect("ans-merge").name(), "ans-merge");
-        assert_eq!(SHIPPED_LEARNED, ["htp", "ncm", "ans-merge"]);
+        assert_eq!(planner_by_name("maans", 0).expect("maans").name(), "maans");
+        assert_eq!(SHIPPED_LEARNED, ["htp", "ncm", "ans-merge", "maans"]);
+        assert_eq!(learned_name("maans:x.safetensors"), Some((Architecture::Maans, LearnedWeights::File("x.safetensors"))));
         assert_eq!(learned_name("ncm"), Some((Architecture::Ncm, LearnedWeights::Shipped)));
         assert_eq!(learned_name("ans-merge:fresh"), Some((Architecture::AnsMerge, LearnedWeights::Fresh)));
         assert_eq!(learned_name("htp:a:b.safetensors"), Some((Architecture::Htp, LearnedWeights::File("a:b.safetensors"))));

@@ -350,17 +350,15 @@ fn map_observation(agents: usize, seed: u64) -> HtpObservation {
     o
 }
 
-#[test]
-fn ans_merge_scores_each_agents_regions_from_its_own_map_image_alone() {
-    use crate::observation::{GOAL_CELLS, MAP_VALUES};
-    let device = Device::flex();
-    let model = HtpModel::seeded(&ans_merge_config(), &device, 21).expect("valid config");
-    assert_eq!(model.actor.architecture(), Architecture::AnsMerge);
-    let (small, big) = (map_observation(2, 1), map_observation(4, 2));
-    let probs = |o: &[&HtpObservation]| values(model.actor.forward(&HtpBatch::new(o, &device).expect("valid")).log_probs.exp());
-    let alone = probs(&[&small]);
-    let out = model.actor.forward(&HtpBatch::new(&[&small, &big], &device).expect("valid"));
-    assert!(out.main_log_probs.is_none(), "ANS-Merge has no main-node selector");
+/// A map network's region probabilities for `small` alone, after checking that padded beside a
+/// 4-agent observation its rows still sum to one and do not change, and that the network has
+/// no main-node selector.
+fn rows_ignore_padding_agents(model: &HtpModel, small: &HtpObservation, device: &Device) -> Vec<f32> {
+    use crate::observation::GOAL_CELLS;
+    let big = map_observation(4, 2);
+    let alone = values(model.actor.forward(&HtpBatch::new(&[small], device).expect("valid")).log_probs.exp());
+    let out = model.actor.forward(&HtpBatch::new(&[small, &big], device).expect("valid"));
+    assert!(out.main_log_probs.is_none(), "the map networks have no main-node selector");
     assert_eq!(out.log_probs.dims(), [2, 4, GOAL_CELLS]);
     let padded = values(out.log_probs.exp());
     for agent in 0..small.n_agents() {
@@ -370,11 +368,30 @@ fn ans_merge_scores_each_agents_regions_from_its_own_map_image_alone() {
             assert!((p - alone[agent * GOAL_CELLS + j]).abs() < 1e-5, "padding agents changed agent {agent}'s region {j}");
         }
     }
-    // An agent's row reads its own image only; node features and distances are not its input.
-    let mut other_image = small.clone();
-    for v in &mut other_image.maps[MAP_VALUES..MAP_VALUES + 500] {
+    alone
+}
+
+/// `o` with the start of its second agent's image inverted.
+fn invert_second_image(o: &HtpObservation) -> HtpObservation {
+    use crate::observation::MAP_VALUES;
+    let mut changed = o.clone();
+    for v in &mut changed.maps[MAP_VALUES..MAP_VALUES + 500] {
         *v = 255 - *v;
     }
+    changed
+}
+
+#[test]
+fn ans_merge_scores_each_agents_regions_from_its_own_map_image_alone() {
+    use crate::observation::GOAL_CELLS;
+    let device = Device::flex();
+    let model = HtpModel::seeded(&ans_merge_config(), &device, 21).expect("valid config");
+    assert_eq!(model.actor.architecture(), Architecture::AnsMerge);
+    let small = map_observation(2, 1);
+    let probs = |o: &[&HtpObservation]| values(model.actor.forward(&HtpBatch::new(o, &device).expect("valid")).log_probs.exp());
+    let alone = rows_ignore_padding_agents(&model, &small, &device);
+    // An agent's row reads its own image only; node features and distances are not its input.
+    let mut other_image = invert_second_image(&small);
     other_image.ghosts[0][0] += 1.0;
     other_image.agent_ghost_distance[3] += 1.0;
     let changed = probs(&[&other_image]);
@@ -390,12 +407,11 @@ fn ans_merge_scores_each_agents_regions_from_its_own_map_image_alone() {
     assert!(values(out.exp()).chunks(5).all(|row| (row.iter().sum::<f32>() - 1.0).abs() < 1e-5));
 }
 
-/// The ANS-Merge actor's autodiff gradient with respect to its map images lies between
+/// The map networks' autodiff gradient with respect to their map images lies between
 /// one-sided finite differences of the same loss (ReLUs and max-pools are piecewise linear).
-#[test]
-fn ans_merge_gradients_match_finite_differences() {
+fn image_gradients_match_finite_differences(config: &HtpConfig, seed: u64) {
     let device = Device::flex().autodiff();
-    let model = HtpModel::seeded(&ans_merge_config(), &device, 22).expect("valid config");
+    let model = HtpModel::seeded(config, &device, seed).expect("valid config");
     let obs = [map_observation(3, 3), map_observation(2, 4)];
     let batch = HtpBatch::new(&[&obs[0], &obs[1]], &device).expect("valid");
     let actions = Tensor::<3, Int>::from_data(TensorData::new(vec![1i64, 40, 63, 2, 17, 0], [2, 3, 1]), &device);
@@ -424,13 +440,25 @@ fn ans_merge_gradients_match_finite_differences() {
 }
 
 #[test]
-fn ans_merge_checkpoints_keep_their_architecture() {
+fn ans_merge_gradients_match_finite_differences() {
+    image_gradients_match_finite_differences(&ans_merge_config(), 22);
+}
+
+/// A map network's checkpoint round-trips with its architecture, holds only its own actor
+/// (under `actor_prefix`) and the critic, and a planner for `other` refuses it.
+fn map_checkpoints_keep_their_architecture(config: &HtpConfig, actor_prefix: &str, other: Architecture) {
     let device = Device::flex();
-    let model = HtpModel::seeded(&ans_merge_config(), &device, 23).expect("valid config");
-    let (_dir, path) = round_trip(&model, &ans_merge_config());
-    assert!(params(&model).iter().all(|(name, _)| name.starts_with("critic.") || name.starts_with("actor.map_policy.")), "no graph layers in the actor");
-    let refused = crate::HtpPlanner::from_file(Architecture::Htp, &path, &device).map(|_| ());
-    assert!(matches!(refused, Err(checkpoint::CheckpointError::Architecture { expected: "htp", found: "ans-merge", .. })), "{refused:?}");
+    let model = HtpModel::seeded(config, &device, 23).expect("valid config");
+    let (_dir, path) = round_trip(&model, config);
+    assert!(params(&model).iter().all(|(name, _)| name.starts_with("critic.") || name.starts_with(actor_prefix)), "no graph layers in the actor");
+    let refused = crate::HtpPlanner::from_file(other, &path, &device).map(|_| ());
+    let expected = (other.name(), config.architecture.name());
+    assert!(matches!(refused, Err(checkpoint::CheckpointError::Architecture { expected: e, found: f, .. }) if (e, f) == expected), "{refused:?}");
+}
+
+#[test]
+fn ans_merge_checkpoints_keep_their_architecture() {
+    map_checkpoints_keep_their_architecture(&ans_merge_config(), "actor.map_policy.", Architecture::Htp);
 }
 
 #[test]
@@ -439,11 +467,53 @@ fn observations_fit_only_the_network_whose_planner_builds_them() {
     let graph = HtpObservation::synthetic(sizes(2, 4, 3, 1), 1);
     let map = map_observation(2, 2);
     assert!(fits(Architecture::Htp, &graph).is_ok() && fits(Architecture::Ncm, &graph).is_ok());
-    assert!(fits(Architecture::AnsMerge, &map).is_ok());
+    assert!(fits(Architecture::AnsMerge, &map).is_ok() && fits(Architecture::Maans, &map).is_ok());
     assert_eq!(fits(Architecture::AnsMerge, &graph).map_err(|e| e.what), Err("without map images"));
+    assert_eq!(fits(Architecture::Maans, &graph).map_err(|e| e.what), Err("without map images"));
     assert!(fits(Architecture::Htp, &map).is_err() && fits(Architecture::Ncm, &map).is_err());
     let mut few = map.clone();
     few.ghosts.truncate(5);
     let e = fits(Architecture::AnsMerge, &few).expect_err("not the goal grid");
     assert_eq!(e.to_string(), "an observation whose candidates are not the goal grid's regions does not fit the ans-merge network");
+}
+
+fn maans_config() -> HtpConfig {
+    HtpConfig { architecture: Architecture::Maans, ..HtpConfig::default() }
+}
+
+#[test]
+fn maans_scores_each_agents_regions_hearing_its_teammates_and_ignoring_padding() {
+    use crate::observation::{GOAL_CELLS, MAP_VALUES};
+    let device = Device::flex();
+    let model = HtpModel::seeded(&maans_config(), &device, 24).expect("valid config");
+    assert_eq!(model.actor.architecture(), Architecture::Maans);
+    let small = map_observation(2, 1);
+    let probs = |o: &[&HtpObservation]| values(model.actor.forward(&HtpBatch::new(o, &device).expect("valid")).log_probs.exp());
+    let alone = rows_ignore_padding_agents(&model, &small, &device);
+    // Team attention: agent 0's row hears agent 1's image (ANS-Merge's would not).
+    let other_image = invert_second_image(&small);
+    let changed = probs(&[&other_image]);
+    assert_ne!(alone[..GOAL_CELLS], changed[..GOAL_CELLS], "agent 0 hears its teammate");
+    // The agents are a set: swapping their images swaps their rows.
+    let mut swapped = small.clone();
+    let (first, second) = small.maps.split_at(MAP_VALUES);
+    swapped.maps = [second, first].concat();
+    let swapped = probs(&[&swapped]);
+    for (a, b) in swapped[..GOAL_CELLS].iter().zip(&alone[GOAL_CELLS..]).chain(swapped[GOAL_CELLS..].iter().zip(&alone[..GOAL_CELLS])) {
+        assert!((a - b).abs() < 1e-5, "rows follow their images: {a} against {b}");
+    }
+    // A lone agent has no teammate to attend to and still gets a distribution.
+    let lone = map_observation(1, 5);
+    let row = probs(&[&lone]);
+    assert!(row.iter().all(|p| p.is_finite() && *p > 0.0) && (row.iter().sum::<f32>() - 1.0).abs() < 1e-5, "{row:?}");
+}
+
+#[test]
+fn maans_gradients_match_finite_differences() {
+    image_gradients_match_finite_differences(&maans_config(), 25);
+}
+
+#[test]
+fn maans_checkpoints_keep_their_architecture() {
+    map_checkpoints_keep_their_architecture(&maans_config(), "actor.team_former.", Architecture::AnsMerge);
 }

@@ -67,6 +67,9 @@ pub struct Row {
     /// files written before it was a column, whose charts fall back on `horizon`.
     #[serde(default)]
     pub eval_horizon: Option<f64>,
+    /// Its MAANS overlap penalty (0 unless configured); last, and absent from older files.
+    #[serde(default)]
+    pub r_overlap: f64,
 }
 
 
@@ -99,6 +102,7 @@ impl Row {
             approx_kl: stats.approx_kl,
             clip_fraction: stats.clip_fraction,
             eval_horizon: eval.map(|e| e.horizon),
+            r_overlap: terms.overlap,
         }
     }
 }
@@ -121,6 +125,7 @@ pub fn mean_terms(rollouts: &[Rollout]) -> RewardTerms {
         bonus: total.bonus / k,
         time: total.time / k,
         proximity: total.proximity / k,
+        overlap: total.overlap / k,
     }
 }
 
@@ -278,6 +283,7 @@ pub fn draw_curves(rows: &[Row], path: &Path) -> anyhow::Result<()> {
             ("bonus", |r| Some(r.r_bonus)),
             ("time", |r| Some(r.r_time)),
             ("proximity", |r| Some(r.r_proximity)),
+            ("overlap", |r| Some(r.r_overlap)),
         ]),
         ("evaluation (greedy, N = 3): Steps ÷ horizon and Coverage", vec![
             ("Steps/horizon", |r| r.eval_steps.zip(r.eval_horizon.or(r.horizon.map(f64::from))).map(|(s, h)| s / h.max(1.0))),
@@ -378,6 +384,7 @@ mod tests {
             approx_kl: 0.01,
             clip_fraction: 0.1,
             eval_horizon: eval_steps.map(|_| 300.0),
+            r_overlap: -0.125,
         }
     }
 
@@ -398,6 +405,7 @@ mod tests {
         let rows = folder.rows();
         assert_eq!(rows.iter().map(|r| r.update).collect::<Vec<_>>(), [1, 2], "update 3 came after the checkpoint");
         assert_eq!((rows[1].eval_steps, rows[1].eval_horizon, rows[0].eval_steps), (Some(180.0), Some(300.0), None));
+        assert_eq!(rows[1].r_overlap, -0.125, "the overlap column reads back");
         folder.record(row(3, 35.0, None));
         drop(folder);
         let text = std::fs::read_to_string(&path).expect("csv");

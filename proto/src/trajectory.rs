@@ -116,8 +116,8 @@ impl TryFrom<&v1::Decision> for Decision {
 
 impl From<&RewardConfig> for v1::RewardConfig {
     fn from(c: &RewardConfig) -> Self {
-        let RewardConfig { coverage_per_m2, individual_weight, bonus_90, bonus_95, time_below_90, time_below_95, time_below_97, goal_proximity } = *c;
-        Self { coverage_per_m2, individual_weight, bonus_90, bonus_95, time_below_90, time_below_95, time_below_97, goal_proximity }
+        let RewardConfig { coverage_per_m2, individual_weight, bonus_90, bonus_95, time_below_90, time_below_95, time_below_97, goal_proximity, overlap_per_m2 } = *c;
+        Self { coverage_per_m2, individual_weight, bonus_90, bonus_95, time_below_90, time_below_95, time_below_97, goal_proximity, overlap_per_m2 }
     }
 }
 
@@ -125,8 +125,8 @@ impl TryFrom<&v1::RewardConfig> for RewardConfig {
     type Error = ConversionError;
 
     fn try_from(c: &v1::RewardConfig) -> Result<Self, Self::Error> {
-        let v1::RewardConfig { coverage_per_m2, individual_weight, bonus_90, bonus_95, time_below_90, time_below_95, time_below_97, goal_proximity } = *c;
-        let config = RewardConfig { coverage_per_m2, individual_weight, bonus_90, bonus_95, time_below_90, time_below_95, time_below_97, goal_proximity };
+        let v1::RewardConfig { coverage_per_m2, individual_weight, bonus_90, bonus_95, time_below_90, time_below_95, time_below_97, goal_proximity, overlap_per_m2 } = *c;
+        let config = RewardConfig { coverage_per_m2, individual_weight, bonus_90, bonus_95, time_below_90, time_below_95, time_below_97, goal_proximity, overlap_per_m2 };
         config.validate(MAX_REWARD).map_err(|(field, reason)| err("RewardConfig", field, reason))?;
         Ok(config)
     }
@@ -134,7 +134,7 @@ impl TryFrom<&v1::RewardConfig> for RewardConfig {
 
 impl From<&RewardTerms> for v1::RewardTerms {
     fn from(t: &RewardTerms) -> Self {
-        Self { individual: t.individual, team: t.team, bonus: t.bonus, time: t.time, proximity: t.proximity }
+        Self { individual: t.individual, team: t.team, bonus: t.bonus, time: t.time, proximity: t.proximity, overlap: t.overlap }
     }
 }
 
@@ -142,7 +142,7 @@ impl TryFrom<&v1::RewardTerms> for RewardTerms {
     type Error = ConversionError;
 
     fn try_from(t: &v1::RewardTerms) -> Result<Self, Self::Error> {
-        let terms = RewardTerms { individual: t.individual, team: t.team, bonus: t.bonus, time: t.time, proximity: t.proximity };
+        let terms = RewardTerms { individual: t.individual, team: t.team, bonus: t.bonus, time: t.time, proximity: t.proximity, overlap: t.overlap };
         if let Some((field, v)) = terms.out_of_bounds(MAX_REWARD) {
             return Err(err("RewardTerms", field, format!("{v} is not a finite reward of at most {MAX_REWARD} in size")));
         }
@@ -256,7 +256,7 @@ mod tests {
         let mut samples = Vec::new();
         for agent in 0..2 {
             for (i, d) in decisions.iter().enumerate().filter(|(_, d)| d.acting[agent]) {
-                let terms = RewardTerms { individual: 0.1 * i as f64, team: 0.2, bonus: 0.0, time: -0.01, proximity: 0.0 };
+                let terms = RewardTerms { individual: 0.1 * i as f64, team: 0.2, bonus: 0.0, time: -0.01, proximity: 0.0, overlap: 0.0 };
                 samples.push(Sample { decision: i, agent, action: d.actions[agent], log_prob: d.log_probs[agent], terms, done: i == 2 });
             }
         }
@@ -287,7 +287,7 @@ mod tests {
 
     #[test]
     fn the_reward_config_round_trips_and_bad_settings_are_refused() {
-        let config = RewardConfig { goal_proximity: 0.25, ..RewardConfig::default() };
+        let config = RewardConfig { goal_proximity: 0.25, overlap_per_m2: 0.02, ..RewardConfig::default() };
         let wire = v1::RewardConfig::from(&config);
         assert_eq!(RewardConfig::try_from(&wire).expect("valid"), config);
         let e = RewardConfig::try_from(&v1::RewardConfig { bonus_95: f64::NAN, ..wire }).expect_err("NaN");

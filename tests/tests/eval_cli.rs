@@ -47,7 +47,7 @@ fn all_planners_share_episodes_and_draw_a_chart() {
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).expect("json")).expect("valid");
     let planners = v["planners"].as_array().expect("planners");
     let names: Vec<&str> = planners.iter().map(|p| p["planner"].as_str().expect("name")).collect();
-    assert_eq!(names, ["nearest", "utility", "coscan", "voronoi", "tf", "random", "htp", "ncm", "ans-merge"]);
+    assert_eq!(names, ["nearest", "utility", "coscan", "voronoi", "tf", "random", "htp", "ncm", "ans-merge", "maans"]);
     for p in planners {
         assert_eq!(p["episodes"][0]["seed"], 0);
         assert_eq!(p["episodes"][0]["map"], planners[0]["episodes"][0]["map"]);

@@ -37,7 +37,7 @@ async fn evaluation_api_answers_checks_and_refuses() {
     let m = maps.iter().find(|m| m.name == MAP).expect("bundled plan listed");
     assert!(m.free_area_m2 > 10.0 && m.width_m > 1.0 && m.height_m > 1.0, "{m:?}");
     let planners = client.list_planners(v1::ListPlannersRequest {}).await.expect("planners").into_inner().planners;
-    for p in ["nearest", "coscan", "tf", "htp", "ncm", "ans-merge", "htp@latest", "htp:fresh", "ncm:fresh", "ans-merge:fresh"] {
+    for p in ["nearest", "coscan", "tf", "htp", "ncm", "ans-merge", "maans", "htp@latest", "htp:fresh", "ncm:fresh", "ans-merge:fresh", "maans:fresh"] {
         assert!(planners.iter().any(|x| x == p), "{p} missing from {planners:?}");
     }
 
@@ -68,9 +68,9 @@ async fn evaluation_api_answers_checks_and_refuses() {
     let e = client.evaluate_stream(request("nearest", &["no-such-map"], 1)).await.expect_err("checked before streaming");
     assert_eq!(e.code(), Code::NotFound);
 
-    // `htp`, `ncm` and `ans-merge` are the shipped weights, as on the command line;
+    // `htp`, `ncm`, `ans-merge` and `maans` are the shipped weights, as on the command line;
     // `htp@latest` the learner's own.
-    for name in ["htp", "htp@latest", "ncm", "ans-merge"] {
+    for name in ["htp", "htp@latest", "ncm", "ans-merge", "maans"] {
         let htp = client.evaluate(request(name, &[MAP], 1)).await.expect("htp evaluates").into_inner();
         assert_eq!(htp.episodes.len(), 1);
         assert!(htp.episodes[0].coverage > 0.05, "{name}: {:?}", htp.episodes[0]);

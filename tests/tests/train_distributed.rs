@@ -49,7 +49,7 @@ fn learner_and_two_actors_train_and_write_the_report() {
 
 #[test]
 fn the_learned_baselines_train_with_a_remote_actor() {
-    for (file, architecture) in [("ncm.yaml", Architecture::Ncm), ("ans-merge.yaml", Architecture::AnsMerge)] {
+    for (file, architecture) in [("ncm.yaml", Architecture::Ncm), ("ans-merge.yaml", Architecture::AnsMerge), ("maans.yaml", Architecture::Maans)] {
         let dir = tempfile::tempdir().expect("tempdir");
         let config = format!("{}/../models/{file}", env!("CARGO_MANIFEST_DIR"));
         let out = train_remote(dir.path(), 1, 2, &["--config", &config]);
@@ -58,5 +58,9 @@ fn the_learned_baselines_train_with_a_remote_actor() {
         assert_eq!((network.architecture, model.actor.architecture()), (architecture, architecture));
         let csv = std::fs::read_to_string(dir.path().join("d/metrics.csv")).expect("csv");
         assert!(csv.lines().count() >= 3, "{file}: header + 2 updates:\n{csv}");
+        // MAANS's overlap penalty reaches the remote actor with the learner's reward settings.
+        let column = csv.lines().next().and_then(|h| h.split(',').position(|c| c == "r_overlap")).expect("an r_overlap column");
+        let overlap: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').nth(column).and_then(|v| v.parse().ok()).expect("a number")).collect();
+        assert_eq!(overlap.iter().any(|&v| v < 0.0), architecture == Architecture::Maans, "{file}: {overlap:?}");
     }
 }

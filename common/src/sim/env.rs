@@ -165,6 +165,9 @@ pub struct StepReport {
     pub coverage: f64,
     /// Per agent: explorable cells the team saw for the first time thanks to this agent.
     pub new_team_cells: Vec<u32>,
+    /// Per agent: growth over the step of the cells it shares with its teammates, summed over
+    /// them ([`CoverageTracker::shared_count`]).
+    pub new_shared_cells: Vec<u32>,
     /// The episode reached its horizon (a time limit, not a terminal state).
     pub truncated: bool,
 }
@@ -254,15 +257,22 @@ impl Env {
             };
             self.trajectories[i].push(true_after);
         }
+        let shared_before: Vec<usize> = (0..self.cfg.n_agents).map(|i| self.tracker.shared_count(i)).collect();
         let mut new_cells = vec![0u32; self.cfg.n_agents];
         for i in 0..self.cfg.n_agents {
             self.sense(i, &mut new_cells);
         }
         self.tracker.end_step();
+        let new_shared_cells = shared_before
+            .iter()
+            .enumerate()
+            .map(|(i, &before)| u32::try_from(self.tracker.shared_count(i) - before).unwrap_or(u32::MAX))
+            .collect();
         Ok(StepReport {
             step: self.tracker.step(),
             coverage: self.tracker.coverage(),
             new_team_cells: new_cells,
+            new_shared_cells,
             truncated: self.is_done(),
         })
     }

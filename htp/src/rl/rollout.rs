@@ -234,7 +234,7 @@ fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, re
         }
         let report = env.step(&actions)?;
         env_steps += 1;
-        for (samples, terms) in per_agent.iter_mut().zip(shaper.step(&report.new_team_cells, report.coverage)) {
+        for (samples, terms) in per_agent.iter_mut().zip(shaper.step(&report)) {
             if let Some(open) = samples.last_mut() {
                 open.terms.add(&terms);
             }
@@ -321,7 +321,7 @@ impl Rollout {
                     agent,
                     action: d.actions[agent],
                     log_prob: d.log_probs[agent],
-                    terms: RewardTerms { individual: 0.01 * (i % 5) as f64, team: 0.02, bonus: 0.0, time: -0.01, proximity: 0.0 },
+                    terms: RewardTerms { individual: 0.01 * (i % 5) as f64, team: 0.02, bonus: 0.0, time: -0.01, proximity: 0.0, overlap: 0.0 },
                     done: i == last,
                 })
             })
@@ -383,14 +383,15 @@ mod tests {
         assert_eq!((again.decisions(), again.samples(), again.tail()), (r.decisions(), r.samples(), r.tail()), "the same seed gives the same rollout");
     }
 
-    /// A 120-step rollout of `architecture`'s fresh network on a procedural plan (N = 3), after
-    /// checking that its decisions are valid and the same seed repeats it exactly.
-    fn fresh_rollout(architecture: crate::config::Architecture) -> (Arc<PlanSpace>, EnvConfig, Rollout) {
+    /// A 120-step rollout of `architecture`'s fresh network on a procedural plan (N = 3) with
+    /// `rewards`, after checking that its decisions are valid and the same seed repeats it
+    /// exactly.
+    fn fresh_rollout(architecture: crate::config::Architecture, rewards: &RewardConfig) -> (Arc<PlanSpace>, EnvConfig, Rollout) {
         let space = Arc::new(PlanSpace::new(generate(23, &ProceduralConfig::default()).expect("plan")).expect("space"));
         let cfg = EnvConfig { n_agents: 3, horizon: 120, ..EnvConfig::default() };
         let run = || {
             let actor = crate::planner::fresh_model_of(architecture).actor.clone();
-            rollout(space.clone(), cfg, 5, actor, Device::flex(), &RewardConfig::default()).expect("rollout")
+            rollout(space.clone(), cfg, 5, actor, Device::flex(), rewards).expect("rollout")
         };
         let r = run();
         assert!(r.decisions().len() >= 2 && !r.samples().is_empty());
@@ -418,7 +419,7 @@ mod tests {
     #[test]
     fn ncm_decides_among_frontiers_in_rollouts_and_evaluation() {
         use crate::config::Architecture;
-        let (space, cfg, r) = fresh_rollout(Architecture::Ncm);
+        let (space, cfg, r) = fresh_rollout(Architecture::Ncm, &RewardConfig::default());
         for d in r.decisions() {
             let o = &d.observation;
             assert!(o.agent_history.is_empty() && o.main_history.is_empty() && o.ghost_history.is_empty(), "NCM has no memory");
@@ -426,17 +427,23 @@ mod tests {
             assert!(o.ghost_parent.iter().enumerate().all(|(j, &p)| p as usize == j));
         }
 
-        let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
         // Untrained NCM weights from ten seeds reach 32–46 %.
-        let actor = crate::planner::fresh_model_of(Architecture::Ncm).actor.clone();
-        explores(HtpPlanner::new(actor, Device::flex(), ActionMode::EVALUATION).with_recorder(recorder.clone()), "ncm", space, cfg);
+        explores_apart(Architecture::Ncm, space, cfg);
+    }
+
+    /// [`explores`] with `architecture`'s fresh evaluation planner, which must give the team
+    /// distinct candidates at each team decision (N = 3).
+    fn explores_apart(architecture: crate::config::Architecture, space: Arc<PlanSpace>, cfg: EnvConfig) {
+        let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
+        let actor = crate::planner::fresh_model_of(architecture).actor.clone();
+        explores(HtpPlanner::new(actor, Device::flex(), ActionMode::EVALUATION).with_recorder(recorder.clone()), architecture.name(), space, cfg);
         let team: Vec<Decision> = drain(&recorder).into_iter().filter(|d| d.acting.iter().all(|&a| a) && d.observation.n_ghosts() >= 3).collect();
         assert!(!team.is_empty());
         for d in &team {
             let mut chosen = d.actions.clone();
             chosen.sort_unstable();
             chosen.dedup();
-            assert_eq!(chosen.len(), 3, "a team decision sends the agents to distinct frontiers: {:?}", d.actions);
+            assert_eq!(chosen.len(), 3, "a team decision sends the agents to distinct candidates: {:?}", d.actions);
         }
     }
 
@@ -446,7 +453,8 @@ mod tests {
     fn ans_merge_decides_among_goal_regions_from_map_images() {
         use crate::config::Architecture;
         use crate::observation::{GOAL_CELLS, MAP_VALUES};
-        let (space, cfg, r) = fresh_rollout(Architecture::AnsMerge);
+        let (space, cfg, r) = fresh_rollout(Architecture::AnsMerge, &RewardConfig::default());
+        assert!(r.samples().iter().all(|s| s.terms.overlap == 0.0), "no overlap penalty unless configured");
         for d in r.decisions() {
             let o = &d.observation;
             assert_eq!((o.n_ghosts(), o.maps.len()), (GOAL_CELLS, 3 * MAP_VALUES));
@@ -458,5 +466,20 @@ mod tests {
 
         let actor = crate::planner::fresh_model_of(Architecture::AnsMerge).actor.clone();
         explores(HtpPlanner::new(actor, Device::flex(), ActionMode::EVALUATION), "ans-merge", space, cfg);
+    }
+
+    /// MAANS end to end: its rollouts carry the map images and goal regions and, with MAANS's
+    /// rewards, the overlap penalty; its evaluation planner sends the team to distinct regions
+    /// and explores.
+    #[test]
+    fn maans_decides_among_goal_regions_with_its_overlap_penalty() {
+        use crate::config::Architecture;
+        use crate::observation::{GOAL_CELLS, MAP_VALUES};
+        let rewards = RewardConfig { overlap_per_m2: 0.02, ..RewardConfig::default() };
+        let (space, cfg, r) = fresh_rollout(Architecture::Maans, &rewards);
+        assert!(r.decisions().iter().all(|d| (d.observation.n_ghosts(), d.observation.maps.len()) == (GOAL_CELLS, 3 * MAP_VALUES)));
+        assert!(r.samples().iter().all(|s| s.terms.overlap <= 0.0));
+        assert!(r.samples().iter().any(|s| s.terms.overlap < 0.0), "agents spawned together share what they see");
+        explores_apart(Architecture::Maans, space, cfg);
     }
 }

@@ -17,8 +17,9 @@ use std::path::{Path, PathBuf};
 pub struct EvalArgs {
     /// Planner: nearest, utility, coscan, voronoi, tf, random, htp (the shipped weights), htp:PATH
     /// (HTP weights), htp:fresh (untrained HTP), ncm, ncm:PATH, ncm:fresh (the NCM baseline),
-    /// ans-merge, ans-merge:PATH, ans-merge:fresh (the ANS-Merge baseline), walker,
-    /// random-actions, or `all` (every baseline, `htp`, `ncm` and `ans-merge`).
+    /// ans-merge, ans-merge:PATH, ans-merge:fresh (the ANS-Merge baseline), maans, maans:PATH,
+    /// maans:fresh (the MAANS baseline), walker, random-actions, or `all` (every baseline,
+    /// `htp`, `ncm`, `ans-merge` and `maans`).
     #[arg(long, default_value = "all")]
     planner: String,
     #[command(flatten)]

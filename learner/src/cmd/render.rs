@@ -27,8 +27,8 @@ pub struct RenderArgs {
     /// Env steps to run.
     #[arg(long, default_value_t = 300)]
     steps: u32,
-    /// Planner (`htp`: the shipped weights, `htp:PATH`, `htp:fresh`; `ncm` and `ans-merge`
-    /// the same ways; `nearest`, `utility`, `coscan`, `voronoi`, `tf`, `random`) or map-free policy
+    /// Planner (`htp`: the shipped weights, `htp:PATH`, `htp:fresh`; `ncm`, `ans-merge` and
+    /// `maans` the same ways; `nearest`, `utility`, `coscan`, `voronoi`, `tf`, `random`) or map-free policy
     /// (`walker`, `random-actions`).
     #[arg(long, alias = "planner", default_value = SHIPPED_HTP)]
     policy: String,

@@ -1,7 +1,7 @@
 //! The `mantm.v1.Evaluation` service: seeded episodes of a baseline planner, the shipped HTP
-//! (`htp`) or learned baselines (`ncm`, `ans-merge`), the learner's current network
+//! (`htp`) or learned baselines (`ncm`, `ans-merge`, `maans`), the learner's current network
 //! (`htp@latest`), a kept checkpoint (`htp@<version>`), or the untrained networks (`htp:fresh`,
-//! `ncm:fresh`, `ans-merge:fresh`) on named maps, answered with every episode's metrics and their summary
+//! `ncm:fresh`, `ans-merge:fresh`, `maans:fresh`) on named maps, answered with every episode's metrics and their summary
 //! (`EvaluateStream`: one message per finished episode, then the whole answer). Requests are
 //! checked before anything runs (agents, map names, an episode cap), and at most `concurrency`
 //! evaluations run at once; the rest wait their turn.

@@ -218,7 +218,7 @@ fn initial_trainer(args: &ServeArgs, config: TrainConfig) -> anyhow::Result<(Tra
     let on = device.clone().autodiff();
     let loaded = match &args.init {
         Some(path) => checkpoint::load(path, &on),
-        // The shipped weights of the network the config names (`htp`, `ncm` or `ans-merge`).
+        // The shipped weights of the network the config names (`htp`, `ncm`, `ans-merge` or `maans`).
         None => mantm_htp::planner::shipped_model_of(config.network.architecture, &on),
     };
     let (model, network) = loaded.with_context(|| "initial weights (use --fresh for fresh ones)".to_string())?;

@@ -66,8 +66,8 @@ impl TeamFormer {
             convs: map_convs(&TOKEN_CONV_CHANNELS, device),
             pool: MaxPool2dConfig::new([2, 2]).init(),
             embed: LinearConfig::new(conv_out, d).init(device),
-            // MAANS draws its position embedding from N(0, 1); a tenth keeps it beside tokens
-            // of that scale from the start rather than drowning them.
+            // MAANS draws its position embedding from N(0, 1); ours is N(0, 0.1), near the
+            // scale of the fresh tokens it is added to, so it does not drown them at the start.
             region_embedding: Param::from_tensor(Tensor::random([GOAL_CELLS, d], Distribution::Normal(0.0, 0.1), device)),
             spatial: (0..FORMER_DEPTH).map(|_| IndividualEncoder::new(d, heads, device)).collect(),
             team: (0..FORMER_DEPTH).map(|_| IndividualEncoder::new(d, heads, device)).collect(),

@@ -350,14 +350,22 @@ fn map_observation(agents: usize, seed: u64) -> HtpObservation {
     o
 }
 
-/// A map network's region probabilities for `small` alone, after checking that padded beside a
-/// 4-agent observation its rows still sum to one and do not change, and that the network has
-/// no main-node selector.
-fn rows_ignore_padding_agents(model: &HtpModel, small: &HtpObservation, device: &Device) -> Vec<f32> {
+/// A map network's region probabilities for each agent of `obs`, padded to the largest.
+fn map_probs(model: &HtpModel, obs: &[&HtpObservation], device: &Device) -> Vec<f32> {
+    values(model.actor.forward(&HtpBatch::new(obs, device).expect("valid")).log_probs.exp())
+}
+
+/// A fresh map network of `config` from `seed`, a 2-agent map observation, and its region
+/// probabilities alone, after checking that padded beside a 4-agent observation its rows still
+/// sum to one and do not change, and that the network has no main-node selector.
+fn map_network_and_its_rows(config: &HtpConfig, seed: u64, device: &Device) -> (HtpModel, HtpObservation, Vec<f32>) {
     use crate::observation::GOAL_CELLS;
+    let model = HtpModel::seeded(config, device, seed).expect("valid config");
+    assert_eq!(model.actor.architecture(), config.architecture);
+    let small = map_observation(2, 1);
     let big = map_observation(4, 2);
-    let alone = values(model.actor.forward(&HtpBatch::new(&[small], device).expect("valid")).log_probs.exp());
-    let out = model.actor.forward(&HtpBatch::new(&[small, &big], device).expect("valid"));
+    let alone = map_probs(&model, &[&small], device);
+    let out = model.actor.forward(&HtpBatch::new(&[&small, &big], device).expect("valid"));
     assert!(out.main_log_probs.is_none(), "the map networks have no main-node selector");
     assert_eq!(out.log_probs.dims(), [2, 4, GOAL_CELLS]);
     let padded = values(out.log_probs.exp());
@@ -368,7 +376,7 @@ fn rows_ignore_padding_agents(model: &HtpModel, small: &HtpObservation, device: 
             assert!((p - alone[agent * GOAL_CELLS + j]).abs() < 1e-5, "padding agents changed agent {agent}'s region {j}");
         }
     }
-    alone
+    (model, small, alone)
 }
 
 /// `o` with the start of its second agent's image inverted.
@@ -385,11 +393,8 @@ fn invert_second_image(o: &HtpObservation) -> HtpObservation {
 fn ans_merge_scores_each_agents_regions_from_its_own_map_image_alone() {
     use crate::observation::GOAL_CELLS;
     let device = Device::flex();
-    let model = HtpModel::seeded(&ans_merge_config(), &device, 21).expect("valid config");
-    assert_eq!(model.actor.architecture(), Architecture::AnsMerge);
-    let small = map_observation(2, 1);
-    let probs = |o: &[&HtpObservation]| values(model.actor.forward(&HtpBatch::new(o, &device).expect("valid")).log_probs.exp());
-    let alone = rows_ignore_padding_agents(&model, &small, &device);
+    let (model, small, alone) = map_network_and_its_rows(&ans_merge_config(), 21, &device);
+    let probs = |o: &[&HtpObservation]| map_probs(&model, o, &device);
     // An agent's row reads its own image only; node features and distances are not its input.
     let mut other_image = invert_second_image(&small);
     other_image.ghosts[0][0] += 1.0;
@@ -485,11 +490,8 @@ fn maans_config() -> HtpConfig {
 fn maans_scores_each_agents_regions_hearing_its_teammates_and_ignoring_padding() {
     use crate::observation::{GOAL_CELLS, MAP_VALUES};
     let device = Device::flex();
-    let model = HtpModel::seeded(&maans_config(), &device, 24).expect("valid config");
-    assert_eq!(model.actor.architecture(), Architecture::Maans);
-    let small = map_observation(2, 1);
-    let probs = |o: &[&HtpObservation]| values(model.actor.forward(&HtpBatch::new(o, &device).expect("valid")).log_probs.exp());
-    let alone = rows_ignore_padding_agents(&model, &small, &device);
+    let (model, small, alone) = map_network_and_its_rows(&maans_config(), 24, &device);
+    let probs = |o: &[&HtpObservation]| map_probs(&model, o, &device);
     // Team attention: agent 0's row hears agent 1's image (ANS-Merge's would not).
     let other_image = invert_second_image(&small);
     let changed = probs(&[&other_image]);

@@ -118,15 +118,7 @@ pub fn mean_terms(rollouts: &[Rollout]) -> RewardTerms {
         }
         agents += r.agents();
     }
-    let k = agents.max(1) as f64;
-    RewardTerms {
-        individual: total.individual / k,
-        team: total.team / k,
-        bonus: total.bonus / k,
-        time: total.time / k,
-        proximity: total.proximity / k,
-        overlap: total.overlap / k,
-    }
+    total.divided_by(agents.max(1) as f64)
 }
 
 /// `metrics.csv` of a run, appended to row by row.

@@ -128,6 +128,18 @@ impl RewardTerms {
         self.proximity += o.proximity;
         self.overlap += o.overlap;
     }
+
+    /// Every term divided by `k` (a sum of terms into their mean).
+    pub fn divided_by(&self, k: f64) -> Self {
+        Self {
+            individual: self.individual / k,
+            team: self.team / k,
+            bonus: self.bonus / k,
+            time: self.time / k,
+            proximity: self.proximity / k,
+            overlap: self.overlap / k,
+        }
+    }
 }
 
 /// Turns env steps into rewards; remembers which bonuses were paid.

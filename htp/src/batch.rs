@@ -61,7 +61,7 @@ pub struct HtpBatch {
     pub agent_ghost_distance: Tensor<3>,
     /// Critic globals `[batch, GLOBAL_FEATURES]`.
     pub globals: Tensor<2>,
-    /// ANS-Merge's map images `[batch, agents, MAP_VALUES]` in 0..1 when any observation has
+    /// ANS-Merge's and MAANS's map images `[batch, agents, MAP_VALUES]` in 0..1 when any observation has
     /// them (zeros for padding agents and for observations without), else `None`.
     pub maps: Option<Tensor<3>>,
 }

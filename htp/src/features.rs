@@ -1,7 +1,7 @@
 //! Building an [`HtpObservation`] from the team's topological map, the merged metric map and
 //! FMM fields, and the [`History`] of past decisions behind the history graphs; for the NCM
 //! baseline, from the merged map's frontier clusters instead ([`observe_frontiers`]); for the
-//! ANS-Merge baseline, from map images and a goal grid ([`observe_map`]).
+//! ANS-Merge and MAANS baselines, from map images and a goal grid ([`observe_map`]).
 
 use crate::config::Architecture;
 use crate::map_image::{GlobalFrame, MergedView, map_images};
@@ -78,7 +78,7 @@ pub struct EpisodeProgress {
 }
 
 /// What an HTP-style planner keeps of an episode: the team's topological map (created at the
-/// first step; never for NCM and ANS-Merge, which plan on frontiers and map images), the decision history, and the step and
+/// first step; never for NCM, ANS-Merge and MAANS, which plan on frontiers and map images), the decision history, and the step and
 /// progress of the last env step seen.
 #[derive(Debug, Default)]
 pub struct EpisodeView {
@@ -264,7 +264,7 @@ pub fn observe(topo: &TopoMap, history: &History, ctx: &mut PlanContext<'_>, epi
 }
 
 /// An observation with no history whose candidates are also its main nodes, each its own
-/// parent (NCM's and ANS-Merge's), so the shared graph critic relates agents to them.
+/// parent (NCM's, ANS-Merge's and MAANS's), so the shared graph critic relates agents to them.
 fn flat_observation(agents: Vec<NodeFeatures>, nodes: Vec<NodeFeatures>, agent_distance: Vec<f32>, globals: [f32; GLOBAL_FEATURES], maps: Vec<u8>) -> HtpObservation {
     HtpObservation {
         agents,

@@ -1,4 +1,4 @@
-//! ANS-Merge's map images: each agent's view of the team's merged map as [`MAP_CHANNELS`]
+//! ANS-Merge's and MAANS's map images: each agent's view of the team's merged map as [`MAP_CHANNELS`]
 //! channels of [`MAP_SIDE`]² pixels, after Neural-SLAM's 8-channel global-policy input (a local
 //! window and the whole map, each as obstacles, explored area, position and trail), and the goal
 //! grid over the same global frame.
@@ -95,7 +95,7 @@ fn quantise(v: f32) -> u8 {
     (v.clamp(0.0, 1.0) * 255.0).round() as u8
 }
 
-/// The team's merged map as ANS-Merge sees it: obstacle and explored cells.
+/// The team's merged map as ANS-Merge and MAANS see it: obstacle and explored cells.
 #[derive(Debug, Clone, Copy)]
 pub struct MergedView<'a> {
     /// Obstacle cells.

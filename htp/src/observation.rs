@@ -33,17 +33,17 @@ pub const MAX_MAIN_NODES: usize = 100;
 /// Most agents in one observation.
 pub const MAX_AGENTS: usize = 8;
 
-/// Channels of each agent's map image (ANS-Merge's input; see
+/// Channels of each agent's map image (ANS-Merge's and MAANS's input; see
 /// [`observe_map`](crate::features::observe_map)).
 pub const MAP_CHANNELS: usize = 8;
 /// Side of every map channel, in map-image pixels.
 pub const MAP_SIDE: usize = 32;
 /// Numbers in one agent's map image, `[channel, row, col]` row-major.
 pub const MAP_VALUES: usize = MAP_CHANNELS * MAP_SIDE * MAP_SIDE;
-/// Side of ANS-Merge's goal grid over the global map: its actions are the
+/// Side of the map networks' goal grid over the global map: their actions are the
 /// `GOAL_GRID_SIDE²` regions, row-major.
 pub const GOAL_GRID_SIDE: usize = 8;
-/// ANS-Merge's actions per agent (its observation's ghost count).
+/// ANS-Merge's and MAANS's actions per agent (their observation's ghost count).
 pub const GOAL_CELLS: usize = GOAL_GRID_SIDE * GOAL_GRID_SIDE;
 
 /// One node's features.
@@ -73,7 +73,7 @@ pub struct HtpObservation {
     /// Critic-only globals: merged coverage, episode progress, agent count ÷ [`MAX_AGENTS`],
     /// ghost count ÷ 100.
     pub globals: [f32; GLOBAL_FEATURES],
-    /// ANS-Merge's map images, agents × [`MAP_VALUES`], each number 0..=255 standing for
+    /// ANS-Merge's and MAANS's map images, agents × [`MAP_VALUES`], each number 0..=255 standing for
     /// 0..1 (a quarter of f32's size on the wire and in the learner's buffers); empty for the
     /// graph networks.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

@@ -3,7 +3,7 @@
 use crate::args::Args;
 use anyhow::Context;
 use mantm_common::episodes::{EpisodeSpec, Summary};
-use mantm_htp::registry::run_named;
+use mantm_htp::registry::{NamedPolicy, run_named};
 use mantm_common::floorplan::LoadOptions;
 use mantm_common::floorplan::catalog::resolve_all;
 use mantm_common::sim::{EnvConfig, PlanSpace};
@@ -20,7 +20,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let base = EnvConfig { n_agents: agents, ..EnvConfig::default() };
     let start = Instant::now();
     let outcomes = pool.install(|| {
-        run_named(&spaces, &specs, &args.policy, &args.device.device(), base, args.horizon, &|o| {
+        let device = args.device.device();
+        let policy = NamedPolicy { name: &args.policy, device: &device, replan: args.replan };
+        run_named(&spaces, &specs, &policy, base, args.horizon, &|o| {
             tracing::info!(map = %o.map, seed = o.seed, steps = o.metrics.steps, coverage = o.metrics.coverage, mutual_overlap = o.metrics.mutual_overlap, "episode done");
         })
     })?;

@@ -157,6 +157,12 @@ impl OccupancyMap {
         self.explored.get(target).is_some_and(|e| !*e) && !self.obstacle_between(viewpoint.centre_cells(), target.centre_cells())
     }
 
+    /// True when no cell at the offsets `disc` around `cell` is left to see from it: each is
+    /// explored (free or obstacle), off the map, or unknown behind a known obstacle.
+    pub fn nothing_to_see(&self, cell: Cell, disc: &[(i32, i32)]) -> bool {
+        disc.iter().all(|&(dr, dc)| !self.unseen_in_sight(cell, cell.offset(dr, dc)))
+    }
+
     fn set(grid: &mut Grid<bool>, cell: Cell) {
         if let Some(v) = grid.get_mut(cell) {
             *v = true;

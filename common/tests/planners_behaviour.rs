@@ -1,11 +1,12 @@
 //! Planners on real and hand-built plans: the local planner reaches goals around walls and falls
-//! back from unreachable ones; every baseline completes episodes and covers most of a home.
+//! back from unreachable ones; every baseline completes episodes and covers most of a home;
+//! spent goals are replanned at once.
 
 use mantm_common::floorplan::{FloorPlan, LoadOptions, bundled};
-use mantm_common::grid::{CELL_SIZE_M, Cell};
+use mantm_common::grid::{CELL_SIZE_M, Cell, disc_offsets};
 use mantm_common::planners::local::LocalPlanner;
 use mantm_common::planners::on_ghosts::OnGhosts;
-use mantm_common::planners::{Explorer, PLANNER_NAMES, baseline};
+use mantm_common::planners::{Explorer, GLOBAL_STEP_ENV_STEPS, GOAL_SPENT_RADIUS_M, PLANNER_NAMES, Replan, baseline};
 
 use mantm_common::policy::run_to_horizon;
 use mantm_common::sim::noise::{NoiseConfig, OdometryNoise};
@@ -203,4 +204,47 @@ fn a_planner_on_ghosts_only_sends_agents_to_ghost_nodes() {
     }
     assert!(checked >= 20, "{checked} goals checked");
     assert!(env.metrics().coverage >= 0.85, "coverage {:.3}", env.metrics().coverage);
+}
+
+#[test]
+fn spent_goals_are_replanned_before_the_global_step_and_reached_ones_only_with_the_old_rule() {
+    let plan = bundled::by_name("61b1d655", &LoadOptions::default()).expect("plan");
+    let space = Arc::new(PlanSpace::new(plan).expect("space"));
+    let cfg = EnvConfig { n_agents: 3, horizon: 200, ..EnvConfig::default() };
+    let disc = disc_offsets(GOAL_SPENT_RADIUS_M / CELL_SIZE_M);
+    // Decisions made, and lone replans of agents still more than 1 m from their old goal.
+    let run = |replan: Replan, seed: u64| {
+        let mut env = Env::new(space.clone(), cfg, seed).expect("env");
+        let mut explorer = Explorer::with_replan(baseline("nearest", seed).expect("planner"), replan);
+        let mut far_replans = 0;
+        while !env.is_done() {
+            let before = explorer.goals().to_vec();
+            let actions = mantm_common::policy::ActionPolicy::act(&mut explorer, &env);
+            if env.tracker().step() % GLOBAL_STEP_ENV_STEPS != 0 {
+                for (i, (old, new)) in before.iter().zip(explorer.goals()).enumerate() {
+                    let pose = env.agents()[i].estimated_pose;
+                    if let (Some(old), Some(new)) = (old, new)
+                        && old != new
+                        && Cell::from_metres(pose.x_m, pose.y_m).distance_cells(*old) > 1.0 / CELL_SIZE_M
+                    {
+                        assert!(env.maps().merged().nothing_to_see(*old, &disc), "{replan:?} seed {seed}: agent {i} left {old:?} with something to see");
+                        far_replans += 1;
+                    }
+                }
+            }
+            env.step(&actions).expect("step");
+        }
+        (explorer.decisions(), far_replans)
+    };
+    let (mut spent, mut reached) = ((0, 0), (0, 0));
+    for seed in 0..2 {
+        let (s, r) = (run(Replan::Spent, seed), run(Replan::Reached, seed));
+        spent = (spent.0 + s.0, spent.1 + s.1);
+        reached = (reached.0 + r.0, reached.1 + r.1);
+    }
+    assert!(spent.1 >= 2, "only {} replans of spent goals", spent.1);
+    assert!(spent.0 > reached.0, "{} decisions with spent goals replanned, {} without", spent.0, reached.0);
+    assert_eq!(Replan::default(), Replan::Spent);
+    assert_eq!(Replan::NAMES.map(|n| n.parse::<Replan>()), [Ok(Replan::Reached), Ok(Replan::Spent)]);
+    assert!("soon".parse::<Replan>().is_err_and(|e| e.contains("reached, spent")));
 }

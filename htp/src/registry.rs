@@ -6,7 +6,7 @@ use crate::checkpoint::CheckpointError;
 use crate::config::Architecture;
 use crate::planner::HtpPlanner;
 use mantm_common::episodes::{EpisodesError, EpisodeOutcome, EpisodeSpec, run_episodes};
-use mantm_common::planners::{Explorer, GlobalPlanner, baseline, on_ghosts};
+use mantm_common::planners::{Explorer, GlobalPlanner, Replan, baseline, on_ghosts};
 use mantm_common::policy::{ActionPolicy, BounceWalker, RandomActions};
 use mantm_common::sim::{EnvConfig, PlanSpace};
 use burn::tensor::Device;
@@ -96,33 +96,44 @@ pub fn planner_on(name: &str, seed: u64, device: &Device) -> Result<Box<dyn Glob
 }
 
 /// Builds an action policy by name, seeded: `walker`, `random-actions`, or any planner of
-/// [`planner_by_name`] driving FMM local planners ([`Explorer`]), the HTP on the CPU.
+/// [`planner_by_name`] driving FMM local planners ([`Explorer`], the default [`Replan`] rule),
+/// the HTP on the CPU.
 pub fn policy_by_name(name: &str, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, PlannerError> {
-    policy_on(name, seed, &Device::flex())
+    policy_on(&NamedPolicy { name, device: &Device::flex(), replan: Replan::default() }, seed)
 }
 
-/// [`policy_by_name`] with the HTP's network on `device`.
-pub fn policy_on(name: &str, seed: u64, device: &Device) -> Result<Box<dyn ActionPolicy + Send>, PlannerError> {
-    Ok(match name {
+/// A policy by name and how it runs: what `eval`, `report` and the actor's dry run choose.
+#[derive(Debug, Clone, Copy)]
+pub struct NamedPolicy<'a> {
+    /// Any name of [`policy_by_name`].
+    pub name: &'a str,
+    /// Where a network's forwards run.
+    pub device: &'a Device,
+    /// When an [`Explorer`]'s agents replan between global steps.
+    pub replan: Replan,
+}
+
+/// [`policy_by_name`] as `policy` says.
+pub fn policy_on(policy: &NamedPolicy<'_>, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, PlannerError> {
+    Ok(match policy.name {
         "walker" => Box::new(BounceWalker::new(seed)),
         "random-actions" => Box::new(RandomActions::new(seed)),
-        other => Box::new(Explorer::new(planner_on(other, seed, device)?)),
+        other => Box::new(Explorer::with_replan(planner_on(other, seed, policy.device)?, policy.replan)),
     })
 }
 
-/// Runs every spec with the named policy (checked once before any episode starts), its
-/// network on `device`; `horizon` `None` picks the paper's horizon per plan. `on_done` is
-/// called once per finished episode (from worker threads).
+/// Runs every spec with the named policy (checked once before any episode starts); `horizon`
+/// `None` picks the paper's horizon per plan. `on_done` is called once per finished episode
+/// (from worker threads).
 pub fn run_named(
     spaces: &[Arc<PlanSpace>],
     specs: &[EpisodeSpec],
-    policy: &str,
-    device: &Device,
+    policy: &NamedPolicy<'_>,
     base: EnvConfig,
     horizon: Option<u32>,
     on_done: &(dyn Fn(&EpisodeOutcome) + Sync),
 ) -> Result<Vec<EpisodeOutcome>, EpisodesError> {
-    let make = |seed| policy_on(policy, seed, device).map_err(|e| EpisodesError::Policy(Box::new(e)));
+    let make = |seed| policy_on(policy, seed).map_err(|e| EpisodesError::Policy(Box::new(e)));
     make(0)?;
     run_episodes(spaces, specs, &make, base, horizon, on_done)
 }

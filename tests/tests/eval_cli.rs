@@ -1,6 +1,6 @@
 //! `mantm eval` through the real binary: the JSON layout, the all-planner comparison with its
-//! chart, reproducibility, and the errors for unknown planners, unknown maps and plans with no
-//! explorable area.
+//! chart, reproducibility, the replan rule, and the errors for unknown planners, replan rules,
+//! unknown maps and plans with no explorable area.
 
 use mantm_tests::{run, stderr};
 
@@ -36,6 +36,14 @@ fn single_planner_json_has_the_documented_shape() {
     assert!(o.status.success());
     let w: serde_json::Value = serde_json::from_slice(&std::fs::read(&again).expect("json")).expect("valid");
     assert_eq!(v["episodes"], w["episodes"]);
+    // The same episodes with goals kept until reached: the rule is recorded, and it changes them.
+    assert_eq!(v["replan"], "spent");
+    let reached = dir.path().join("reached.json");
+    let o = run("mantm", &["eval", "--planner", "nearest", "--maps", "61b1d655", "--agents", "2", "--episodes", "2", "--seed", "5", "--horizon", "200", "--replan", "reached", "--json", reached.to_str().expect("utf8")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&reached).expect("json")).expect("valid");
+    assert_eq!(r["replan"], "reached");
+    assert_ne!(v["episodes"], r["episodes"], "replanning spent goals changes the episodes");
 }
 
 #[test]
@@ -61,6 +69,9 @@ fn bad_requests_fail_clearly() {
     let o = run("mantm", &["eval", "--planner", "teleport", "--maps", "61b1d655"]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("unknown planner `teleport`"), "{}", stderr(&o));
+    let o = run("mantm", &["eval", "--planner", "nearest", "--maps", "61b1d655", "--replan", "soon"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("unknown replan rule `soon`; known: reached, spent"), "{}", stderr(&o));
 
     let o = run("mantm", &["eval", "--planner", "nearest", "--maps", "no-such-map"]);
     assert!(!o.status.success());

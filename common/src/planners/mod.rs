@@ -33,5 +33,5 @@ pub mod voronoi;
 mod baselines;
 
 pub use baselines::{PLANNER_NAMES, baseline};
-pub use explorer::{Explorer, GLOBAL_STEP_ENV_STEPS};
+pub use explorer::{Explorer, GLOBAL_STEP_ENV_STEPS, GOAL_SPENT_RADIUS_M, Replan};
 pub use global::{GlobalPlanner, PlanContext};

@@ -140,12 +140,6 @@ fn reachable_around(merged: &OccupancyMap, solver: &mut FmmSolver, from: (f64, f
     field.get(b).is_some_and(|d| d <= EDGE_DETOUR_FACTOR * straight)
 }
 
-/// True when no cell of `disc` around `cell` is left to see from it: each is explored (free or
-/// obstacle), off the map, or unknown with a known obstacle on the straight line to it.
-fn nothing_to_see(merged: &OccupancyMap, cell: Cell, disc: &[(i32, i32)]) -> bool {
-    disc.iter().all(|&(dr, dc)| !merged.unseen_in_sight(cell, cell.offset(dr, dc)))
-}
-
 impl TopoMap {
     /// An empty map for `n_agents` agents with the default range-ring encoder.
     pub fn new(n_agents: usize) -> Self {
@@ -314,7 +308,7 @@ impl TopoMap {
             let on_obstacle = || merged.obstacle().is_set(cell);
             let near_main = || mains.iter().any(|&(m, p)| m != g.parent && dist(p, g.pos_m) < GHOST_NEAR_MAIN_M);
             let duplicate = || kept.iter().any(|&k| dist(k, g.pos_m) < GHOST_DUPLICATE_M);
-            let explored = || nothing_to_see(merged, cell, &explored_disc);
+            let explored = || merged.nothing_to_see(cell, &explored_disc);
             // A wall in the way is fine if a path goes round it (through a door): the paper's
             // FMM test between a main node and its ghost. (The ghost's own cell is left out of
             // the line: a ghost on an obstacle goes by `on_obstacle`.)
@@ -420,10 +414,10 @@ mod tests {
         let by_wall = Cell::new(100, 145);
         assert!(disc.iter().any(|&(dr, dc)| !merged.explored().get(by_wall.offset(dr, dc)).is_none_or(|e| *e)), "unknown cells lie within the disc, behind the wall");
         assert!(!disc.iter().all(|&(dr, dc)| merged.is_free_explored(by_wall.offset(dr, dc))), "the disc is not all free: a free-only test keeps this ghost");
-        assert!(nothing_to_see(merged, by_wall, &disc));
+        assert!(merged.nothing_to_see(by_wall, &disc));
         // 3 m west, at the edge of the 3.2 m vision range: unknown open space is in sight.
-        assert!(!nothing_to_see(merged, Cell::new(100, 40), &disc));
+        assert!(!merged.nothing_to_see(Cell::new(100, 40), &disc));
         // Deep in the seen area, with no wall near: explored.
-        assert!(nothing_to_see(merged, Cell::new(100, 100), &disc));
+        assert!(merged.nothing_to_see(Cell::new(100, 100), &disc));
     }
 }

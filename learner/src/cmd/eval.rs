@@ -6,8 +6,8 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use crate::chart::BarPanel;
 use mantm_common::episodes::{EpisodeOutcome, Summary};
-use mantm_common::planners::PLANNER_NAMES;
-use mantm_htp::registry::{SHIPPED_LEARNED, run_named};
+use mantm_common::planners::{PLANNER_NAMES, Replan};
+use mantm_htp::registry::{NamedPolicy, SHIPPED_LEARNED, run_named};
 use mantm_common::sim::EnvConfig;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -27,6 +27,11 @@ pub struct EvalArgs {
     /// Env steps per episode (default: 300, or 600 on plans of 200 m² and more).
     #[arg(long)]
     horizon: Option<u32>,
+    /// When an agent takes a new goal between global steps: `spent` (once it is reached, or the
+    /// team has seen everything within 1.5 m of it) or `reached` (only once reached, the rule
+    /// before 2026-12-21).
+    #[arg(long, default_value = "spent", env = "MANTM_REPLAN")]
+    replan: Replan,
     /// Write every episode and the summary as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -45,13 +50,14 @@ struct PlannerResult {
 }
 
 impl PlannerResult {
-    fn to_json(&self, agents: usize) -> serde_json::Value {
+    fn to_json(&self, agents: usize, replan: Replan) -> serde_json::Value {
         let s = Summary::of(&self.outcomes);
         let horizon = self.outcomes.iter().map(|o| o.horizon).max().unwrap_or(0);
         json!({
             "planner": self.name,
             "agents": agents,
             "horizon": horizon,
+            "replan": replan.name(),
             "episodes": self.outcomes.iter().map(|o| json!({
                 "map": o.map, "seed": o.seed, "horizon": o.horizon, "steps": o.metrics.steps,
                 "coverage": o.metrics.coverage, "mutual_overlap": o.metrics.mutual_overlap,
@@ -85,15 +91,15 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let mut results = Vec::new();
     for name in &names {
         bar.set_message(name.clone());
-        let outcomes = run_named(&spaces, &specs, name, &device, base, args.horizon, &|_| bar.inc(1))?;
+        let outcomes = run_named(&spaces, &specs, &NamedPolicy { name, device: &device, replan: args.replan }, base, args.horizon, &|_| bar.inc(1))?;
         results.push(PlannerResult { name: name.clone(), outcomes });
     }
     bar.finish_and_clear();
     print_table(&results, args.set.agents, spaces.len(), args.set.episodes);
     let value = if names.len() == 1 {
-        results[0].to_json(args.set.agents)
+        results[0].to_json(args.set.agents, args.replan)
     } else {
-        json!({"planners": results.iter().map(|r| r.to_json(args.set.agents)).collect::<Vec<_>>()})
+        json!({"planners": results.iter().map(|r| r.to_json(args.set.agents, args.replan)).collect::<Vec<_>>()})
     };
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&value)?).with_context(|| format!("writing {}", path.display()))?;

@@ -4,8 +4,8 @@
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use mantm_common::episodes::{EpisodeOutcome, Summary};
-use mantm_htp::registry::{policy_by_name as by_name, run_named};
-use mantm_common::planners::PLANNER_NAMES;
+use mantm_htp::registry::{NamedPolicy, policy_by_name as by_name, run_named};
+use mantm_common::planners::{PLANNER_NAMES, Replan};
 use mantm_common::policy::run_to_horizon;
 use mantm_common::render::{Overlay, render_png};
 use mantm_common::sim::{Env, EnvConfig, PlanSpace, default_horizon};
@@ -41,7 +41,8 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     let mut results: Vec<(&str, Vec<EpisodeOutcome>)> = Vec::new();
     for policy in &args.planners {
         let policy = policy.as_str();
-        let outcomes = run_named(&spaces, &specs, policy, &burn::tensor::Device::flex(), base, None, &|_| bar.inc(1))?;
+        let named = NamedPolicy { name: policy, device: &burn::tensor::Device::flex(), replan: Replan::default() };
+        let outcomes = run_named(&spaces, &specs, &named, base, None, &|_| bar.inc(1))?;
         results.push((policy, outcomes));
     }
     bar.finish_and_clear();

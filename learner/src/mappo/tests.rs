@@ -172,7 +172,9 @@ fn imitation_fits_the_teachers_labels() {
     config.ppo.actor_lr = 3e-3;
     let mut trainer = Trainer::new(config, 9, &Device::flex()).expect("trainer");
     let (first_loss, first_accuracy) = trainer.imitate(&decisions, 1, 4).expect("one pass");
-    let (loss, accuracy) = trainer.imitate(&decisions, 30, 4).expect("more passes");
+    // 60 passes: the spent-goal replans' labels fit more slowly (after 30 the loss had halved,
+    // the training accuracy not yet risen).
+    let (loss, accuracy) = trainer.imitate(&decisions, 60, 4).expect("more passes");
     assert!(loss < 0.85 * first_loss, "loss {first_loss:.3} → {loss:.3} on {} decisions", decisions.len());
     assert!(accuracy > first_accuracy, "accuracy {first_accuracy:.3} → {accuracy:.3}, loss {first_loss:.3} → {loss:.3}");
 }
@@ -279,3 +281,4 @@ fn an_update_on_wgpu_matches_the_same_update_on_flex_and_checkpoints_cross_devic
     let (resumed, _) = Trainer::load_latest(dir.path(), &flex).expect("load").expect("a checkpoint");
     assert_eq!(weights(&resumed), wb, "a wgpu checkpoint resumes on flex with its weights");
 }
+

@@ -31,26 +31,33 @@ pub enum Replan {
 }
 
 impl Replan {
+    /// Every rule, in declaration order.
+    pub const ALL: [Self; 2] = [Self::Reached, Self::Spent];
     /// The command-line names, in declaration order.
-    pub const NAMES: [&'static str; 2] = ["reached", "spent"];
+    pub const NAMES: [&'static str; 2] = [Self::Reached.name(), Self::Spent.name()];
 
     /// This rule's command-line name.
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
-            Self::Reached => Self::NAMES[0],
-            Self::Spent => Self::NAMES[1],
+            Self::Reached => "reached",
+            Self::Spent => "spent",
         }
+    }
+}
+
+impl std::fmt::Display for Replan {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
 impl std::str::FromStr for Replan {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "reached" => Ok(Self::Reached),
-            "spent" => Ok(Self::Spent),
-            other => Err(format!("unknown replan rule `{other}`; known: {}", Self::NAMES.join(", "))),
-        }
+        Self::ALL
+            .into_iter()
+            .find(|r| r.name() == s)
+            .ok_or_else(|| format!("unknown replan rule `{s}`; known: {}", Self::NAMES.join(", ")))
     }
 }
 

@@ -35,7 +35,7 @@ pub struct RenderArgs {
     /// When an agent takes a new goal between global steps: `spent` (once it is reached, or the
     /// team has seen everything within 1.5 m of it) or `reached` (only once reached, the rule
     /// before 2026-12-21).
-    #[arg(long, default_value = "spent", env = "MANTM_REPLAN")]
+    #[arg(long, default_value_t, env = "MANTM_REPLAN")]
     replan: Replan,
     /// Output PNG.
     #[arg(long, default_value = "map.png")]

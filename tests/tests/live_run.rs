@@ -104,7 +104,7 @@ fn evaluate_coscan(grpc: &str, token: &str) {
         let channel = tonic::transport::Endpoint::from_shared(format!("http://{grpc}")).expect("url").connect().await.expect("connect");
         let mut client = EvaluationClient::with_interceptor(channel, bearer(Some(token)));
         let maps = client.list_maps(v1::ListMapsRequest {}).await.expect("maps").into_inner().maps;
-        let request = v1::EvaluateRequest { planner: "coscan".into(), maps: vec![maps[0].name.clone()], agents: 2, episodes: 1, seed: 3, horizon: 40 };
+        let request = v1::EvaluateRequest { planner: "coscan".into(), maps: vec![maps[0].name.clone()], agents: 2, episodes: 1, seed: 3, horizon: 40, replan: String::new() };
         client.evaluate(request).await.expect("coscan evaluation");
     });
 }

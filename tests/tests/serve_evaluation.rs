@@ -11,7 +11,7 @@ const TOKEN: &str = "evaluation-test-token-01";
 const MAP: &str = "61b1d6555f6ba6281deed0bd6fc33571";
 
 fn request(planner: &str, maps: &[&str], episodes: u32) -> v1::EvaluateRequest {
-    v1::EvaluateRequest { planner: planner.into(), maps: maps.iter().map(|m| m.to_string()).collect(), agents: 2, episodes, seed: 3, horizon: 60 }
+    v1::EvaluateRequest { planner: planner.into(), maps: maps.iter().map(|m| m.to_string()).collect(), agents: 2, episodes, seed: 3, horizon: 60, replan: String::new() }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -55,6 +55,15 @@ async fn evaluation_api_answers_checks_and_refuses() {
     assert!((summary.mean - mean).abs() < 1e-12, "summary mean {} vs {mean}", summary.mean);
     let again = client.evaluate(request("nearest", &[MAP], 2)).await.expect("evaluate").into_inner();
     assert_eq!(again.episodes, first.episodes, "the same seed gives the same episodes");
+    // The replan rule: empty is the default, `spent`; `reached` (the old schedule) is recorded
+    // and runs other episodes (these are `mantm eval`'s, which differ there too).
+    assert_eq!(first.replan, "spent");
+    let by_rule = |replan: &str| v1::EvaluateRequest { replan: replan.into(), seed: 5, horizon: 200, ..request("nearest", &[MAP], 2) };
+    let spent = client.evaluate(by_rule("spent")).await.expect("spent").into_inner();
+    let reached = client.evaluate(by_rule("reached")).await.expect("reached").into_inner();
+    assert_eq!((spent.replan.as_str(), reached.replan.as_str()), ("spent", "reached"));
+    assert_eq!(client.evaluate(by_rule("")).await.expect("default rule").into_inner().episodes, spent.episodes, "empty is `spent`");
+    assert_ne!(spent.episodes, reached.episodes, "replanning spent goals changes the episodes");
 
     let mut stream = client.evaluate_stream(request("nearest", &[MAP], 2)).await.expect("stream").into_inner();
     let mut progress = Vec::new();
@@ -84,6 +93,7 @@ async fn evaluation_api_answers_checks_and_refuses() {
         ("99 agents", v1::EvaluateRequest { agents: 99, ..request("nearest", &[MAP], 1) }, Code::InvalidArgument, "agents"),
         ("no maps", request("nearest", &[], 1), Code::InvalidArgument, "maps"),
         ("huge horizon", v1::EvaluateRequest { horizon: 1_000_000, ..request("nearest", &[MAP], 1) }, Code::InvalidArgument, "horizon"),
+        ("unknown replan rule", v1::EvaluateRequest { replan: "soon".into(), ..request("nearest", &[MAP], 1) }, Code::InvalidArgument, "unknown replan rule `soon`; known: reached, spent"),
         ("unknown planner", request("teleport", &[MAP], 1), Code::NotFound, "teleport"),
         ("a file path", request("htp:/etc/passwd", &[MAP], 1), Code::NotFound, "unknown planner"),
         ("a version not kept", request("htp@999", &[MAP], 1), Code::NotFound, "not kept"),
@@ -114,7 +124,7 @@ async fn evaluation_api_answers_checks_and_refuses() {
     assert!(list.service.iter().any(|s| s.name == "mantm.v1.Evaluation"), "v1alpha reflection");
 
     let metrics = learner.metrics();
-    assert!(metrics.contains("mantm_evaluations_total{planner=\"nearest\"} 3"), "{metrics}");
+    assert!(metrics.contains("mantm_evaluations_total{planner=\"nearest\"} 6"), "{metrics}");
     assert!(metrics.contains("mantm_process_rss_bytes") || metrics.contains("mantm_policy_version"), "{metrics}");
     let r = health.check(tonic_health::pb::HealthCheckRequest { service: String::new() }).await.expect("still healthy");
     assert_eq!(r.into_inner().status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);

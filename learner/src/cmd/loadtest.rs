@@ -241,7 +241,7 @@ async fn evaluator(args: Arc<LoadtestArgs>, token: BearerToken, run: Arc<Run>) -
     let map = maps.context("ListMaps")?.into_inner().maps.into_iter().next().context("the learner lists no maps")?.name;
     let mut seed = args.seed;
     while run.take() {
-        let request = v1::EvaluateRequest { planner: args.eval_planner.clone(), maps: vec![map.clone()], agents: 2, episodes: 1, seed, horizon: args.eval_horizon };
+        let request = v1::EvaluateRequest { planner: args.eval_planner.clone(), maps: vec![map.clone()], agents: 2, episodes: 1, seed, horizon: args.eval_horizon, replan: String::new() };
         seed += 1;
         let t = Instant::now();
         let r = client.evaluate(request).await;

@@ -15,9 +15,9 @@
 use super::state::Shared;
 use burn::tensor::Device;
 use mantm_common::episodes::{EpisodeOutcome, EpisodeSpec, Summary, run_episodes};
-use mantm_htp::registry::{FRESH, LearnedWeights, SHIPPED_LEARNED, learned_name};
+use mantm_htp::registry::{FRESH, LearnedWeights, NamedPolicy, SHIPPED_LEARNED, learned_name, policy_on};
 use mantm_htp::{ActionMode, Htp, HtpPlanner, checkpoint};
-use mantm_common::planners::{Explorer, PLANNER_NAMES};
+use mantm_common::planners::{Explorer, PLANNER_NAMES, Replan};
 use mantm_common::episodes::EpisodesError;
 use mantm_common::policy::ActionPolicy;
 use mantm_common::sim::{EnvConfig, PlanSpace};
@@ -106,10 +106,10 @@ impl EvaluationApi {
     }
 }
 
-fn policy_of(choice: &Choice, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, EpisodesError> {
+fn policy_of(choice: &Choice, replan: Replan, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, EpisodesError> {
     match choice {
-        Choice::Baseline(name) => mantm_htp::registry::policy_by_name(name, seed).map_err(|e| EpisodesError::Policy(Box::new(e))),
-        Choice::Htp(actor) => Ok(Box::new(Explorer::new(Box::new(HtpPlanner::new(actor.as_ref().clone(), Device::flex(), ActionMode::EVALUATION))))),
+        Choice::Baseline(name) => policy_on(&NamedPolicy { name, device: &Device::flex(), replan }, seed).map_err(|e| EpisodesError::Policy(Box::new(e))),
+        Choice::Htp(actor) => Ok(Box::new(Explorer::with_replan(Box::new(HtpPlanner::new(actor.as_ref().clone(), Device::flex(), ActionMode::EVALUATION)), replan))),
     }
 }
 
@@ -118,6 +118,7 @@ struct Job {
     request: v1::EvaluateRequest,
     spaces: Vec<Arc<PlanSpace>>,
     choice: Choice,
+    replan: Replan,
     slot: tokio::sync::OwnedSemaphorePermit,
 }
 
@@ -162,6 +163,7 @@ impl EvaluationApi {
         if r.horizon > MAX_EVAL_HORIZON_STEPS {
             return Err(Status::invalid_argument(format!("horizon must be at most {MAX_EVAL_HORIZON_STEPS} env steps (0: per map), got {}", r.horizon)));
         }
+        let replan = if r.replan.is_empty() { Replan::default() } else { r.replan.parse().map_err(Status::invalid_argument)? };
         let total = u64::from(r.episodes) * r.maps.len() as u64;
         if total > u64::from(self.max_episodes) {
             return Err(Status::invalid_argument(format!(
@@ -179,12 +181,12 @@ impl EvaluationApi {
         // The slot comes before any checkpoint is read.
         let slot = self.permits.clone().acquire_owned().await.map_err(|_| Status::unavailable("the learner is shutting down"))?;
         let choice = self.choose(&r.planner).await?;
-        Ok(Job { request: r, spaces, choice, slot })
+        Ok(Job { request: r, spaces, choice, replan, slot })
     }
 
     /// Runs a checked request when a slot is free; `on_done` sees each episode as it ends.
     async fn execute(&self, job: Job, on_done: impl Fn(&EpisodeOutcome) + Send + Sync + 'static) -> Result<v1::EvaluateResponse, Status> {
-        let Job { request: r, spaces, choice, slot } = job;
+        let Job { request: r, spaces, choice, replan, slot } = job;
         let specs: Vec<EpisodeSpec> = (0..spaces.len())
             .flat_map(|plan| (0..u64::from(r.episodes)).map(move |k| EpisodeSpec { plan, seed: r.seed.wrapping_add(k) }))
             .collect();
@@ -203,7 +205,7 @@ impl EvaluationApi {
                 if cancelled.load(std::sync::atomic::Ordering::Relaxed) {
                     return Err(EpisodesError::Policy(Box::new(Cancelled)));
                 }
-                policy_of(&choice, seed)
+                policy_of(&choice, replan, seed)
             };
             run_episodes(&spaces, &specs, &make, base, horizon, &on_done)
         })
@@ -226,6 +228,7 @@ impl EvaluationApi {
                 coverage: Some(summary.coverage.into()),
                 mutual_overlap: Some(summary.mutual_overlap.into()),
             }),
+            replan: replan.to_string(),
         })
     }
 }

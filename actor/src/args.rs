@@ -34,11 +34,9 @@ pub struct Args {
     /// Local mode: the policy (`walker`, `random-actions` or a planner name).
     #[arg(long, default_value = "walker")]
     pub policy: String,
-    /// Local mode: when an agent takes a new goal between global steps: `spent` (once it is reached, or the
-    /// team has seen everything within 1.5 m of it) or `reached` (only once reached, the rule
-    /// before 2026-12-21).
-    #[arg(long, default_value_t, env = "MANTM_REPLAN")]
-    pub replan: mantm_common::planners::Replan,
+    /// Local mode: when agents replan between global steps.
+    #[command(flatten)]
+    pub replan: mantm_htp::registry::ReplanArgs,
     /// Base seed of episodes (and of reconnect jitter).
     #[arg(long, default_value_t = 0, env = "MANTM_SEED")]
     pub seed: u64,

@@ -21,7 +21,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let start = Instant::now();
     let outcomes = pool.install(|| {
         let device = args.device.device();
-        let policy = NamedPolicy { name: &args.policy, device: &device, replan: args.replan };
+        let policy = NamedPolicy { name: &args.policy, device: &device, replan: args.replan.rule };
         run_named(&spaces, &specs, &policy, base, args.horizon, &|o| {
             tracing::info!(map = %o.map, seed = o.seed, steps = o.metrics.steps, coverage = o.metrics.coverage, mutual_overlap = o.metrics.mutual_overlap, "episode done");
         })

@@ -113,6 +113,17 @@ pub struct NamedPolicy<'a> {
     pub replan: Replan,
 }
 
+/// The `--replan` flag, shared by `mantm eval`, `mantm render` and the actor's dry run.
+#[cfg(feature = "clap")]
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct ReplanArgs {
+    /// When an agent takes a new goal between global steps: `spent` (once it is reached, or the
+    /// team has seen everything within 1.5 m of it) or `reached` (only once reached, the rule
+    /// before 2026-12-21). In `mantm-actor`, local mode only.
+    #[arg(long = "replan", value_name = "REPLAN", default_value_t, env = "MANTM_REPLAN")]
+    pub rule: Replan,
+}
+
 /// [`policy_by_name`] as `policy` says.
 pub fn policy_on(policy: &NamedPolicy<'_>, seed: u64) -> Result<Box<dyn ActionPolicy + Send>, PlannerError> {
     Ok(match policy.name {

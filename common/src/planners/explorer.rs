@@ -148,7 +148,8 @@ impl ActionPolicy for Explorer {
         let poses: Vec<Pose2> = env.agents().iter().map(|a| a.estimated_pose).collect();
         let step = env.tracker().step();
         let merged = env.maps().merged();
-        let left_to_see = |goal: Cell, disc: Option<&[(i32, i32)]>| disc.is_some_and(|d| !merged.nothing_to_see(goal, d));
+        let spent_disc = self.spent_disc.as_deref();
+        let left_to_see = |goal: Cell| spent_disc.is_some_and(|d| !merged.nothing_to_see(goal, d));
         // A goal is done when the agent is there (waiting out the 15 steps would idle it), or
         // when it is spent: it had something to see and the team has now seen it.
         let done: Vec<usize> = (0..n)
@@ -156,7 +157,7 @@ impl ActionPolicy for Explorer {
                 self.goals[i].is_none_or(|g| {
                     let here = Cell::from_metres(poses[i].x_m, poses[i].y_m);
                     here.distance_cells(self.locals[i].goal().unwrap_or(g)) < f64::from(GOAL_REACHED_CELLS)
-                        || (self.open[i] && !left_to_see(g, self.spent_disc.as_deref()))
+                        || (self.open[i] && !left_to_see(g))
                 })
             })
             .collect();
@@ -175,7 +176,7 @@ impl ActionPolicy for Explorer {
             done
         };
         for i in decided {
-            self.open[i] = self.goals[i].is_some_and(|g| left_to_see(g, self.spent_disc.as_deref()));
+            self.open[i] = self.goals[i].is_some_and(left_to_see);
         }
         (0..n)
             .map(|i| match self.goals[i] {

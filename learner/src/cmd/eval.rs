@@ -27,11 +27,8 @@ pub struct EvalArgs {
     /// Env steps per episode (default: 300, or 600 on plans of 200 m² and more).
     #[arg(long)]
     horizon: Option<u32>,
-    /// When an agent takes a new goal between global steps: `spent` (once it is reached, or the
-    /// team has seen everything within 1.5 m of it) or `reached` (only once reached, the rule
-    /// before 2026-12-21).
-    #[arg(long, default_value_t, env = "MANTM_REPLAN")]
-    replan: Replan,
+    #[command(flatten)]
+    replan: mantm_htp::registry::ReplanArgs,
     /// Write every episode and the summary as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -91,15 +88,15 @@ pub fn run(args: EvalArgs) -> anyhow::Result<()> {
     let mut results = Vec::new();
     for name in &names {
         bar.set_message(name.clone());
-        let outcomes = run_named(&spaces, &specs, &NamedPolicy { name, device: &device, replan: args.replan }, base, args.horizon, &|_| bar.inc(1))?;
+        let outcomes = run_named(&spaces, &specs, &NamedPolicy { name, device: &device, replan: args.replan.rule }, base, args.horizon, &|_| bar.inc(1))?;
         results.push(PlannerResult { name: name.clone(), outcomes });
     }
     bar.finish_and_clear();
     print_table(&results, args.set.agents, spaces.len(), args.set.episodes);
     let value = if names.len() == 1 {
-        results[0].to_json(args.set.agents, args.replan)
+        results[0].to_json(args.set.agents, args.replan.rule)
     } else {
-        json!({"planners": results.iter().map(|r| r.to_json(args.set.agents, args.replan)).collect::<Vec<_>>()})
+        json!({"planners": results.iter().map(|r| r.to_json(args.set.agents, args.replan.rule)).collect::<Vec<_>>()})
     };
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&value)?).with_context(|| format!("writing {}", path.display()))?;

@@ -4,7 +4,7 @@ use mantm_common::floorplan::catalog::resolve_one;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use mantm_common::floorplan::LoadOptions;
-use mantm_common::planners::{Explorer, Replan};
+use mantm_common::planners::Explorer;
 use mantm_common::policy::{ActionPolicy, run_to_horizon};
 use mantm_htp::registry::{self, PlannerError, SHIPPED_HTP, policy_by_name as by_name};
 use mantm_common::render::{Overlay, episode_title, render_png};
@@ -32,11 +32,8 @@ pub struct RenderArgs {
     /// (`walker`, `random-actions`).
     #[arg(long, alias = "planner", default_value = SHIPPED_HTP)]
     policy: String,
-    /// When an agent takes a new goal between global steps: `spent` (once it is reached, or the
-    /// team has seen everything within 1.5 m of it) or `reached` (only once reached, the rule
-    /// before 2026-12-21).
-    #[arg(long, default_value_t, env = "MANTM_REPLAN")]
-    replan: Replan,
+    #[command(flatten)]
+    replan: mantm_htp::registry::ReplanArgs,
     /// Output PNG.
     #[arg(long, default_value = "map.png")]
     out: PathBuf,
@@ -54,7 +51,7 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
     let mut env = Env::new(space, cfg, args.seed)?;
     // Planners are driven directly so their goals and the frontiers can be drawn.
     let mut explorer = match registry::planner_by_name(&args.policy, args.seed) {
-        Ok(p) => Some(Explorer::with_replan(p, args.replan)),
+        Ok(p) => Some(Explorer::with_replan(p, args.replan.rule)),
         Err(PlannerError::Unknown(_)) => None,
         Err(e) => return Err(e.into()),
     };

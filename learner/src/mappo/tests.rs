@@ -281,4 +281,3 @@ fn an_update_on_wgpu_matches_the_same_update_on_flex_and_checkpoints_cross_devic
     let (resumed, _) = Trainer::load_latest(dir.path(), &flex).expect("load").expect("a checkpoint");
     assert_eq!(weights(&resumed), wb, "a wgpu checkpoint resumes on flex with its weights");
 }
-

@@ -16,6 +16,7 @@ use anyhow::Context;
 use mantm_common::floorplan::LoadOptions;
 use mantm_common::floorplan::catalog::resolve_all;
 use mantm_htp::rl::reward::RewardConfig;
+use mantm_htp::rl::rollout::EpisodeRules;
 use mantm_htp::batcher::Batcher;
 use mantm_htp::rl::rollout::{Rollout, rollout, rollout_batched};
 use mantm_common::sim::{EnvConfig, PlanSpace, default_horizon};
@@ -106,7 +107,10 @@ async fn train(args: &Args, url: &str) -> anyhow::Result<()> {
             #[allow(deprecated)]
             None => serde_json::from_str(&reg.reward_config_json).context("the learner's reward config (JSON)")?,
         };
-        tracing::info!(actor = actor_id, session = reg.session, version = reg.policy_version, next_sequence = place.sequence, "registered with the learner");
+        // An empty rule comes from a learner older than the field, which ran the default.
+        let replan = if reg.replan.is_empty() { Default::default() } else { reg.replan.parse().map_err(anyhow::Error::msg).context("the learner's replan rule")? };
+        let rules = EpisodeRules { rewards, replan };
+        tracing::info!(actor = actor_id, session = reg.session, version = reg.policy_version, next_sequence = place.sequence, replan = %rules.replan, "registered with the learner");
         let watcher = tokio::spawn(follow(client.clone(), latest_tx.clone(), args.device.device()));
         let got_weights = matches!(
             tokio::time::timeout(FIRST_WEIGHTS_TIMEOUT, latest.wait_for(|p| p.as_ref().is_some_and(|p| p.incarnation == reg.incarnation && p.version >= reg.policy_version))).await,
@@ -118,7 +122,7 @@ async fn train(args: &Args, url: &str) -> anyhow::Result<()> {
             tokio::time::sleep(backoff.next_delay()).await;
             continue;
         }
-        let end = session(args, &actor_id, reg.session, client, &spaces, &pool, &rewards, &latest, &mut place, &mut backoff, &watcher).await;
+        let end = session(args, &actor_id, reg.session, client, &spaces, &pool, &rules, &latest, &mut place, &mut backoff, &watcher).await;
         let end = match end {
             SessionEnd::WatchEnded => match watcher.await {
                 Ok(WatchEnd::LearnerStopping) => SessionEnd::LearnerStopping,
@@ -160,7 +164,7 @@ async fn session(
     mut client: Client,
     spaces: &[Arc<PlanSpace>],
     pool: &Arc<rayon::ThreadPool>,
-    rewards: &RewardConfig,
+    rules: &EpisodeRules,
     latest: &watch::Receiver<Option<Arc<Policy>>>,
     place: &mut Place,
     backoff: &mut Backoff,
@@ -198,7 +202,7 @@ async fn session(
         let first = place.episodes;
         let k = args.envs as u64;
         let started = Instant::now();
-        let batch = run_envs(args, spaces, pool, rewards, &policy, agents, first, k).await;
+        let batch = run_envs(args, spaces, pool, rules, &policy, agents, first, k).await;
         place.episodes += k;
         place.batches += 1;
         match batch {
@@ -228,7 +232,7 @@ async fn run_envs(
     args: &Args,
     spaces: &[Arc<PlanSpace>],
     pool: &Arc<rayon::ThreadPool>,
-    rewards: &RewardConfig,
+    rules: &EpisodeRules,
     policy: &Arc<Policy>,
     agents: usize,
     first: u64,
@@ -242,7 +246,7 @@ async fn run_envs(
             (space, cfg, mantm_htp::rl::rollout::training_episode_seed(args.seed, e))
         })
         .collect();
-    let (pool, rewards, policy) = (pool.clone(), rewards.clone(), policy.clone());
+    let (pool, rules, policy) = (pool.clone(), rules.clone(), policy.clone());
     let wait = Duration::from_secs_f64(args.batch_wait_ms.max(0.0) / 1e3);
     let device = args.device.device();
     tokio::task::spawn_blocking(move || {
@@ -253,8 +257,8 @@ async fn run_envs(
                 .map(|(space, cfg, seed)| {
                     let map = space.plan().name().to_string();
                     let r = match &batcher {
-                        Some(b) => rollout_batched(space, cfg, seed, b.clone(), &rewards)?,
-                        None => rollout(space, cfg, seed, policy.actor.clone(), device.clone(), &rewards)?,
+                        Some(b) => rollout_batched(space, cfg, seed, b.clone(), &rules)?,
+                        None => rollout(space, cfg, seed, policy.actor.clone(), device.clone(), &rules)?,
                     };
                     Ok((r, map, seed))
                 })

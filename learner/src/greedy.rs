@@ -2,7 +2,7 @@
 //! updates (and after each warm-start round), so the curve compares like with like.
 
 use burn::tensor::Device;
-use mantm_common::planners::Explorer;
+use mantm_common::planners::{Explorer, Replan};
 use mantm_common::policy::run_to_horizon;
 use mantm_common::render::Overlay;
 use mantm_common::sim::{Env, EnvConfig, PlanSpace};
@@ -33,14 +33,14 @@ pub fn episode_config(space: &PlanSpace, agents: usize, horizon: u32) -> EnvConf
 }
 
 /// Greedy episodes of `actor` on the fixed evaluation set (`episodes` seeded episodes cycling
-/// through `spaces`, [`EVAL_TEAM_SIZE`] agents), averaged.
-pub fn evaluate(actor: &Htp, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32) -> anyhow::Result<Evaluation> {
-    Ok(evaluate_drawing(actor, spaces, episodes, horizon, false)?.0)
+/// through `spaces`, [`EVAL_TEAM_SIZE`] agents, the run's `replan` rule), averaged.
+pub fn evaluate(actor: &Htp, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32, replan: Replan) -> anyhow::Result<Evaluation> {
+    Ok(evaluate_drawing(actor, spaces, episodes, horizon, replan, false)?.0)
 }
 
 /// [`evaluate`], and with `picture` a PNG of the set's first episode at its end as `mantm
 /// render` draws it (none when drawing failed: the failure is logged, the evaluation stands).
-pub fn evaluate_drawing(actor: &Htp, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32, picture: bool) -> anyhow::Result<(Evaluation, Option<Vec<u8>>)> {
+pub fn evaluate_drawing(actor: &Htp, spaces: &[Arc<PlanSpace>], episodes: u64, horizon: u32, replan: Replan, picture: bool) -> anyhow::Result<(Evaluation, Option<Vec<u8>>)> {
     let agents = EVAL_TEAM_SIZE;
     let results: Vec<(Evaluation, Option<Vec<u8>>)> = (0..episodes)
         .into_par_iter()
@@ -48,7 +48,7 @@ pub fn evaluate_drawing(actor: &Htp, spaces: &[Arc<PlanSpace>], episodes: u64, h
             let space = spaces[i as usize % spaces.len()].clone();
             let cfg = episode_config(&space, agents, horizon);
             let mut env = Env::new(space, cfg, EVAL_SEED + i)?;
-            let mut explorer = Explorer::new(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::EVALUATION)));
+            let mut explorer = Explorer::with_replan(Box::new(HtpPlanner::new(actor.clone(), Device::flex(), ActionMode::EVALUATION)), replan);
             let m = run_to_horizon(&mut env, &mut explorer, |_| {})?;
             let png = (picture && i == 0).then(|| draw(&env, &explorer, EVAL_SEED + i)).flatten();
             Ok((Evaluation { steps: f64::from(m.steps), coverage: m.coverage, horizon: f64::from(cfg.horizon) }, png))

@@ -5,8 +5,7 @@
 
 use burn::tensor::Device;
 use mantm_common::floorplan::{LoadOptions, catalog};
-use mantm_htp::rl::reward::RewardConfig;
-use mantm_htp::rl::rollout::{Rollout, rollout};
+use mantm_htp::rl::rollout::{EpisodeRules, Rollout, rollout};
 use mantm_common::sim::{EnvConfig, PlanSpace};
 use mantm_proto::trajectory::{ChunkHeader, chunk_from_rollout};
 use mantm_proto::v1;
@@ -21,7 +20,7 @@ fn episode(seed: u64) -> Rollout {
     let space = Arc::new(PlanSpace::new(plan).expect("space"));
     let cfg = EnvConfig { n_agents: 2, horizon: 40, ..EnvConfig::default() };
     let actor = mantm_htp::planner::fresh_model().actor.clone();
-    rollout(space, cfg, seed, actor, Device::flex(), &RewardConfig::default()).expect("episode")
+    rollout(space, cfg, seed, actor, Device::flex(), &EpisodeRules::default()).expect("episode")
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

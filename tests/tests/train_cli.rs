@@ -31,9 +31,13 @@ fn a_short_run_writes_its_report_and_resumes() {
     assert_eq!(csv.lines().count(), 3, "header + 2 updates:\n{csv}");
     assert!(csv.lines().next().expect("header").contains("r_proximity"));
     assert!(image::open(run_dir.join("curves.png")).expect("png").width() >= 1000);
+    let config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("config.json")).expect("config")).expect("json");
+    assert_eq!(config["replan"], "spent", "the run records its replan rule, the default");
     let weights = format!("htp:{}", run_dir.join("htp.safetensors").display());
     let o = run("mantm", &["eval", "--planner", &weights, "--maps", "61b1d655", "--agents", "2", "--episodes", "1", "--horizon", "60"]);
     assert!(o.status.success(), "{}", stderr(&o));
+    let o = train(dir.path(), "3", &["--replan", "reached"]);
+    assert!(!o.status.success() && stderr(&o).contains("another config"), "a run resumes only under its own rule: {}", stderr(&o));
     let o = train(dir.path(), "3", &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("resuming from checkpoint"), "{}", stderr(&o));
@@ -63,4 +67,9 @@ fn bad_training_requests_fail_clearly() {
     assert!(!o.status.success() && stderr(&o).contains("--teacher"), "{}", stderr(&o));
     let o = train(dir.path(), "1", &["--teacher", "nobody"]);
     assert!(!o.status.success() && stderr(&o).contains("nobody"), "{}", stderr(&o));
+    let o = train(dir.path(), "1", &["--replan", "soon"]);
+    assert!(!o.status.success() && stderr(&o).contains("unknown replan rule `soon`; known: reached, spent"), "{}", stderr(&o));
+    std::fs::write(&cfg, "replan: soon\n").expect("write");
+    let o = train(dir.path(), "1", &["--config", cfg.to_str().expect("utf8")]);
+    assert!(!o.status.success() && stderr(&o).contains("bad.yaml") && stderr(&o).contains("soon"), "{}", stderr(&o));
 }

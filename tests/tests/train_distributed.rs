@@ -1,6 +1,7 @@
 //! `mantm train` without `--local`: the real learner and real actor processes on loopback; the
-//! policy version advances, the learner stops cleanly on SIGTERM and leaves the run report. The
-//! NCM and ANS-Merge baselines train through the same service.
+//! policy version advances, the actors run the learner's replan rule, the learner stops cleanly
+//! on SIGTERM and leaves the run report. The NCM and ANS-Merge baselines train through the same
+//! service.
 
 use mantm_htp::config::Architecture;
 use mantm_tests::{run, stderr};
@@ -23,7 +24,7 @@ fn train_remote(dir: &std::path::Path, actors: usize, updates: u64, extra: &[&st
 #[test]
 fn learner_and_two_actors_train_and_write_the_report() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let out = train_remote(dir.path(), 2, 3, &[]);
+    let out = train_remote(dir.path(), 2, 3, &["--replan", "reached"]);
     let version: u64 = out
         .split("policy version ")
         .nth(1)
@@ -42,7 +43,10 @@ fn learner_and_two_actors_train_and_write_the_report() {
     for i in 0..2 {
         let log = std::fs::read_to_string(run_dir.join(format!("actor-{i}.log"))).expect("actor log");
         assert!(log.contains("registered with the learner") && log.contains("batch done"), "actor {i}:\n{log}");
+        assert!(log.contains("replan=reached"), "actor {i} runs the learner's rule, not its own default:\n{log}");
     }
+    let config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("config.json")).expect("config")).expect("json");
+    assert_eq!(config["replan"], "reached");
     let learner = std::fs::read_to_string(run_dir.join("learner.log")).expect("learner log");
     assert!(learner.contains("SIGTERM") && learner.contains("training stopped"), "{learner}");
 }

@@ -19,8 +19,10 @@ pub const GOAL_SPENT_RADIUS_M: f64 = 1.5;
 
 /// When an agent takes a new goal before the next global step. The paper decides for all
 /// agents every 15 steps and names these synchronous decisions as a limitation; deciding when
-/// a goal is spent is this crate's answer, applied to every planner alike.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// a goal is spent is this crate's answer, applied to every planner alike. Config files name
+/// it as the command line does (`replan: reached`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Replan {
     /// Only when the agent reaches its goal (the schedule up to 2026-12-21).
     Reached,

@@ -9,7 +9,7 @@ use super::reward::{RewardConfig, RewardShaper, RewardTerms};
 use crate::batcher::Batcher;
 use crate::{ActionMode, Decision, Htp, HtpObservation, HtpPlanner, Recorder};
 use mantm_common::metrics::EpisodeMetrics;
-use mantm_common::planners::Explorer;
+use mantm_common::planners::{Explorer, Replan};
 use mantm_common::policy::ActionPolicy;
 use mantm_common::sim::{Env, EnvConfig, MAX_HORIZON_STEPS, PlanSpace, SimError};
 use burn::tensor::Device;
@@ -195,23 +195,34 @@ impl Rollout {
     }
 }
 
-/// Runs one episode of `actor` (sampling actions from `seed`) and returns its samples.
-pub fn rollout(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, actor: Htp, device: Device, rewards: &RewardConfig) -> Result<Rollout, SimError> {
-    run(space, cfg, seed, HtpPlanner::new(actor, device, ActionMode::sampled(seed ^ ACTION_STREAM)), rewards)
+/// How a training episode is run and scored: its reward weights, and when its agents replan
+/// between global steps. One value for every episode of a run, local or on remote actors.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct EpisodeRules {
+    /// Reward weights.
+    pub rewards: RewardConfig,
+    /// The [`Explorer`]'s replan rule.
+    pub replan: Replan,
+}
+
+/// Runs one episode of `actor` (sampling actions from `seed`) under `rules` and returns its
+/// samples.
+pub fn rollout(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, actor: Htp, device: Device, rules: &EpisodeRules) -> Result<Rollout, SimError> {
+    run(space, cfg, seed, HtpPlanner::new(actor, device, ActionMode::sampled(seed ^ ACTION_STREAM)), rules)
 }
 
 /// [`rollout`] with the actor's forwards batched across envs through `batcher`.
-pub fn rollout_batched(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, batcher: Arc<Batcher>, rewards: &RewardConfig) -> Result<Rollout, SimError> {
-    run(space, cfg, seed, HtpPlanner::batched(batcher, ActionMode::sampled(seed ^ ACTION_STREAM)), rewards)
+pub fn rollout_batched(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, batcher: Arc<Batcher>, rules: &EpisodeRules) -> Result<Rollout, SimError> {
+    run(space, cfg, seed, HtpPlanner::batched(batcher, ActionMode::sampled(seed ^ ACTION_STREAM)), rules)
 }
 
-fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, rewards: &RewardConfig) -> Result<Rollout, SimError> {
+fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, rules: &EpisodeRules) -> Result<Rollout, SimError> {
     let mut env = Env::new(space, cfg, seed)?;
     let n = env.agents().len();
     let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
     let planner = planner.with_recorder(recorder.clone());
-    let mut explorer = Explorer::new(Box::new(planner));
-    let mut shaper = RewardShaper::new(rewards.clone());
+    let mut explorer = Explorer::with_replan(Box::new(planner), rules.replan);
+    let mut shaper = RewardShaper::new(rules.rewards.clone());
     let mut decisions = Vec::new();
     let mut per_agent: Vec<Vec<Sample>> = vec![Vec::new(); n];
     let mut env_steps = 0u64;
@@ -257,31 +268,35 @@ fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, re
     }
 }
 
-/// Runs one episode driven by `teacher` and returns its labelled decisions (behaviour cloning
-/// data, observations of `architecture`), its metrics and the env steps it took.
+/// Runs one episode driven by `teacher` under `replan` and returns its labelled decisions
+/// (behaviour cloning data, observations of `architecture`), its metrics and the env steps it
+/// took.
 pub fn teacher_episode(
     space: Arc<PlanSpace>,
     cfg: EnvConfig,
     seed: u64,
+    replan: Replan,
     teacher: Box<dyn mantm_common::planners::GlobalPlanner>,
     architecture: crate::config::Architecture,
 ) -> Result<(Vec<Decision>, EpisodeMetrics, u64), SimError> {
     let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
-    labelled(space, cfg, seed, Box::new(crate::imitation::Imitation::new(teacher, recorder.clone(), architecture)), &recorder)
+    labelled(space, cfg, seed, replan, Box::new(crate::imitation::Imitation::new(teacher, recorder.clone(), architecture)), &recorder)
 }
 
-/// Runs one episode driven by `actor` (decoded by `mode`) with every decision labelled by
-/// `teacher`'s choice on the actor's own states (DAgger data), its metrics and env steps.
+/// Runs one episode driven by `actor` (decoded by `mode`) under `replan` with every decision
+/// labelled by `teacher`'s choice on the actor's own states (DAgger data), its metrics and env
+/// steps.
 pub fn student_episode(
     space: Arc<PlanSpace>,
     cfg: EnvConfig,
     seed: u64,
+    replan: Replan,
     (actor, device, mode): (Htp, Device, ActionMode),
     teacher: Box<dyn mantm_common::planners::GlobalPlanner>,
 ) -> Result<(Vec<Decision>, EpisodeMetrics, u64), SimError> {
     let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
     let planner = HtpPlanner::new(actor, device, mode).with_recorder(recorder.clone()).with_teacher(teacher);
-    labelled(space, cfg, seed, Box::new(planner), &recorder)
+    labelled(space, cfg, seed, replan, Box::new(planner), &recorder)
 }
 
 /// Runs `planner`, which records labelled decisions into `recorder`, to the horizon.
@@ -289,11 +304,12 @@ fn labelled(
     space: Arc<PlanSpace>,
     cfg: EnvConfig,
     seed: u64,
+    replan: Replan,
     planner: Box<dyn mantm_common::planners::GlobalPlanner>,
     recorder: &Recorder,
 ) -> Result<(Vec<Decision>, EpisodeMetrics, u64), SimError> {
     let mut env = Env::new(space, cfg, seed)?;
-    let mut explorer = Explorer::new(planner);
+    let mut explorer = Explorer::with_replan(planner, replan);
     let metrics = mantm_common::policy::run_to_horizon(&mut env, &mut explorer, |_| {})?;
     Ok((crate::planner::drain(recorder), metrics, u64::from(env.tracker().step())))
 }
@@ -347,7 +363,7 @@ mod tests {
         let cfg = EnvConfig { n_agents: 2, horizon: 90, ..EnvConfig::default() };
         let student = || (fresh_model().actor.clone(), Device::flex(), ActionMode::EVALUATION);
         let teacher = || by_name("nearest", 0).expect("planner");
-        let (labelled, metrics, steps) = student_episode(space.clone(), cfg, 3, student(), teacher()).expect("student episode");
+        let (labelled, metrics, steps) = student_episode(space.clone(), cfg, 3, Replan::default(), student(), teacher()).expect("student episode");
 
         let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
         let (actor, device, mode) = student();
@@ -361,7 +377,7 @@ mod tests {
         assert!(labelled.iter().zip(&own).any(|(l, o)| l.actions != o.actions), "labels are the student's own choices");
 
         // At the first decision both episodes are in the same state: the labels are the teacher's.
-        let (taught, _, _) = teacher_episode(space, cfg, 3, teacher(), crate::config::Architecture::Htp).expect("teacher episode");
+        let (taught, _, _) = teacher_episode(space, cfg, 3, Replan::default(), teacher(), crate::config::Architecture::Htp).expect("teacher episode");
         assert_eq!(labelled[0].observation, taught[0].observation);
         assert_eq!(labelled[0].actions, taught[0].actions);
     }
@@ -372,7 +388,7 @@ mod tests {
     fn a_rollout_ends_with_the_observation_of_its_last_state() {
         let space = Arc::new(PlanSpace::new(generate(22, &ProceduralConfig::default()).expect("plan")).expect("space"));
         let cfg = EnvConfig { n_agents: 2, horizon: 50, ..EnvConfig::default() };
-        let run = || rollout(space.clone(), cfg, 4, fresh_model().actor.clone(), Device::flex(), &RewardConfig::default()).expect("rollout");
+        let run = || rollout(space.clone(), cfg, 4, fresh_model().actor.clone(), Device::flex(), &EpisodeRules::default()).expect("rollout");
         let r = run();
         let tail = r.tail().expect("a tail");
         assert_eq!(tail.n_agents(), 2);
@@ -383,15 +399,44 @@ mod tests {
         assert_eq!((again.decisions(), again.samples(), again.tail()), (r.decisions(), r.samples(), r.tail()), "the same seed gives the same rollout");
     }
 
+    /// A run's replan rule reaches every kind of training episode: sampled rollouts, teacher
+    /// episodes and DAgger episodes take other decisions under `reached` than under `spent`,
+    /// and each rule repeats. (Under `reached` the sampled and teacher episodes decide less
+    /// often, as agents keep goals whose surroundings were seen; a fresh student's count can go
+    /// either way, since the episodes part after the first spent goal.)
+    #[test]
+    fn training_episodes_replan_by_the_runs_rule() {
+        let space = Arc::new(PlanSpace::new(generate(24, &ProceduralConfig::default()).expect("plan")).expect("space"));
+        let cfg = EnvConfig { n_agents: 3, horizon: 150, ..EnvConfig::default() };
+        let sampled = |replan| {
+            let rules = EpisodeRules { replan, ..EpisodeRules::default() };
+            rollout(space.clone(), cfg, 6, fresh_model().actor.clone(), Device::flex(), &rules).expect("rollout").decisions().to_vec()
+        };
+        let taught = |replan| teacher_episode(space.clone(), cfg, 6, replan, by_name("nearest", 0).expect("planner"), crate::config::Architecture::Htp).expect("teacher episode").0;
+        let student = |replan| {
+            let actor = (fresh_model().actor.clone(), Device::flex(), ActionMode::EVALUATION);
+            student_episode(space.clone(), cfg, 6, replan, actor, by_name("nearest", 0).expect("planner")).expect("student episode").0
+        };
+        for (kind, episode) in [("rollout", &sampled as &dyn Fn(Replan) -> Vec<Decision>), ("teacher", &taught), ("student", &student)] {
+            let (reached, spent) = (episode(Replan::Reached), episode(Replan::Spent));
+            assert_ne!(reached, spent, "{kind}: the rule changes the decisions");
+            assert_eq!(episode(Replan::Reached), reached, "{kind}: the same seed and rule repeat");
+            if kind != "student" {
+                assert!(reached.len() < spent.len(), "{kind}: {} decisions under `reached`, {} under `spent`", reached.len(), spent.len());
+            }
+        }
+    }
+
     /// A 120-step rollout of `architecture`'s fresh network on a procedural plan (N = 3) with
     /// `rewards`, after checking that its decisions are valid and the same seed repeats it
     /// exactly.
     fn fresh_rollout(architecture: crate::config::Architecture, rewards: &RewardConfig) -> (Arc<PlanSpace>, EnvConfig, Rollout) {
+        let rules = EpisodeRules { rewards: rewards.clone(), ..EpisodeRules::default() };
         let space = Arc::new(PlanSpace::new(generate(23, &ProceduralConfig::default()).expect("plan")).expect("space"));
         let cfg = EnvConfig { n_agents: 3, horizon: 120, ..EnvConfig::default() };
         let run = || {
             let actor = crate::planner::fresh_model_of(architecture).actor.clone();
-            rollout(space.clone(), cfg, 5, actor, Device::flex(), rewards).expect("rollout")
+            rollout(space.clone(), cfg, 5, actor, Device::flex(), &rules).expect("rollout")
         };
         let r = run();
         assert!(r.decisions().len() >= 2 && !r.samples().is_empty());

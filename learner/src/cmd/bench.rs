@@ -93,13 +93,13 @@ fn real_rollouts(episodes: u64) -> anyhow::Result<Vec<Rollout>> {
     let spaces = bundled_spaces()?;
     let device = burn::tensor::Device::flex();
     let (model, _) = mantm_htp::planner::shipped_model_of(mantm_htp::config::Architecture::Htp, &device)?;
-    let rewards = crate::mappo::config::TrainConfig::default().rewards;
+    let rules = crate::mappo::config::TrainConfig::default().episode_rules();
     (0..episodes)
         .into_par_iter()
         .map(|k| {
             let space = spaces[k as usize % spaces.len()].clone();
             let cfg = crate::greedy::episode_config(&space, 3 + (k as usize % 2), REAL_BATCH_HORIZON);
-            Ok(rollout(space, cfg, REAL_BATCH_SEED + k, model.actor.clone(), device.clone(), &rewards)?)
+            Ok(rollout(space, cfg, REAL_BATCH_SEED + k, model.actor.clone(), device.clone(), &rules)?)
         })
         .collect()
 }

@@ -121,6 +121,9 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     if let Some(c) = &args.config {
         serve.arg("--config").arg(c);
     }
+    if let Some(r) = args.replan {
+        serve.args(["--replan", r.name()]);
+    }
     match &args.init {
         Some(p) => serve.arg("--init").arg(p),
         None => serve.arg("--fresh"),

@@ -26,7 +26,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if !args.local {
         return super::launch::run(&args);
     }
-    let config = TrainConfig::load(args.config.as_deref())?;
+    let config = TrainConfig::load_with(args.config.as_deref(), args.replan)?;
     let plans = catalog::resolve_all(&args.plan_names(), &LoadOptions::default())?;
     let spaces: Vec<Arc<PlanSpace>> = plans.into_iter().map(|p| PlanSpace::new(p).map(Arc::new)).collect::<Result<_, _>>()?;
     anyhow::ensure!(!spaces.is_empty(), "no training plans");
@@ -53,7 +53,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     };
     let mut folder = RunFolder::open(&dir, &config, trainer.updates)?;
     let started = Instant::now();
-    let mut source = LocalSource::new(args.local_config(config.rewards.clone()), spaces.clone(), args.run_info(), started);
+    let mut source = LocalSource::new(args.local_config(), spaces.clone(), args.run_info(), started);
     if let Some(warm) = args.warm_start_config().filter(|_| trainer.updates == 0) {
         env_steps += crate::mappo::warm_start::run(&mut trainer, &warm, &spaces, &dir)?;
     }

@@ -6,7 +6,6 @@ use crate::mappo::warm_start::WarmStartConfig;
 use crate::runlog::RunInfo;
 use crate::training::local::LocalConfig;
 use mantm_common::floorplan::catalog::{OFFICE_PREFIX, PROCEDURAL_PREFIX};
-use mantm_htp::rl::reward::RewardConfig;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -35,6 +34,10 @@ pub struct TrainArgs {
     /// Training config (YAML or JSON `TrainConfig`); defaults are the official settings.
     #[arg(long, env = "MANTM_CONFIG")]
     pub config: Option<PathBuf>,
+    /// When agents replan between global steps in every episode of the run (`reached` or
+    /// `spent`), over the config's `replan` (default `spent`); recorded in `config.json`.
+    #[arg(long, value_name = "REPLAN")]
+    pub replan: Option<mantm_common::planners::Replan>,
     /// Training plans: files, folders, bundled ids, `bundled`, `proc:<seed>`, `proc-office:<seed>` (never `test/`).
     #[arg(long, num_args = 1.., default_values_t = ["bundled".to_string()])]
     pub maps: Vec<String>,
@@ -114,8 +117,8 @@ impl TrainArgs {
         names
     }
 
-    /// What the local source samples, scored with `rewards`.
-    pub fn local_config(&self, rewards: RewardConfig) -> LocalConfig {
+    /// What the local source samples.
+    pub fn local_config(&self) -> LocalConfig {
         LocalConfig {
             agents: self.agents.clone(),
             horizon: self.horizon,
@@ -123,7 +126,6 @@ impl TrainArgs {
             budget: Duration::from_secs_f64(self.minutes.max(0.0) * 60.0),
             max_updates: self.max_updates,
             seed: self.seed,
-            rewards,
         }
     }
 

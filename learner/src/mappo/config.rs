@@ -1,8 +1,10 @@
 //! [`TrainConfig`]: every training hyper-parameter in one serde file, defaults from the official
 //! MANTM train script (reference §8) unless a doc comment says otherwise.
 
+use mantm_common::planners::Replan;
 use mantm_htp::HtpConfig;
 use mantm_htp::rl::reward::RewardConfig;
+use mantm_htp::rl::rollout::EpisodeRules;
 use serde::{Deserialize, Serialize};
 
 /// MAPPO settings.
@@ -110,6 +112,10 @@ pub struct TrainConfig {
     pub ppo: PpoConfig,
     /// Reward weights.
     pub rewards: RewardConfig,
+    /// When the agents of every training, teacher, DAgger and evaluation episode replan
+    /// between global steps (default `spent`, the default of `mantm eval`). Every shipped file
+    /// predates that rule and was trained under `reached`.
+    pub replan: Replan,
 }
 
 impl TrainConfig {
@@ -121,5 +127,40 @@ impl TrainConfig {
         let config: Self = serde_yaml_ng::from_str(&text).with_context(|| format!("{}: not a training config", path.display()))?;
         config.network.validate().with_context(|| path.display().to_string())?;
         Ok(config)
+    }
+
+    /// [`Self::load`], with the replan rule of `--replan` when one was given.
+    pub fn load_with(path: Option<&std::path::Path>, replan: Option<Replan>) -> anyhow::Result<Self> {
+        let config = Self::load(path)?;
+        Ok(Self { replan: replan.unwrap_or(config.replan), ..config })
+    }
+
+    /// How the run's episodes are run and scored.
+    pub fn episode_rules(&self) -> EpisodeRules {
+        EpisodeRules { rewards: self.rewards.clone(), replan: self.replan }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A config file names its replan rule as the command line does, `--replan` wins over it,
+    /// and the rule reaches the episode rules and the JSON a run folder keeps.
+    #[test]
+    fn the_replan_rule_comes_from_the_file_or_the_flag() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("c.yaml");
+        std::fs::write(&path, "replan: reached\nppo:\n  epochs: 2\n").expect("write");
+        let file = TrainConfig::load(Some(&path)).expect("config");
+        assert_eq!((file.replan, file.ppo.epochs), (Replan::Reached, 2));
+        assert_eq!(TrainConfig::load_with(Some(&path), None).expect("config"), file);
+        let flagged = TrainConfig::load_with(Some(&path), Some(Replan::Spent)).expect("config");
+        assert_eq!((flagged.replan, flagged.ppo.epochs), (Replan::Spent, 2));
+        assert_eq!(TrainConfig::load(None).expect("defaults").episode_rules().replan, Replan::Spent);
+        assert_eq!(file.episode_rules(), EpisodeRules { rewards: file.rewards.clone(), replan: Replan::Reached });
+        let json = serde_json::to_value(&file).expect("json");
+        assert_eq!(json["replan"], "reached");
+        assert_eq!(serde_json::from_value::<TrainConfig>(json).expect("back"), file);
     }
 }

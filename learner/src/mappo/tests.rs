@@ -22,7 +22,7 @@ fn rollouts(trainer: &Trainer, space: &Arc<PlanSpace>, update: u64, episodes: u6
     (0..episodes)
         .map(|i| {
             let cfg = EnvConfig { n_agents: 2, horizon: 60, ..EnvConfig::default() };
-            rollout(space.clone(), cfg, update * 100 + i, actor.clone(), Device::flex(), &TrainConfig::default().rewards).expect("episode")
+            rollout(space.clone(), cfg, update * 100 + i, actor.clone(), Device::flex(), &TrainConfig::default().episode_rules()).expect("episode")
         })
         .collect()
 }
@@ -140,7 +140,7 @@ fn a_short_run_on_a_small_plan_improves_mean_reward() {
             .into_par_iter()
             .map(|seed| {
                 let cfg = EnvConfig { n_agents: 1, horizon: 90, ..EnvConfig::default() };
-                rollout(space.clone(), cfg, seed, actor.clone(), Device::flex(), &TrainConfig::default().rewards).expect("episode")
+                rollout(space.clone(), cfg, seed, actor.clone(), Device::flex(), &TrainConfig::default().episode_rules()).expect("episode")
             })
             .collect();
         rewards.push(batch.iter().flat_map(|r| r.samples()).map(|s| s.terms.total()).sum::<f64>() / EPISODES as f64);
@@ -164,7 +164,7 @@ fn imitation_fits_the_teachers_labels() {
         .flat_map(|seed| {
             let cfg = EnvConfig { n_agents: 2, horizon: 60, ..EnvConfig::default() };
             let teacher = mantm_htp::registry::planner_by_name("nearest", seed).expect("planner");
-            mantm_htp::rl::rollout::teacher_episode(space.clone(), cfg, seed, teacher, Architecture::Htp).expect("episode").0
+            mantm_htp::rl::rollout::teacher_episode(space.clone(), cfg, seed, Default::default(), teacher, Architecture::Htp).expect("episode").0
         })
         .collect();
     assert!(decisions.len() >= 8, "{} decisions", decisions.len());

@@ -11,6 +11,7 @@ use anyhow::Context;
 use burn::tensor::Device;
 use mantm_htp::{ActionMode, Decision, checkpoint};
 use mantm_common::metrics::EpisodeMetrics;
+use mantm_common::planners::Replan;
 use mantm_htp::registry::planner_by_name;
 use mantm_htp::config::Architecture;
 use mantm_htp::rl::rollout::{student_episode, teacher_episode};
@@ -95,7 +96,7 @@ pub fn run(trainer: &mut Trainer, args: &WarmStartConfig, spaces: &[Arc<PlanSpac
     let mut env_steps = 0;
     let mut data: Vec<Decision> = Vec::new();
     for round in 0..=args.dagger_rounds {
-        let (episodes, count) = if round == 0 { (teacher_episodes(args, teacher, spaces, network.architecture)?, args.bc_episodes) } else { (student_episodes(trainer, args, teacher, spaces, round)?, args.dagger_episodes) };
+        let (episodes, count) = if round == 0 { (teacher_episodes(args, teacher, spaces, network.architecture, trainer.config.replan)?, args.bc_episodes) } else { (student_episodes(trainer, args, teacher, spaces, round)?, args.dagger_episodes) };
         if count == 0 {
             continue;
         }
@@ -106,7 +107,7 @@ pub fn run(trainer: &mut Trainer, args: &WarmStartConfig, spaces: &[Arc<PlanSpac
         data.extend(episodes.into_iter().flat_map(|e| e.0));
         let epochs = if round == 0 { args.bc_epochs } else { args.dagger_epochs };
         let (loss, accuracy) = trainer.imitate(&data, epochs, MINIBATCH)?;
-        let Evaluation { steps: eval_steps, coverage: eval_coverage, .. } = evaluate(&trainer.inference_model().actor, spaces, args.eval_episodes, args.horizon)?;
+        let Evaluation { steps: eval_steps, coverage: eval_coverage, .. } = evaluate(&trainer.inference_model().actor, spaces, args.eval_episodes, args.horizon, trainer.config.replan)?;
         tracing::info!(teacher, round, decisions = data.len(), episode_steps, loss, accuracy, eval_steps, eval_coverage, "warm-start round");
         rounds.push(Round { round, decisions: data.len(), episode_steps, episode_coverage, loss, accuracy, eval_steps, eval_coverage });
         let name = if round == 0 { "htp-cloned.safetensors".to_string() } else { format!("htp-dagger-{round}.safetensors") };
@@ -131,22 +132,24 @@ fn write_rounds(dir: &Path, rounds: &[Round]) -> anyhow::Result<()> {
     ])
 }
 
-/// The teacher's own episodes (behaviour cloning data), team sizes and plans cycled.
-fn teacher_episodes(args: &WarmStartConfig, teacher: &str, spaces: &[Arc<PlanSpace>], architecture: Architecture) -> anyhow::Result<Vec<Labelled>> {
+/// The teacher's own episodes (behaviour cloning data) under the run's replan rule, team sizes
+/// and plans cycled.
+fn teacher_episodes(args: &WarmStartConfig, teacher: &str, spaces: &[Arc<PlanSpace>], architecture: Architecture, replan: Replan) -> anyhow::Result<Vec<Labelled>> {
     (0..args.bc_episodes)
         .into_par_iter()
         .map(|i| {
             let space = spaces[i as usize % spaces.len()].clone();
             let cfg = episode_config(&space, args.agents[i as usize % args.agents.len()], args.horizon);
             let planner = planner_by_name(teacher, episode_seed(0, args.seed, i))?;
-            Ok(teacher_episode(space, cfg, episode_seed(TEACHER_SEED, args.seed, i), planner, architecture)?)
+            Ok(teacher_episode(space, cfg, episode_seed(TEACHER_SEED, args.seed, i), replan, planner, architecture)?)
         })
         .collect()
 }
 
-/// Round `round`'s episodes driven by the current actor and labelled by the teacher.
+/// Round `round`'s episodes driven by the current actor under the run's replan rule and
+/// labelled by the teacher.
 fn student_episodes(trainer: &Trainer, args: &WarmStartConfig, teacher: &str, spaces: &[Arc<PlanSpace>], round: u64) -> anyhow::Result<Vec<Labelled>> {
-    let actor = trainer.inference_model().actor;
+    let (actor, replan) = (trainer.inference_model().actor, trainer.config.replan);
     (0..args.dagger_episodes)
         .into_par_iter()
         .map(|i| {
@@ -155,7 +158,7 @@ fn student_episodes(trainer: &Trainer, args: &WarmStartConfig, teacher: &str, sp
             let cfg = episode_config(&space, args.agents[k as usize % args.agents.len()], args.horizon);
             let student = (actor.clone(), Device::flex(), ActionMode::EVALUATION);
             let seed = episode_seed(DAGGER_SEED, args.seed, round * DAGGER_ROUND_SEEDS + i);
-            Ok(student_episode(space, cfg, seed, student, planner_by_name(teacher, seed)?)?)
+            Ok(student_episode(space, cfg, seed, replan, student, planner_by_name(teacher, seed)?)?)
         })
         .collect()
 }

@@ -221,8 +221,9 @@ impl Learner for LearnerApi {
             max_policy_lag: self.shared.ingest.max_policy_lag.min(u64::from(u32::MAX)) as u32,
             // For actors that predate the `reward_config` message.
             #[allow(deprecated)]
-            reward_config_json: serde_json::to_string(&self.shared.rewards).map_err(|e| Status::internal(e.to_string()))?,
-            reward_config: Some((&self.shared.rewards).into()),
+            reward_config_json: serde_json::to_string(&self.shared.rules.rewards).map_err(|e| Status::internal(e.to_string()))?,
+            reward_config: Some((&self.shared.rules.rewards).into()),
+            replan: self.shared.rules.replan.to_string(),
             max_message_bytes: self.shared.ingest.max_message_bytes as u64,
             next_sequence,
             incarnation: self.shared.incarnation(),

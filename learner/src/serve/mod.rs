@@ -89,6 +89,11 @@ pub struct ServeArgs {
     /// Training config (YAML or JSON `TrainConfig`); defaults are the official settings.
     #[arg(long, env = "MANTM_CONFIG")]
     pub config: Option<PathBuf>,
+    /// When agents replan between global steps in the actors' and the greedy evaluation's
+    /// episodes (`reached` or `spent`), over the config's `replan` (default `spent`); actors are
+    /// told it when they register.
+    #[arg(long, value_name = "REPLAN")]
+    pub replan: Option<mantm_common::planners::Replan>,
     /// Initial weights when there is no checkpoint (default: the shipped weights of the config's
     /// network, `models/<network>.safetensors`).
     #[arg(long, env = "MANTM_INIT")]
@@ -270,8 +275,8 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let auth = credentials(&args)?;
     anyhow::ensure!(args.episodes_per_update >= 1, "--episodes-per-update must be at least 1");
     anyhow::ensure!(args.queue_capacity >= 1, "--queue-capacity must be at least 1");
-    let config = TrainConfig::load(args.config.as_deref())?;
-    let (rewards, network) = (config.rewards.clone(), config.network.architecture);
+    let config = TrainConfig::load_with(args.config.as_deref(), args.replan)?;
+    let (rules, network) = (config.episode_rules(), config.network.architecture);
     let plans = catalog::resolve_all(&args.eval_maps, &LoadOptions::default())?;
     let spaces: Vec<Arc<PlanSpace>> = plans.into_iter().map(|p| PlanSpace::new(p).map(Arc::new)).collect::<Result<_, _>>()?;
     let maps = Arc::new(MapCatalog::new(spaces)?);
@@ -288,7 +293,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         message_deadline: Duration::from_millis(args.push_deadline_ms),
         max_weight_streams: args.max_weight_streams,
     };
-    let shared = Arc::new(Shared::new(ingest, (args.checkpoint_dir.clone(), trainer.run), (rewards, network), weights_rx, queue_tx));
+    let shared = Arc::new(Shared::new(ingest, (args.checkpoint_dir.clone(), trainer.run), (rules, network), weights_rx, queue_tx));
     let metrics_handle = telemetry::install()?;
     metrics::gauge!("mantm_policy_version").set(trainer.updates as f64);
     tokio::spawn(telemetry::sample(shared.clone(), metrics_handle.clone()));

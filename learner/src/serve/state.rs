@@ -3,8 +3,7 @@
 
 use crate::clock::unix_micros;
 use mantm_htp::config::Architecture;
-use mantm_htp::rl::reward::RewardConfig;
-use mantm_htp::rl::rollout::Rollout;
+use mantm_htp::rl::rollout::{EpisodeRules, Rollout};
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -215,8 +214,8 @@ pub struct Shared {
     pub checkpoint_dir: PathBuf,
     /// The training run whose checkpoints those are (others' are never served).
     pub run: u64,
-    /// The reward settings every actor must use.
-    pub rewards: RewardConfig,
+    /// The reward settings and replan rule every actor must use.
+    pub rules: EpisodeRules,
     /// The network trained, whose observations alone are accepted.
     pub network: Architecture,
     weights: watch::Receiver<Weights>,
@@ -242,7 +241,7 @@ impl Shared {
     pub fn new(
         ingest: IngestSettings,
         (checkpoint_dir, run): (PathBuf, u64),
-        (rewards, network): (RewardConfig, Architecture),
+        (rules, network): (EpisodeRules, Architecture),
         weights: watch::Receiver<Weights>,
         queue: mpsc::Sender<Work>,
     ) -> Self {
@@ -252,7 +251,7 @@ impl Shared {
         Self {
             checkpoint_dir,
             run,
-            rewards,
+            rules,
             network,
             weights,
             queue,
@@ -446,7 +445,7 @@ mod tests {
         let (_weights_tx, weights_rx) = watch::channel(Weights { version: 0, bytes: Vec::new().into(), stopping: false, published_unix_micros: 0 });
         let (queue_tx, _queue_rx) = mpsc::channel(4);
         let ingest = IngestSettings { max_policy_lag: 4, push_timeout: Duration::from_millis(10), queue_capacity: 4, max_message_bytes: 1 << 20, queue_kib: 1024, message_deadline: Duration::from_secs(1), max_weight_streams: 4 };
-        Shared::new(ingest, (PathBuf::from("unused"), 1), (RewardConfig::default(), Architecture::Htp), weights_rx, queue_tx)
+        Shared::new(ingest, (PathBuf::from("unused"), 1), (EpisodeRules::default(), Architecture::Htp), weights_rx, queue_tx)
     }
 
     #[test]

@@ -1,5 +1,5 @@
 //! [`LocalSource`]: the training loop's episodes sampled in this process, in parallel (rayon),
-//! with the trainer's current actor: `mantm train --local`.
+//! with the trainer's current actor under its config's episode rules: `mantm train --local`.
 
 use super::{UpdateSet, RolloutSource};
 use crate::greedy::episode_config;
@@ -8,7 +8,6 @@ use crate::runlog::{Row, RunInfo};
 use burn::tensor::Device;
 use indicatif::{ProgressBar, ProgressStyle};
 use mantm_common::sim::PlanSpace;
-use mantm_htp::rl::reward::RewardConfig;
 use mantm_htp::rl::rollout::{Rollout, rollout, training_episode_seed};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -29,8 +28,6 @@ pub struct LocalConfig {
     pub max_updates: Option<u64>,
     /// Seed of the run's episodes.
     pub seed: u64,
-    /// The rewards the episodes are scored with.
-    pub rewards: RewardConfig,
 }
 
 /// Episodes sampled here, cycling through the training plans.
@@ -63,13 +60,14 @@ impl RolloutSource for LocalSource {
         let c = &self.config;
         let agents = c.agents[(update as usize) % c.agents.len()];
         let actor = trainer.inference_model().actor;
+        let rules = trainer.config.episode_rules();
         let rollouts: Vec<Rollout> = (0..c.episodes_per_update)
             .into_par_iter()
             .map(|i| {
                 let k = update * c.episodes_per_update + i;
                 let space = self.spaces[(k as usize) % self.spaces.len()].clone();
                 let cfg = episode_config(&space, agents, c.horizon);
-                rollout(space, cfg, training_episode_seed(c.seed, k), actor.clone(), Device::flex(), &c.rewards)
+                rollout(space, cfg, training_episode_seed(c.seed, k), actor.clone(), Device::flex(), &rules)
             })
             .collect::<Result<_, _>>()?;
         Ok(Some(UpdateSet { agents, rollouts }))

@@ -108,7 +108,7 @@ pub fn run(
         }
         let eval = if schedule.eval_every > 0 && trainer.updates % schedule.eval_every == 0 && !eval_spaces.is_empty() {
             let actor = trainer.inference_model().actor;
-            let (evaluation, picture) = evaluate_drawing(&actor, eval_spaces, schedule.eval_episodes, schedule.eval_horizon, schedule.eval_picture)?;
+            let (evaluation, picture) = evaluate_drawing(&actor, eval_spaces, schedule.eval_episodes, schedule.eval_horizon, trainer.config.replan, schedule.eval_picture)?;
             source.evaluated(trainer.updates, &evaluation, picture);
             Some(evaluation)
         } else {

@@ -6,7 +6,7 @@
 use crate::config::Architecture;
 use crate::map_image::{GlobalFrame, MergedView, map_images};
 use crate::observation::{
-    DISTANCE_SCALE_M, GLOBAL_FEATURES, HISTORY_STEPS, HtpObservation, MAX_AGENTS, MAX_MAIN_NODES, NodeFeatures, POSITION_SCALE_M,
+    DISTANCE_SCALE_M, GLOBAL_FEATURES, feature_scale, HISTORY_STEPS, HtpObservation, MAX_AGENTS, MAX_MAIN_NODES, NodeFeatures, POSITION_SCALE_M,
     UNKNOWN_RADIUS_M, UNREACHABLE_DISTANCE,
 };
 use mantm_common::grid::{CELL_SIZE_M, Cell, disc_offsets};
@@ -172,16 +172,29 @@ fn visible_main(topo: &TopoMap, centroid: (f64, f64)) -> Vec<(NodeIndex, (f64, f
     main
 }
 
-/// What both observations measure every node against: the team's centroid and the disc of
-/// the unexplored-fraction feature.
+/// What every observation measures nodes against: the team's centroid, the disc of the
+/// unexplored-fraction feature, and the factor on the position and distance scales.
 struct Frame {
     agents_m: Vec<(f64, f64)>,
     centroid: (f64, f64),
     disc: Vec<(i32, i32)>,
+    scale: f64,
 }
 
 impl Frame {
+    /// The frame of `ctx` with the fixed scales (NCM's, ANS-Merge's and MAANS's, whose shipped
+    /// files were trained so).
     fn new(ctx: &PlanContext<'_>) -> Self {
+        Self::scaled(ctx, 1.0)
+    }
+
+    /// The HTP's frame: scales grown with the team's explored area ([`feature_scale`]).
+    fn explored(ctx: &PlanContext<'_>) -> Self {
+        let explored_m2 = ctx.maps.merged().explored_count() as f64 * CELL_SIZE_M * CELL_SIZE_M;
+        Self::scaled(ctx, feature_scale(explored_m2))
+    }
+
+    fn scaled(ctx: &PlanContext<'_>, scale: f64) -> Self {
         let agents_m: Vec<(f64, f64)> = ctx.poses.iter().map(|p| (p.x_m, p.y_m)).collect();
         let n = agents_m.len().max(1) as f64;
         let centroid = (agents_m.iter().map(|p| p.0).sum::<f64>() / n, agents_m.iter().map(|p| p.1).sum::<f64>() / n);
@@ -189,12 +202,13 @@ impl Frame {
             .into_iter()
             .filter(|(dr, dc)| dr % UNKNOWN_SAMPLE_STRIDE == 0 && dc % UNKNOWN_SAMPLE_STRIDE == 0)
             .collect();
-        Self { agents_m, centroid, disc }
+        Self { agents_m, centroid, disc, scale }
     }
 
     fn feature(&self, p: (f64, f64), history: bool, unknown: f32) -> NodeFeatures {
         let (s1, s2) = if history { (1.0, 0.0) } else { (0.0, 1.0) };
-        [((p.0 - self.centroid.0) / POSITION_SCALE_M) as f32, ((p.1 - self.centroid.1) / POSITION_SCALE_M) as f32, s1, s2, unknown]
+        let scale_m = POSITION_SCALE_M * self.scale;
+        [((p.0 - self.centroid.0) / scale_m) as f32, ((p.1 - self.centroid.1) / scale_m) as f32, s1, s2, unknown]
     }
 
     /// Current-graph nodes at `points`, with their unexplored fraction on `merged`.
@@ -204,9 +218,10 @@ impl Frame {
 }
 
 /// Normalised FMM distances from every agent (through unknown space) to each of `points`,
-/// row-major agents × points, one call per agent for each list in `lists`.
-fn distances<const L: usize>(ctx: &mut PlanContext<'_>, lists: [&[(f64, f64)]; L]) -> [Vec<f32>; L] {
-    let normalise = |d: Option<f32>| d.map_or(UNREACHABLE_DISTANCE, |d| (f64::from(d) * CELL_SIZE_M / DISTANCE_SCALE_M) as f32);
+/// row-major agents × points, one call per agent for each list in `lists`, on `frame`'s scale.
+fn distances<const L: usize>(ctx: &mut PlanContext<'_>, frame: &Frame, lists: [&[(f64, f64)]; L]) -> [Vec<f32>; L] {
+    let scale_m = DISTANCE_SCALE_M * frame.scale;
+    let normalise = |d: Option<f32>| d.map_or(UNREACHABLE_DISTANCE, |d| (f64::from(d) * CELL_SIZE_M / scale_m) as f32);
     let n = ctx.n_agents();
     let mut out: [Vec<f32>; L] = std::array::from_fn(|i| Vec::with_capacity(n * lists[i].len()));
     for a in 0..n {
@@ -226,7 +241,7 @@ fn globals(episode: EpisodeProgress, agents: usize, candidates: usize) -> [f32; 
 /// The HTP's observation of a decision, with the goals behind its ghost list; `None` when the
 /// map has no ghost nodes (nothing to choose).
 pub fn observe(topo: &TopoMap, history: &History, ctx: &mut PlanContext<'_>, episode: EpisodeProgress) -> Option<(HtpObservation, Candidates)> {
-    let frame = Frame::new(ctx);
+    let frame = Frame::explored(ctx);
     let main = visible_main(topo, frame.centroid);
     let slot: std::collections::HashMap<NodeIndex, u32> = main.iter().enumerate().map(|(i, m)| (m.0, i as u32)).collect();
     let mut ghosts_m = Vec::new();
@@ -246,7 +261,7 @@ pub fn observe(topo: &TopoMap, history: &History, ctx: &mut PlanContext<'_>, epi
     let past = |q: &VecDeque<(f64, f64)>| -> Vec<NodeFeatures> { q.iter().map(|&p| frame.feature(p, true, 0.0)).collect() };
     let main_m: Vec<(f64, f64)> = main.iter().map(|m| m.1).collect();
     let (agents, main, ghosts) = (frame.current(merged, &frame.agents_m), frame.current(merged, &main_m), frame.current(merged, &ghosts_m));
-    let [agent_main_distance, agent_ghost_distance] = distances(ctx, [&main_m, &ghosts_m]);
+    let [agent_main_distance, agent_ghost_distance] = distances(ctx, &frame, [&main_m, &ghosts_m]);
     let observation = HtpObservation {
         agents,
         main,
@@ -301,7 +316,7 @@ pub fn observe_frontiers(ctx: &mut PlanContext<'_>, episode: EpisodeProgress) ->
     }
     let nodes = frame.current(ctx.maps.merged(), &frontiers_m);
     let agents = frame.current(ctx.maps.merged(), &frame.agents_m);
-    let [agent_ghost_distance] = distances(ctx, [&frontiers_m]);
+    let [agent_ghost_distance] = distances(ctx, &frame, [&frontiers_m]);
     let observation = flat_observation(agents, nodes, agent_ghost_distance, globals(episode, frame.agents_m.len(), frontiers_m.len()), Vec::new());
     Some((observation, Candidates { ghosts_m: frontiers_m.clone(), parents_m: frontiers_m }))
 }
@@ -354,7 +369,66 @@ pub fn observe_map(ctx: &mut PlanContext<'_>, episode: EpisodeProgress) -> Optio
     let maps = map_images(view, &trails, &frame.agents_m, frontier_cells);
     let nodes = frame.current(merged, &goals_m);
     let agents = frame.current(merged, &frame.agents_m);
-    let [agent_ghost_distance] = distances(ctx, [&goals_m]);
+    let [agent_ghost_distance] = distances(ctx, &frame, [&goals_m]);
     let observation = flat_observation(agents, nodes, agent_ghost_distance, globals(episode, frame.agents_m.len(), frontiers.len()), maps);
     Some((observation, Candidates { ghosts_m: goals_m.clone(), parents_m: goals_m }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::observation::FEATURE_SCALE_SIDE_M;
+    use mantm_common::fmm::FmmSolver;
+    use mantm_common::floorplan::procedural::office;
+    use mantm_common::planners::{Explorer, baseline};
+    use mantm_common::policy::ActionPolicy;
+    use mantm_common::sim::{Env, EnvConfig, PlanSpace};
+    use std::sync::Arc;
+
+    /// The factor is 1 up to a home-sized explored area, then the explored side over
+    /// [`FEATURE_SCALE_SIDE_M`].
+    #[test]
+    fn feature_scales_grow_with_the_explored_side_beyond_a_home() {
+        let home_m2 = FEATURE_SCALE_SIDE_M * FEATURE_SCALE_SIDE_M;
+        assert_eq!((feature_scale(0.0), feature_scale(home_m2 / 2.0), feature_scale(home_m2)), (1.0, 1.0, 1.0));
+        assert!((feature_scale(4.0 * home_m2) - 2.0).abs() < 1e-12);
+        assert!(feature_scale(9.0 * home_m2) > feature_scale(4.0 * home_m2));
+    }
+
+    /// After 500 steps on an office floor the HTP's observation measures positions and FMM
+    /// distances on the scale grown with the explored area, and NCM's on the fixed scales.
+    #[test]
+    fn the_htp_sees_a_large_floor_on_its_explored_scale() {
+        let space = Arc::new(PlanSpace::new(office(0).expect("plan")).expect("space"));
+        let mut env = Env::new(space, EnvConfig { n_agents: 3, horizon: 600, ..EnvConfig::default() }, 1).expect("env");
+        let mut explorer = Explorer::new(baseline("nearest", 1).expect("planner"));
+        let (mut htp, mut ncm) = (EpisodeView::new(Architecture::Htp), EpisodeView::new(Architecture::Ncm));
+        for _ in 0..500 {
+            let actions = explorer.act(&env);
+            env.step(&actions).expect("step");
+            htp.follow(&env);
+            ncm.follow(&env);
+        }
+        let poses: Vec<_> = env.agents().iter().map(|a| a.estimated_pose).collect();
+        let centroid = (poses.iter().map(|p| p.x_m).sum::<f64>() / 3.0, poses.iter().map(|p| p.y_m).sum::<f64>() / 3.0);
+        let scale = feature_scale(env.maps().merged().explored_count() as f64 * CELL_SIZE_M * CELL_SIZE_M);
+        assert!(scale > 1.5, "an office floor explored beyond a home ({scale})");
+        let previous = vec![None; 3];
+        let mut solver = FmmSolver::new();
+        let mut ctx = PlanContext::new(env.maps(), poses.clone(), &previous, &mut solver);
+        let (seen_by_htp, ghosts) = htp.observe(&mut ctx).expect("ghosts");
+        let (seen_by_ncm, _) = ncm.observe(&mut ctx).expect("frontiers");
+        for ((h, n), p) in seen_by_htp.agents.iter().zip(&seen_by_ncm.agents).zip(&poses) {
+            let dx_m = p.x_m - centroid.0;
+            assert!((f64::from(h[0]) - dx_m / (POSITION_SCALE_M * scale)).abs() < 1e-5, "{h:?} at {dx_m} m");
+            assert!((f64::from(n[0]) - dx_m / POSITION_SCALE_M).abs() < 1e-5, "{n:?} at {dx_m} m");
+        }
+        let field = ctx.field_through_unknown(0);
+        let reachable: Vec<(f32, f32)> = ghosts.ghosts_m.iter().zip(&seen_by_htp.agent_ghost_distance).filter_map(|(g, &seen)| Some((field.get(Cell::from_metres(g.0, g.1))?, seen))).collect();
+        assert!(!reachable.is_empty(), "agent 0 reaches a ghost");
+        for (d_cells, seen) in reachable {
+            let expected = f64::from(d_cells) * CELL_SIZE_M / (DISTANCE_SCALE_M * scale);
+            assert!((f64::from(seen) - expected).abs() < 1e-4, "distance {seen} against {expected}");
+        }
+    }
 }

@@ -2,7 +2,7 @@
 //! (the wire format of actors and the input of [`HtpBatch`](crate::HtpBatch)).
 //!
 //! Every node is [`NODE_FEATURES`] numbers: position relative to the team's centroid divided by
-//! [`POSITION_SCALE_M`], the paper's two-bit semantic label ((0, 1) current, (1, 0) history), and
+//! [`POSITION_SCALE_M`] (on floors larger than a home, times [`feature_scale`]), the paper's two-bit semantic label ((0, 1) current, (1, 0) history), and
 //! the unexplored fraction of the merged map within [`UNKNOWN_RADIUS_M`] of the node, counting
 //! only unknown cells in the node's line of sight. The paper uses absolute grid positions in
 //! [0, map size]; positions relative to the team generalise across plans of any size and origin,
@@ -18,10 +18,24 @@ use serde::{Deserialize, Serialize};
 pub const NODE_FEATURES: usize = 5;
 /// Numbers in the critic's global vector (see [`HtpObservation::globals`]).
 pub const GLOBAL_FEATURES: usize = 4;
-/// Positions are metres from the team centroid divided by this.
+/// Positions are metres from the team centroid divided by this (times [`feature_scale`]).
 pub const POSITION_SCALE_M: f64 = 20.0;
-/// FMM distances are metres divided by this (official: 300 cells = 15 m).
+/// FMM distances are metres divided by this (official: 300 cells = 15 m), times
+/// [`feature_scale`].
 pub const DISTANCE_SCALE_M: f64 = 15.0;
+/// Side of the explored area (its square root) up to which the HTP's position and distance
+/// scales stay fixed; beyond it they grow with the explored side ([`feature_scale`]).
+pub const FEATURE_SCALE_SIDE_M: f64 = 8.0;
+
+/// The factor on [`POSITION_SCALE_M`] and [`DISTANCE_SCALE_M`] in the HTP's observation once
+/// the team has explored `explored_m2`: 1 up to [`FEATURE_SCALE_SIDE_M`]², then the explored
+/// side over it. On large floors it keeps positions and distances in the range the homes of
+/// training gave (and reachable ghosts nearer than [`UNREACHABLE_DISTANCE`]); the paper's
+/// fixed 15 m is the official code's choice for its homes (`models/README.md`, "Feature scales
+/// that grow with the explored area").
+pub fn feature_scale(explored_m2: f64) -> f64 {
+    (explored_m2.max(0.0).sqrt() / FEATURE_SCALE_SIDE_M).max(1.0)
+}
 /// Normalised distance given to targets the FMM cannot reach.
 pub const UNREACHABLE_DISTANCE: f32 = 3.0;
 /// Radius of the unexplored-fraction feature (unknown cells in line of sight), metres.

@@ -11,7 +11,9 @@ use mantm_common::sim::{Env, EnvConfig, PlanSpace};
 use std::path::Path;
 use std::sync::Arc;
 
-const STEPS: u32 = 150;
+/// Steps per episode: long enough for an agent that first clears the rooms around its start
+/// (on the Stata basement one HTP agent was 3.0 m from its start at step 150 and 12.7 m at 300).
+const STEPS: u32 = 300;
 
 /// Area the team saw in [`STEPS`] steps (m²) and how far each agent got from its start at any
 /// step (m): an agent that explores a wing and comes back is not stuck.

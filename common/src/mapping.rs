@@ -145,6 +145,11 @@ impl OccupancyMap {
         self.explored.count_true()
     }
 
+    /// Area of the explored cells, m².
+    pub fn explored_area_m2(&self) -> f64 {
+        self.explored_count() as f64 * CELL_SIZE_M * CELL_SIZE_M
+    }
+
     /// True when a known obstacle lies on the straight line from `from` to `to` (cell units:
     /// x = continuous column, y = continuous row), the cell holding `to` left out.
     pub fn obstacle_between(&self, from: (f64, f64), to: (f64, f64)) -> bool {

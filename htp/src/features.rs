@@ -190,8 +190,7 @@ impl Frame {
 
     /// The HTP's frame: scales grown with the team's explored area ([`feature_scale`]).
     fn explored(ctx: &PlanContext<'_>) -> Self {
-        let explored_m2 = ctx.maps.merged().explored_count() as f64 * CELL_SIZE_M * CELL_SIZE_M;
-        Self::scaled(ctx, feature_scale(explored_m2))
+        Self::scaled(ctx, feature_scale(ctx.maps.merged().explored_area_m2()))
     }
 
     fn scaled(ctx: &PlanContext<'_>, scale: f64) -> Self {
@@ -411,7 +410,7 @@ mod tests {
         }
         let poses: Vec<_> = env.agents().iter().map(|a| a.estimated_pose).collect();
         let centroid = (poses.iter().map(|p| p.x_m).sum::<f64>() / 3.0, poses.iter().map(|p| p.y_m).sum::<f64>() / 3.0);
-        let scale = feature_scale(env.maps().merged().explored_count() as f64 * CELL_SIZE_M * CELL_SIZE_M);
+        let scale = feature_scale(env.maps().merged().explored_area_m2());
         assert!(scale > 1.5, "an office floor explored beyond a home ({scale})");
         let previous = vec![None; 3];
         let mut solver = FmmSolver::new();

@@ -417,11 +417,13 @@ mod tests {
             let actor = (fresh_model().actor.clone(), Device::flex(), ActionMode::EVALUATION);
             student_episode(space.clone(), cfg, 6, replan, actor, by_name("nearest", 0).expect("planner")).expect("student episode").0
         };
-        for (kind, episode) in [("rollout", &sampled as &dyn Fn(Replan) -> Vec<Decision>), ("teacher", &taught), ("student", &student)] {
+        // Each kind, and whether it decides less often under `reached`.
+        let kinds = [("rollout", &sampled as &dyn Fn(Replan) -> Vec<Decision>, true), ("teacher", &taught, true), ("student", &student, false)];
+        for (kind, episode, fewer_when_reached) in kinds {
             let (reached, spent) = (episode(Replan::Reached), episode(Replan::Spent));
             assert_ne!(reached, spent, "{kind}: the rule changes the decisions");
             assert_eq!(episode(Replan::Reached), reached, "{kind}: the same seed and rule repeat");
-            if kind != "student" {
+            if fewer_when_reached {
                 assert!(reached.len() < spent.len(), "{kind}: {} decisions under `reached`, {} under `spent`", reached.len(), spent.len());
             }
         }

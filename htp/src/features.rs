@@ -6,8 +6,8 @@
 use crate::config::Architecture;
 use crate::map_image::{GlobalFrame, MergedView, map_images};
 use crate::observation::{
-    DISTANCE_SCALE_M, GLOBAL_FEATURES, feature_scale, HISTORY_STEPS, HtpObservation, MAX_AGENTS, MAX_MAIN_NODES, NodeFeatures, POSITION_SCALE_M,
-    UNKNOWN_RADIUS_M, UNREACHABLE_DISTANCE,
+    DISTANCE_SCALE_M, GLOBAL_FEATURES, HISTORY_STEPS, HtpObservation, MAX_AGENTS, MAX_MAIN_NODES, NodeFeatures, POSITION_SCALE_M,
+    UNKNOWN_RADIUS_M, UNREACHABLE_DISTANCE, feature_scale,
 };
 use mantm_common::grid::{CELL_SIZE_M, Cell, disc_offsets};
 use mantm_common::mapping::OccupancyMap;

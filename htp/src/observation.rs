@@ -2,9 +2,10 @@
 //! (the wire format of actors and the input of [`HtpBatch`](crate::HtpBatch)).
 //!
 //! Every node is [`NODE_FEATURES`] numbers: position relative to the team's centroid divided by
-//! [`POSITION_SCALE_M`] (on floors larger than a home, times [`feature_scale`]), the paper's two-bit semantic label ((0, 1) current, (1, 0) history), and
-//! the unexplored fraction of the merged map within [`UNKNOWN_RADIUS_M`] of the node, counting
-//! only unknown cells in the node's line of sight. The paper uses absolute grid positions in
+//! [`POSITION_SCALE_M`] (on floors larger than a home, times [`feature_scale`]), the paper's
+//! two-bit semantic label ((0, 1) current, (1, 0) history), and the unexplored fraction of the
+//! merged map within [`UNKNOWN_RADIUS_M`] of the node, counting only unknown cells in the node's
+//! line of sight. The paper uses absolute grid positions in
 //! [0, map size]; positions relative to the team generalise across plans of any size and origin,
 //! so we use those. The unexplored fraction is our addition: the paper's nodes carry no sign of
 //! how much is left to see near them, which our depth-only agents cannot learn from images. It

@@ -5,13 +5,13 @@
 //! [`POSITION_SCALE_M`] (on floors larger than a home, times [`feature_scale`]), the paper's
 //! two-bit semantic label ((0, 1) current, (1, 0) history), and the unexplored fraction of the
 //! merged map within [`UNKNOWN_RADIUS_M`] of the node, counting only unknown cells in the node's
-//! line of sight. The paper uses absolute grid positions in
-//! [0, map size]; positions relative to the team generalise across plans of any size and origin,
-//! so we use those. The unexplored fraction is our addition: the paper's nodes carry no sign of
-//! how much is left to see near them, which our depth-only agents cannot learn from images. It
-//! leaves out unknown cells behind known obstacles (the inside of a wall, a desk, the outside of
-//! the building), which no visit would reveal: counted, they made cluttered real buildings look
-//! unexplored for good (`models/README.md`).
+//! line of sight. The paper uses absolute grid positions in [0, map size]; positions relative to
+//! the team generalise across plans of any size and origin, so we use those. The unexplored
+//! fraction is our addition: the paper's nodes carry no sign of how much is left to see near them,
+//! which our depth-only agents cannot learn from images. It leaves out unknown cells behind known
+//! obstacles (the inside of a wall, a desk, the outside of the building), which no visit would
+//! reveal: counted, they made cluttered real buildings look unexplored for good
+//! (`models/README.md`).
 
 use serde::{Deserialize, Serialize};
 

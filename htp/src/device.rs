@@ -1,4 +1,4 @@
-//! Which burn backend runs the HTP: a run-time choice ([`DeviceArgs`], `--device` or
+//! Which burn backend runs the HTP: a run-time choice (`DeviceArgs`, `--device` or
 //! `MANTM_DEVICE`) of every command that runs the network. `flex` (pure-Rust eager CPU) is the
 //! default: measured fastest among the CPU backends that build here (see README, Benchmarks).
 //! `ndarray` (deprecated in burn 0.22) and the GPU backends `wgpu` and `cuda` are cargo

@@ -344,15 +344,14 @@ pub fn fits(architecture: Architecture, o: &HtpObservation) -> Result<(), Networ
     what.map_or(Ok(()), |what| Err(NetworkMismatch { what, network: architecture.name() }))
 }
 
-/// ANS-Merge's and MAANS's observation of a decision: every agent's map image
-/// ([`map_images`](crate::map_image::map_images)), and the
-/// [`GOAL_CELLS`](crate::observation::GOAL_CELLS) regions of the goal grid as the ghosts, in
-/// action order. Neural-SLAM's planner heads for its goal cell through
-/// unknown space; our FMM local planner takes known cells, so a region's goal is the frontier
-/// cluster centre nearest the region's centre (an explored region thus points at the nearest
-/// unexplored edge). Each region is a node at its goal with the HTP's node features and FMM
-/// distances, and the main nodes are the same, each its own parent, for the shared graph critic.
-/// `None` when the map has no frontier left.
+/// ANS-Merge's and MAANS's observation of a decision: every agent's map image ([`map_images`]), and
+/// the [`GOAL_CELLS`](crate::observation::GOAL_CELLS) regions of the goal grid as the ghosts, in
+/// action order. Neural-SLAM's planner heads for its goal cell through unknown space; our FMM local
+/// planner takes known cells, so a region's goal is the frontier cluster centre nearest the
+/// region's centre (an explored region thus points at the nearest unexplored edge). Each region is
+/// a node at its goal with the HTP's node features and FMM distances, and the main nodes are the
+/// same, each its own parent, for the shared graph critic. `None` when the map has no frontier
+/// left.
 pub fn observe_map(ctx: &mut PlanContext<'_>, episode: EpisodeProgress) -> Option<(HtpObservation, Candidates)> {
     let frame = Frame::new(ctx);
     let frontiers: Vec<(f64, f64)> = ctx.frontiers().iter().map(|c| c.centre.centre_m()).collect();

@@ -1,7 +1,7 @@
-//! ANS-Merge's and MAANS's map images: each agent's view of the team's merged map as [`MAP_CHANNELS`]
-//! channels of [`MAP_SIDE`]² pixels, after Neural-SLAM's 8-channel global-policy input (a local
-//! window and the whole map, each as obstacles, explored area, position and trail), and the goal
-//! grid over the same global frame.
+//! ANS-Merge's and MAANS's map images: each agent's view of the team's merged map as
+//! [`MAP_CHANNELS`](crate::observation::MAP_CHANNELS) channels of [`MAP_SIDE`]² pixels, after
+//! Neural-SLAM's 8-channel global-policy input (a local window and the whole map, each as
+//! obstacles, explored area, position and trail), and the goal grid over the same global frame.
 //!
 //! Channels, in order: local window (obstacles, explored fraction, own trail), whole map
 //! (obstacles, explored fraction, frontiers, own position, own trail). Neural-SLAM's local

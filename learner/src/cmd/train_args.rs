@@ -57,7 +57,7 @@ pub struct TrainArgs {
     /// Episodes per update.
     #[arg(long, default_value_t = 4)]
     pub episodes_per_update: u64,
-    /// Wall-clock budget, minutes.
+    /// Wall-clock budget, minutes (it also ends a `--max-updates` run early, with a warning).
     #[arg(long, default_value_t = 10.0)]
     pub minutes: f64,
     /// Stop after this many updates (whichever of the two comes first).

@@ -53,8 +53,14 @@ impl LocalSource {
 impl RolloutSource for LocalSource {
     fn next_update(&mut self, trainer: &Trainer) -> anyhow::Result<Option<UpdateSet>> {
         let update = trainer.updates;
-        if self.start.elapsed() >= self.config.budget || self.config.max_updates.is_some_and(|m| update >= m) {
+        let reached = self.config.max_updates.is_some_and(|m| update >= m);
+        if reached || self.start.elapsed() >= self.config.budget {
             self.bar.finish_and_clear();
+            if let (false, Some(max)) = (reached, self.config.max_updates) {
+                // A `--max-updates` run cut by the wall-clock budget: say so, since it resumes.
+                let minutes = self.config.budget.as_secs_f64() / 60.0;
+                tracing::warn!("the {minutes} min budget (--minutes) ran out after {update} of {max} updates; rerun with a larger --minutes to resume");
+            }
             return Ok(None);
         }
         let c = &self.config;

@@ -251,6 +251,8 @@ async fn watch(args: &TrainArgs, mut client: Client, learner: &mut Child) -> any
             last.queue_depth
         ));
         if start.elapsed() >= budget || args.max_updates.is_some_and(|m| last.updates >= m) {
+            bar.finish_and_clear();
+            crate::training::warn_if_budget_cut(budget, last.updates, args.max_updates);
             break;
         }
     }

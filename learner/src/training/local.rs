@@ -53,14 +53,9 @@ impl LocalSource {
 impl RolloutSource for LocalSource {
     fn next_update(&mut self, trainer: &Trainer) -> anyhow::Result<Option<UpdateSet>> {
         let update = trainer.updates;
-        let reached = self.config.max_updates.is_some_and(|m| update >= m);
-        if reached || self.start.elapsed() >= self.config.budget {
+        if self.start.elapsed() >= self.config.budget || self.config.max_updates.is_some_and(|m| update >= m) {
             self.bar.finish_and_clear();
-            if let (false, Some(max)) = (reached, self.config.max_updates) {
-                // A `--max-updates` run cut by the wall-clock budget: say so, since it resumes.
-                let minutes = self.config.budget.as_secs_f64() / 60.0;
-                tracing::warn!("the {minutes} min budget (--minutes) ran out after {update} of {max} updates; rerun with a larger --minutes to resume");
-            }
+            super::warn_if_budget_cut(self.config.budget, update, self.config.max_updates);
             return Ok(None);
         }
         let c = &self.config;

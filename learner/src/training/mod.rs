@@ -17,7 +17,17 @@ use mantm_common::sim::PlanSpace;
 use mantm_htp::rl::rollout::Rollout;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
+
+/// Warns when the wall-clock `budget` (`--minutes`) ended a run before its `max_updates`:
+/// the run folder resumes, so the fix is a rerun with more minutes (`train --local` and the
+/// distributed `train` both stop on whichever limit comes first).
+pub fn warn_if_budget_cut(budget: Duration, updates: u64, max_updates: Option<u64>) {
+    if let Some(max) = max_updates.filter(|&max| updates < max) {
+        let minutes = budget.as_secs_f64() / 60.0;
+        tracing::warn!("the {minutes} min budget (--minutes) ran out after {updates} of {max} updates; rerun with a larger --minutes to resume");
+    }
+}
 
 /// The episodes of one update, all of one team size.
 #[derive(Debug)]

@@ -7,5 +7,8 @@
 # 2e-4 clone 16 episodes to the same loss (2.58, 2.52) with entropy 2.5.
 network:
   architecture: ans-merge
+  # The five node features its shipped file was trained on (not the HTP's wide unexplored
+  # fraction, which its observation leaves at 0).
+  node_features: 5
 ppo:
   actor_lr: 0.0001

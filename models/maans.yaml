@@ -6,5 +6,8 @@
 # plus MAANS's overlap penalty, which its train script turns on.
 network:
   architecture: maans
+  # The five node features its shipped file was trained on (not the HTP's wide unexplored
+  # fraction, which its observation leaves at 0).
+  node_features: 5
 rewards:
   overlap_per_m2: 0.02

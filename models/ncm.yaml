@@ -3,3 +3,6 @@
 # where the paper says they differ. The cloning stages of deploy/local/train-ncm.sh use it.
 network:
   architecture: ncm
+  # The five node features its shipped file was trained on (not the HTP's wide unexplored
+  # fraction, which its observation leaves at 0).
+  node_features: 5

@@ -6,9 +6,9 @@
 # (train-htp.sh), `ncm` (train-ncm.sh), `ans-merge` (train-ans-merge.sh) or `maans`
 # (train-maans.sh), whose network configs are models/NETWORK.yaml; the prefix defaults to
 # NETWORK. REPLAN is the replan rule of every stage's episodes (`mantm train --replan`): the
-# default `reached` is the rule all four shipped files were trained under; `spent`, the rule
-# `mantm eval` runs by default since 2026-12-21, trains for it (models/README.md, "Replanning
-# spent goals").
+# default `reached` is the rule the three baselines' shipped files were trained under; `spent`,
+# the rule `mantm eval` runs by default since 2026-12-21, trains for it and made the shipped HTP
+# file (train-htp.sh passes it; models/README.md, "Replanning spent goals").
 # The weights end in runs/<prefix>-mappo/htp.safetensors (the run folder's file name for every
 # network). A cloning stage whose output exists is not run again; the MAPPO stage resumes from
 # its checkpoint.

@@ -68,7 +68,7 @@ pub struct HtpBatch {
 
 /// The node an empty history graph holds: a history-labelled node at the team centroid, so
 /// every set has a valid member and no attention row is all padding.
-pub const START_TOKEN: NodeFeatures = [0.0, 0.0, 1.0, 0.0, 0.0];
+pub const START_TOKEN: NodeFeatures = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
 
 fn node_set(sets: &[&[NodeFeatures]], device: &Device) -> NodeSet {
     let n = sets.iter().map(|s| s.len()).max().unwrap_or(0).max(1);

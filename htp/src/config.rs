@@ -77,6 +77,17 @@ pub struct HtpConfig {
     pub ghost_layers: usize,
     /// Hidden width of the critic's value head.
     pub critic_hidden: usize,
+    /// Node features the encoders read, the first of each node's
+    /// [`NODE_FEATURES`](crate::observation::NODE_FEATURES): all of them in new files; files
+    /// without the field (the baselines', older HTP files) read the
+    /// [`LEGACY_NODE_FEATURES`](crate::observation::LEGACY_NODE_FEATURES) they were trained on.
+    #[serde(default = "legacy_node_features")]
+    pub node_features: usize,
+}
+
+/// What a config without `node_features` reads.
+fn legacy_node_features() -> usize {
+    crate::observation::LEGACY_NODE_FEATURES
 }
 
 impl Default for HtpConfig {
@@ -90,6 +101,7 @@ impl Default for HtpConfig {
             main_layers: 1,
             ghost_layers: 3,
             critic_hidden: 64,
+            node_features: crate::observation::NODE_FEATURES,
         }
     }
 }
@@ -100,6 +112,9 @@ pub enum ConfigError {
     /// A width or count is zero.
     #[error("HTP config: `{0}` must be at least 1")]
     Zero(&'static str),
+    /// More node features read than observations carry, or none.
+    #[error("HTP config: `node_features` is {0}, must be 1..={max}", max = crate::observation::NODE_FEATURES)]
+    NodeFeatures(usize),
     /// Heads do not divide the hidden width.
     #[error("HTP config: hidden width {hidden} is not a multiple of {heads} heads")]
     Heads {
@@ -127,6 +142,9 @@ impl HtpConfig {
         }
         if self.encoder_widths.contains(&0) {
             return Err(ConfigError::Zero("encoder_widths"));
+        }
+        if !(1..=crate::observation::NODE_FEATURES).contains(&self.node_features) {
+            return Err(ConfigError::NodeFeatures(self.node_features));
         }
         if self.hidden % self.heads != 0 {
             return Err(ConfigError::Heads { hidden: self.hidden, heads: self.heads });

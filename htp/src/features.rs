@@ -7,7 +7,7 @@ use crate::config::Architecture;
 use crate::map_image::{GlobalFrame, MergedView, map_images};
 use crate::observation::{
     DISTANCE_SCALE_M, GLOBAL_FEATURES, HISTORY_STEPS, HtpObservation, MAX_AGENTS, MAX_MAIN_NODES, NodeFeatures, POSITION_SCALE_M,
-    UNKNOWN_RADIUS_M, UNREACHABLE_DISTANCE, feature_scale,
+    UNKNOWN_RADIUS_M, UNREACHABLE_DISTANCE, WIDE_UNKNOWN_RADIUS_M, feature_scale,
 };
 use mantm_common::grid::{CELL_SIZE_M, Cell, disc_offsets};
 use mantm_common::mapping::OccupancyMap;
@@ -18,6 +18,9 @@ use std::collections::VecDeque;
 
 /// Every this many cells of the feature disc is sampled (the fraction needs no more).
 const UNKNOWN_SAMPLE_STRIDE: i32 = 3;
+/// Every this many cells of the wide feature disc is sampled: about as many samples as the
+/// narrow disc's.
+const WIDE_UNKNOWN_SAMPLE_STRIDE: i32 = 8;
 
 /// Past agent positions, chosen main nodes and chosen ghosts, newest last, bounded to
 /// [`HISTORY_STEPS`] decisions per agent.
@@ -172,47 +175,53 @@ fn visible_main(topo: &TopoMap, centroid: (f64, f64)) -> Vec<(NodeIndex, (f64, f
     main
 }
 
-/// What every observation measures nodes against: the team's centroid, the disc of the
-/// unexplored-fraction feature, and the factor on the position and distance scales.
+/// What every observation measures nodes against: the team's centroid, the discs of the
+/// unexplored-fraction features, and the factor on the position and distance scales.
 struct Frame {
     agents_m: Vec<(f64, f64)>,
     centroid: (f64, f64),
     disc: Vec<(i32, i32)>,
+    /// The wide fraction's disc; empty (the feature 0) for the networks that do not read it.
+    wide_disc: Vec<(i32, i32)>,
     scale: f64,
 }
 
+/// The offsets of a disc of `radius_m`, every `stride` cells.
+fn sampled_disc(radius_m: f64, stride: i32) -> Vec<(i32, i32)> {
+    disc_offsets(radius_m / CELL_SIZE_M).into_iter().filter(|(dr, dc)| dr % stride == 0 && dc % stride == 0).collect()
+}
+
 impl Frame {
-    /// The frame of `ctx` with the fixed scales (NCM's, ANS-Merge's and MAANS's, whose shipped
-    /// files were trained so).
+    /// The frame of `ctx` with the fixed scales and no wide fraction (NCM's, ANS-Merge's and
+    /// MAANS's, whose shipped files were trained so).
     fn new(ctx: &PlanContext<'_>) -> Self {
-        Self::scaled(ctx, 1.0)
+        Self::scaled(ctx, 1.0, Vec::new())
     }
 
-    /// The HTP's frame: scales grown with the team's explored area ([`feature_scale`]).
+    /// The HTP's frame: scales grown with the team's explored area ([`feature_scale`]), and
+    /// the wide unexplored fraction.
     fn explored(ctx: &PlanContext<'_>) -> Self {
-        Self::scaled(ctx, feature_scale(ctx.maps.merged().explored_area_m2()))
+        Self::scaled(ctx, feature_scale(ctx.maps.merged().explored_area_m2()), sampled_disc(WIDE_UNKNOWN_RADIUS_M, WIDE_UNKNOWN_SAMPLE_STRIDE))
     }
 
-    fn scaled(ctx: &PlanContext<'_>, scale: f64) -> Self {
+    fn scaled(ctx: &PlanContext<'_>, scale: f64, wide_disc: Vec<(i32, i32)>) -> Self {
         let agents_m: Vec<(f64, f64)> = ctx.poses.iter().map(|p| (p.x_m, p.y_m)).collect();
         let n = agents_m.len().max(1) as f64;
         let centroid = (agents_m.iter().map(|p| p.0).sum::<f64>() / n, agents_m.iter().map(|p| p.1).sum::<f64>() / n);
-        let disc = disc_offsets(UNKNOWN_RADIUS_M / CELL_SIZE_M)
-            .into_iter()
-            .filter(|(dr, dc)| dr % UNKNOWN_SAMPLE_STRIDE == 0 && dc % UNKNOWN_SAMPLE_STRIDE == 0)
-            .collect();
-        Self { agents_m, centroid, disc, scale }
+        Self { agents_m, centroid, disc: sampled_disc(UNKNOWN_RADIUS_M, UNKNOWN_SAMPLE_STRIDE), wide_disc, scale }
     }
 
-    fn feature(&self, p: (f64, f64), history: bool, unknown: f32) -> NodeFeatures {
+    /// A node at `p`; `unknown` holds its narrow and wide unexplored fractions (0 for history).
+    fn feature(&self, p: (f64, f64), history: bool, unknown: [f32; 2]) -> NodeFeatures {
         let (s1, s2) = if history { (1.0, 0.0) } else { (0.0, 1.0) };
         let scale_m = POSITION_SCALE_M * self.scale;
-        [((p.0 - self.centroid.0) / scale_m) as f32, ((p.1 - self.centroid.1) / scale_m) as f32, s1, s2, unknown]
+        [((p.0 - self.centroid.0) / scale_m) as f32, ((p.1 - self.centroid.1) / scale_m) as f32, s1, s2, unknown[0], unknown[1]]
     }
 
-    /// Current-graph nodes at `points`, with their unexplored fraction on `merged`.
+    /// Current-graph nodes at `points`, with their unexplored fractions on `merged`.
     fn current(&self, merged: &OccupancyMap, points: &[(f64, f64)]) -> Vec<NodeFeatures> {
-        points.iter().map(|&p| self.feature(p, false, unknown_fraction(merged, &self.disc, p))).collect()
+        let fraction = |disc: &[(i32, i32)], p| if disc.is_empty() { 0.0 } else { unknown_fraction(merged, disc, p) };
+        points.iter().map(|&p| self.feature(p, false, [fraction(&self.disc, p), fraction(&self.wide_disc, p)])).collect()
     }
 }
 
@@ -257,7 +266,7 @@ pub fn observe(topo: &TopoMap, history: &History, ctx: &mut PlanContext<'_>, epi
         return None;
     }
     let merged = ctx.maps.merged();
-    let past = |q: &VecDeque<(f64, f64)>| -> Vec<NodeFeatures> { q.iter().map(|&p| frame.feature(p, true, 0.0)).collect() };
+    let past = |q: &VecDeque<(f64, f64)>| -> Vec<NodeFeatures> { q.iter().map(|&p| frame.feature(p, true, [0.0; 2])).collect() };
     let main_m: Vec<(f64, f64)> = main.iter().map(|m| m.1).collect();
     let (agents, main, ghosts) = (frame.current(merged, &frame.agents_m), frame.current(merged, &main_m), frame.current(merged, &ghosts_m));
     let [agent_main_distance, agent_ghost_distance] = distances(ctx, &frame, [&main_m, &ghosts_m]);
@@ -394,7 +403,8 @@ mod tests {
     }
 
     /// After 500 steps on an office floor the HTP's observation measures positions and FMM
-    /// distances on the scale grown with the explored area, and NCM's on the fixed scales.
+    /// distances on the scale grown with the explored area, and NCM's on the fixed scales; only
+    /// the HTP's carries the wide unexplored fraction.
     #[test]
     fn the_htp_sees_a_large_floor_on_its_explored_scale() {
         let space = Arc::new(PlanSpace::new(office(0).expect("plan")).expect("space"));
@@ -421,6 +431,11 @@ mod tests {
             assert!((f64::from(h[0]) - dx_m / (POSITION_SCALE_M * scale)).abs() < 1e-5, "{h:?} at {dx_m} m");
             assert!((f64::from(n[0]) - dx_m / POSITION_SCALE_M).abs() < 1e-5, "{n:?} at {dx_m} m");
         }
+        // The wide unexplored fraction is the HTP's alone; ghosts stand where unknown space is.
+        assert!(seen_by_ncm.agents.iter().chain(&seen_by_ncm.ghosts).all(|n| n[5] == 0.0), "NCM has no wide fraction");
+        assert!(seen_by_htp.ghosts.iter().all(|n| (0.0..=1.0).contains(&n[5])));
+        assert!(seen_by_htp.ghosts.iter().any(|n| n[5] > 0.0), "some ghost opens onto unknown space");
+        assert!(seen_by_htp.agent_history.iter().all(|n| n[4] == 0.0 && n[5] == 0.0), "history nodes carry no fraction");
         let field = ctx.field_through_unknown(0);
         let reachable: Vec<(f32, f32)> = ghosts.ghosts_m.iter().zip(&seen_by_htp.agent_ghost_distance).filter_map(|(g, &seen)| Some((field.get(Cell::from_metres(g.0, g.1))?, seen))).collect();
         assert!(!reachable.is_empty(), "agent 0 reaches a ghost");

@@ -28,6 +28,11 @@ impl Mlp {
         }
     }
 
+    /// Width of the last dimension the MLP reads (0 for an empty one).
+    pub fn input_width(&self) -> usize {
+        self.layers.first().map_or(0, |l| l.weight.dims()[0])
+    }
+
     /// Applies the MLP to the last dimension.
     pub fn forward<const D: usize>(&self, mut x: Tensor<D>) -> Tensor<D> {
         let last = self.layers.len().saturating_sub(1);

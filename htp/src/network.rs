@@ -33,7 +33,7 @@ use crate::config::{Architecture, ConfigError, HtpConfig};
 use crate::layers::{CrossAttention, IndividualEncoder, Mlp, RelationEncoder};
 use crate::map_policy::MapPolicy;
 use crate::team_former::TeamFormer;
-use crate::observation::{GLOBAL_FEATURES, GOAL_CELLS, MAP_VALUES, NODE_FEATURES};
+use crate::observation::{GLOBAL_FEATURES, GOAL_CELLS, MAP_VALUES};
 use burn::module::Module;
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Device, Tensor};
@@ -66,15 +66,18 @@ pub struct PolicyOutput {
 }
 
 fn encoder_widths(config: &HtpConfig) -> Vec<usize> {
-    let mut w = vec![NODE_FEATURES];
+    let mut w = vec![config.node_features];
     w.extend(&config.encoder_widths);
     w.push(config.hidden);
     w
 }
 
-/// Encodes several node sets with one MLP call and splits the result back.
+/// Encodes several node sets with one MLP call and splits the result back; the encoder reads
+/// the first of each node's features (as many as its config's `node_features`).
 fn encode_sets(encoder: &Mlp, sets: &[&NodeSet]) -> Vec<Tensor<3>> {
-    let encoded = encoder.forward(Tensor::cat(sets.iter().map(|s| s.features.clone()).collect(), 1));
+    let features = Tensor::cat(sets.iter().map(|s| s.features.clone()).collect(), 1);
+    let read = encoder.input_width().min(features.dims()[2]);
+    let encoded = encoder.forward(features.narrow(2, 0, read));
     let mut start = 0;
     sets.iter()
         .map(|s| {
@@ -235,7 +238,7 @@ impl Critic {
         let d = config.hidden;
         let c = config.critic_hidden;
         Ok(Self {
-            encoder: Mlp::new(&[NODE_FEATURES, 2 * d, d], device),
+            encoder: Mlp::new(&[config.node_features, 2 * d, d], device),
             agents: IndividualEncoder::new(d, config.heads, device),
             relation: RelationEncoder::new(d, config.relation_hidden, true, device),
             head: Mlp::new(&[5 * d + GLOBAL_FEATURES + 1, c, c, 1], device),

@@ -11,12 +11,17 @@
 //! which our depth-only agents cannot learn from images. It leaves out unknown cells behind known
 //! obstacles (the inside of a wall, a desk, the outside of the building), which no visit would
 //! reveal: counted, they made cluttered real buildings look unexplored for good
-//! (`models/README.md`).
+//! (`models/README.md`). The sixth number is the same fraction within the wider
+//! [`WIDE_UNKNOWN_RADIUS_M`], a room's reach: how much a ghost opens onto, not only what its
+//! own visit reveals (HTP files from before it read the first five, [`LEGACY_NODE_FEATURES`]).
 
 use serde::{Deserialize, Serialize};
 
 /// Numbers per node.
-pub const NODE_FEATURES: usize = 5;
+pub const NODE_FEATURES: usize = 6;
+/// Numbers per node that files written before the wide unexplored fraction read (the NCM,
+/// ANS-Merge and MAANS files, and HTP files without `node_features` in their config).
+pub const LEGACY_NODE_FEATURES: usize = 5;
 /// Numbers in the critic's global vector (see [`HtpObservation::globals`]).
 pub const GLOBAL_FEATURES: usize = 4;
 /// Positions are metres from the team centroid divided by this (times [`feature_scale`]).
@@ -41,6 +46,8 @@ pub fn feature_scale(explored_m2: f64) -> f64 {
 pub const UNREACHABLE_DISTANCE: f32 = 3.0;
 /// Radius of the unexplored-fraction feature (unknown cells in line of sight), metres.
 pub const UNKNOWN_RADIUS_M: f64 = 1.5;
+/// Radius of the wide unexplored fraction (the sixth node feature), metres: about a room.
+pub const WIDE_UNKNOWN_RADIUS_M: f64 = 4.0;
 /// Past global steps kept in the history graphs (official 20 per agent).
 pub const HISTORY_STEPS: usize = 20;
 /// Most main nodes in one observation (official `graph_memory_size` 100).
@@ -240,7 +247,7 @@ impl HtpObservation {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let node = |history: bool, rng: &mut rand_chacha::ChaCha8Rng| -> NodeFeatures {
             let (s1, s2) = if history { (1.0, 0.0) } else { (0.0, 1.0) };
-            [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), s1, s2, rng.random_range(0.0..1.0)]
+            [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), s1, s2, rng.random_range(0.0..1.0), rng.random_range(0.0..1.0)]
         };
         let SyntheticSizes { agents: a, main: m, ghosts_per_main, history_steps } = sizes;
         let g = m * ghosts_per_main;

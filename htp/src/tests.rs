@@ -275,8 +275,8 @@ fn ncm_scores_every_frontier_with_padding_at_zero_and_ignores_what_it_has_no_use
     }
     // No memory: a history in the observation changes nothing.
     let mut remembering = small.clone();
-    remembering.agent_history = vec![[0.3, -0.2, 1.0, 0.0, 0.0]; 4];
-    remembering.ghost_history = vec![[0.1, 0.4, 1.0, 0.0, 0.0]; 4];
+    remembering.agent_history = vec![[0.3, -0.2, 1.0, 0.0, 0.0, 0.0]; 4];
+    remembering.ghost_history = vec![[0.1, 0.4, 1.0, 0.0, 0.0, 0.0]; 4];
     let with_history = values(model.actor.forward(&HtpBatch::new(&[&remembering], &device).expect("valid")).log_probs.exp());
     assert_eq!(alone, with_history);
     // Distances do: they are NCM's edge features.
@@ -333,6 +333,33 @@ fn ncm_checkpoints_keep_their_architecture_and_htp_files_do_not_name_one() {
     // An NCM file's tensors do not fit an HTP network.
     let bytes = checkpoint::to_bytes(&model, &small_config()).expect("bytes");
     assert!(checkpoint::from_bytes(&path, bytes, &device).is_err());
+}
+
+/// A config without `node_features` (every file from before the wide unexplored fraction)
+/// builds a network that reads the first five node features, whatever the sixth holds; a new
+/// config's network reads the sixth too, and a width the observations do not carry is refused.
+#[test]
+fn legacy_configs_read_five_node_features_and_new_ones_all_six() {
+    use crate::observation::{LEGACY_NODE_FEATURES, NODE_FEATURES};
+    let mut json = serde_json::to_value(small_config()).expect("json");
+    json.as_object_mut().expect("an object").remove("node_features").expect("new configs name it");
+    let legacy: HtpConfig = serde_json::from_value(json).expect("a legacy config");
+    assert_eq!((legacy.node_features, small_config().node_features), (LEGACY_NODE_FEATURES, NODE_FEATURES));
+    for bad in [0, NODE_FEATURES + 1] {
+        assert!(HtpConfig { node_features: bad, ..small_config() }.validate().is_err(), "{bad} node features");
+    }
+    let device = Device::flex();
+    let obs = HtpObservation::synthetic(sizes(3, 4, 2, 2), 21);
+    let mut wide = obs.clone();
+    for node in wide.agents.iter_mut().chain(&mut wide.main).chain(&mut wide.ghosts) {
+        node[NODE_FEATURES - 1] = 1.0 - node[NODE_FEATURES - 1];
+    }
+    let probs = |config: &HtpConfig, o: &HtpObservation| {
+        let model = HtpModel::seeded(config, &device, 22).expect("valid config");
+        values(model.actor.forward(&HtpBatch::new(&[o], &device).expect("valid")).log_probs.exp())
+    };
+    assert_eq!(probs(&legacy, &obs), probs(&legacy, &wide));
+    assert_ne!(probs(&small_config(), &obs), probs(&small_config(), &wide));
 }
 
 fn ans_merge_config() -> HtpConfig {

@@ -156,7 +156,9 @@ fn a_short_run_on_a_small_plan_improves_mean_reward() {
 /// neighbouring candidates lie 0.8–1.5 m apart, so labels between them are barely separable by
 /// position; 30 passes because after 12 the online accuracy was still below the first pass's,
 /// and 8 teacher episodes (37 decisions: 2.65 → 0.74 nats, accuracy 54 → 66 %) because on 4
-/// the accuracy moved by a decision either way.
+/// the accuracy moved by a decision either way. At 1e-3: with the sixth (wide unexplored)
+/// feature, 3e-3 overfits these 39 decisions and then diverges (1.0 nats after 50 passes, 5.5
+/// after 60, 380 after 70), where 1e-3 fits them steadily (0.65 after 60, 0.30 after 120).
 #[test]
 fn imitation_fits_the_teachers_labels() {
     let space = tiny_space();
@@ -169,7 +171,7 @@ fn imitation_fits_the_teachers_labels() {
         .collect();
     assert!(decisions.len() >= 8, "{} decisions", decisions.len());
     let mut config = small_config();
-    config.ppo.actor_lr = 3e-3;
+    config.ppo.actor_lr = 1e-3;
     let mut trainer = Trainer::new(config, 9, &Device::flex()).expect("trainer");
     let (first_loss, first_accuracy) = trainer.imitate(&decisions, 1, 4).expect("one pass");
     // 60 passes: the spent-goal replans' labels fit more slowly (after 30 the loss had halved,

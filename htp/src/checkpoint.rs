@@ -117,7 +117,7 @@ pub fn from_bytes(path: &Path, bytes: Vec<u8>, device: &Device) -> Result<(HtpMo
         other => return Err(format_error(path, format!("format version {other:?}, expected {FORMAT_VERSION}"))),
     }
     let config_json = meta.get(CONFIG_KEY).and_then(|v| v.as_str()).ok_or_else(|| format_error(path, format!("no `{CONFIG_KEY}`")))?;
-    let config: HtpConfig = serde_json::from_str(config_json).map_err(|e| format_error(path, format!("bad config: {e}")))?;
+    let config = HtpConfig::from_file_json(config_json).map_err(|e| format_error(path, format!("bad config: {e}")))?;
     let mut model = HtpModel::new(&config, device).map_err(|e| format_error(path, e.to_string()))?;
     let mut store = SafetensorsStore::from_bytes(Some(bytes));
     let applied = model.load_from(&mut store).map_err(|e| CheckpointError::Mismatch { path: path.to_path_buf(), reason: e.to_string() })?;

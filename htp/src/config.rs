@@ -78,16 +78,11 @@ pub struct HtpConfig {
     /// Hidden width of the critic's value head.
     pub critic_hidden: usize,
     /// Node features the encoders read, the first of each node's
-    /// [`NODE_FEATURES`](crate::observation::NODE_FEATURES): all of them in new files; files
-    /// without the field (the baselines', older HTP files) read the
-    /// [`LEGACY_NODE_FEATURES`](crate::observation::LEGACY_NODE_FEATURES) they were trained on.
-    #[serde(default = "legacy_node_features")]
+    /// [`NODE_FEATURES`](crate::observation::NODE_FEATURES): all of them by default; weight files
+    /// whose config lacks the field (the baselines', older HTP files) read the
+    /// [`LEGACY_NODE_FEATURES`](crate::observation::LEGACY_NODE_FEATURES) they were trained on
+    /// ([`HtpConfig::from_file_json`]).
     pub node_features: usize,
-}
-
-/// What a config without `node_features` reads.
-fn legacy_node_features() -> usize {
-    crate::observation::LEGACY_NODE_FEATURES
 }
 
 impl Default for HtpConfig {
@@ -126,6 +121,16 @@ pub enum ConfigError {
 }
 
 impl HtpConfig {
+    /// The config stored in a weight file: as a config file reads it, except that a file
+    /// written before `node_features` existed reads the five features it was trained on.
+    pub fn from_file_json(json: &str) -> Result<Self, serde_json::Error> {
+        let mut value: serde_json::Value = serde_json::from_str(json)?;
+        if let Some(fields) = value.as_object_mut() {
+            fields.entry("node_features").or_insert(crate::observation::LEGACY_NODE_FEATURES.into());
+        }
+        serde_json::from_value(value)
+    }
+
     /// Checks that the sizes build a network.
     pub fn validate(&self) -> Result<(), ConfigError> {
         for (name, v) in [

@@ -335,16 +335,19 @@ fn ncm_checkpoints_keep_their_architecture_and_htp_files_do_not_name_one() {
     assert!(checkpoint::from_bytes(&path, bytes, &device).is_err());
 }
 
-/// A config without `node_features` (every file from before the wide unexplored fraction)
-/// builds a network that reads the first five node features, whatever the sixth holds; a new
-/// config's network reads the sixth too, and a width the observations do not carry is refused.
+/// A weight file's config without `node_features` (every file from before the wide unexplored
+/// fraction) builds a network that reads the first five node features, whatever the sixth
+/// holds; a config file without it, and a new file's config, read the sixth too; a width the
+/// observations do not carry is refused.
 #[test]
-fn legacy_configs_read_five_node_features_and_new_ones_all_six() {
+fn legacy_files_read_five_node_features_and_new_configs_all_six() {
     use crate::observation::{LEGACY_NODE_FEATURES, NODE_FEATURES};
     let mut json = serde_json::to_value(small_config()).expect("json");
     json.as_object_mut().expect("an object").remove("node_features").expect("new configs name it");
-    let legacy: HtpConfig = serde_json::from_value(json).expect("a legacy config");
-    assert_eq!((legacy.node_features, small_config().node_features), (LEGACY_NODE_FEATURES, NODE_FEATURES));
+    let legacy = HtpConfig::from_file_json(&json.to_string()).expect("a legacy file's config");
+    let config_file: HtpConfig = serde_json::from_value(json).expect("a config file without the field");
+    let new_file = HtpConfig::from_file_json(&serde_json::to_string(&small_config()).expect("json")).expect("a new file's config");
+    assert_eq!((legacy.node_features, config_file.node_features, new_file), (LEGACY_NODE_FEATURES, NODE_FEATURES, small_config()));
     for bad in [0, NODE_FEATURES + 1] {
         assert!(HtpConfig { node_features: bad, ..small_config() }.validate().is_err(), "{bad} node features");
     }

@@ -15,6 +15,7 @@ use mantm_common::planners::PlanContext;
 use mantm_common::topo::TopoMap;
 use petgraph::stable_graph::NodeIndex;
 use std::collections::VecDeque;
+use std::sync::LazyLock;
 
 /// Every this many cells of the feature disc is sampled (the fraction needs no more).
 const UNKNOWN_SAMPLE_STRIDE: i32 = 3;
@@ -152,7 +153,7 @@ impl EpisodeView {
 }
 
 /// Fraction of the disc around a point that is unknown on the merged map and in the point's
-/// line of sight (what a visit there could still reveal).
+/// line of sight (what a visit there could still reveal); 0 for an empty disc.
 fn unknown_fraction(merged: &OccupancyMap, disc: &[(i32, i32)], at_m: (f64, f64)) -> f32 {
     let c = Cell::from_metres(at_m.0, at_m.1);
     let unknown = disc.iter().filter(|&&(dr, dc)| merged.unseen_in_sight(c, c.offset(dr, dc))).count();
@@ -175,14 +176,14 @@ fn visible_main(topo: &TopoMap, centroid: (f64, f64)) -> Vec<(NodeIndex, (f64, f
     main
 }
 
-/// What every observation measures nodes against: the team's centroid, the discs of the
-/// unexplored-fraction features, and the factor on the position and distance scales.
+/// What every observation measures nodes against: the team's centroid, the wide unexplored
+/// fraction's disc where the network reads it, and the factor on the position and distance
+/// scales.
 struct Frame {
     agents_m: Vec<(f64, f64)>,
     centroid: (f64, f64),
-    disc: Vec<(i32, i32)>,
     /// The wide fraction's disc; empty (the feature 0) for the networks that do not read it.
-    wide_disc: Vec<(i32, i32)>,
+    wide_disc: &'static [(i32, i32)],
     scale: f64,
 }
 
@@ -191,24 +192,29 @@ fn sampled_disc(radius_m: f64, stride: i32) -> Vec<(i32, i32)> {
     disc_offsets(radius_m / CELL_SIZE_M).into_iter().filter(|(dr, dc)| dr % stride == 0 && dc % stride == 0).collect()
 }
 
+/// The narrow unexplored fraction's sampled disc, built once (every observation reads it).
+static NARROW_DISC: LazyLock<Vec<(i32, i32)>> = LazyLock::new(|| sampled_disc(UNKNOWN_RADIUS_M, UNKNOWN_SAMPLE_STRIDE));
+/// The wide unexplored fraction's sampled disc, built once (every HTP observation reads it).
+static WIDE_DISC: LazyLock<Vec<(i32, i32)>> = LazyLock::new(|| sampled_disc(WIDE_UNKNOWN_RADIUS_M, WIDE_UNKNOWN_SAMPLE_STRIDE));
+
 impl Frame {
     /// The frame of `ctx` with the fixed scales and no wide fraction (NCM's, ANS-Merge's and
     /// MAANS's, whose shipped files were trained so).
     fn new(ctx: &PlanContext<'_>) -> Self {
-        Self::scaled(ctx, 1.0, Vec::new())
+        Self::scaled(ctx, 1.0, &[])
     }
 
     /// The HTP's frame: scales grown with the team's explored area ([`feature_scale`]), and
     /// the wide unexplored fraction.
     fn explored(ctx: &PlanContext<'_>) -> Self {
-        Self::scaled(ctx, feature_scale(ctx.maps.merged().explored_area_m2()), sampled_disc(WIDE_UNKNOWN_RADIUS_M, WIDE_UNKNOWN_SAMPLE_STRIDE))
+        Self::scaled(ctx, feature_scale(ctx.maps.merged().explored_area_m2()), &WIDE_DISC)
     }
 
-    fn scaled(ctx: &PlanContext<'_>, scale: f64, wide_disc: Vec<(i32, i32)>) -> Self {
+    fn scaled(ctx: &PlanContext<'_>, scale: f64, wide_disc: &'static [(i32, i32)]) -> Self {
         let agents_m: Vec<(f64, f64)> = ctx.poses.iter().map(|p| (p.x_m, p.y_m)).collect();
         let n = agents_m.len().max(1) as f64;
         let centroid = (agents_m.iter().map(|p| p.0).sum::<f64>() / n, agents_m.iter().map(|p| p.1).sum::<f64>() / n);
-        Self { agents_m, centroid, disc: sampled_disc(UNKNOWN_RADIUS_M, UNKNOWN_SAMPLE_STRIDE), wide_disc, scale }
+        Self { agents_m, centroid, wide_disc, scale }
     }
 
     /// A node at `p`; `unknown` holds its narrow and wide unexplored fractions (0 for history).
@@ -220,8 +226,7 @@ impl Frame {
 
     /// Current-graph nodes at `points`, with their unexplored fractions on `merged`.
     fn current(&self, merged: &OccupancyMap, points: &[(f64, f64)]) -> Vec<NodeFeatures> {
-        let fraction = |disc: &[(i32, i32)], p| if disc.is_empty() { 0.0 } else { unknown_fraction(merged, disc, p) };
-        points.iter().map(|&p| self.feature(p, false, [fraction(&self.disc, p), fraction(&self.wide_disc, p)])).collect()
+        points.iter().map(|&p| self.feature(p, false, [unknown_fraction(merged, &NARROW_DISC, p), unknown_fraction(merged, self.wide_disc, p)])).collect()
     }
 }
 

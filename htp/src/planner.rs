@@ -42,14 +42,8 @@ pub enum ActionMode {
     /// distributions apart. Distinct ghosts alone, on the paired training set with the stage 6
     /// weights (N = 3 / 4 Steps): 158.2 / 142.6; regions 161.1 / 130.3 (`models/README.md`).
     Assign,
-    /// A sample per agent (training), from a seeded generator.
+    /// A sample (training), from a seeded generator.
     Sample(Box<ChaCha8Rng>),
-    /// A sample of the team's choice with the agents in distinct regions, as
-    /// [`ActionMode::Assign`] decodes (training under [`crate::rl::rollout::Sampling::Apart`]):
-    /// the deciding agents in a random order each sample from their distribution restricted to
-    /// the regions no earlier agent took ([`sample_apart`]); per-agent samples where regions
-    /// are too few, and for networks that decode without regions.
-    SampleApart(Box<ChaCha8Rng>),
 }
 
 impl ActionMode {
@@ -64,11 +58,6 @@ impl ActionMode {
     pub fn sampled(seed: u64) -> Self {
         Self::Sample(Box::new(ChaCha8Rng::seed_from_u64(seed)))
     }
-
-    /// [`ActionMode::SampleApart`] from a generator seeded with `seed`.
-    pub fn sampled_apart(seed: u64) -> Self {
-        Self::SampleApart(Box::new(ChaCha8Rng::seed_from_u64(seed)))
-    }
 }
 
 /// One recorded decision: the observation, which agents chose, and what.
@@ -82,12 +71,8 @@ pub struct Decision {
     pub acting: Vec<bool>,
     /// Chosen ghost index per agent (meaningful where `acting`).
     pub actions: Vec<u32>,
-    /// Log-probability of each chosen ghost, under the distribution it was drawn from (the
-    /// agent's row restricted to its `allowed` ghosts when those are given).
+    /// Log-probability of each chosen ghost.
     pub log_probs: Vec<f32>,
-    /// Agents × ghosts, row-major: the ghosts each acting agent could draw from
-    /// ([`ActionMode::SampleApart`]); empty when every agent drew from all ghosts.
-    pub allowed: Vec<bool>,
 }
 
 /// Where the planner's forwards run.
@@ -212,29 +197,20 @@ impl HtpPlanner {
         let g = observation.n_ghosts();
         let deciding: Vec<usize> = acting.iter().enumerate().filter(|(_, on)| **on).map(|(a, _)| a).collect();
         let row = |a: usize| &log_probs[a * g..(a + 1) * g];
-        // Ghosts that an agent not deciding now is already heading to are taken too.
-        let ghosts: Vec<Cell> = candidates.ghosts_m.iter().map(|&(x, y)| Cell::from_metres(x, y)).collect();
-        let taken = || -> Vec<bool> {
-            let busy: Vec<Cell> = (0..acting.len()).filter(|&a| !acting[a]).filter_map(|a| ctx.previous_goals.get(a).copied().flatten()).collect();
-            ghosts.iter().map(|g| busy.contains(g)).collect()
-        };
-        let regions = || kmeans(&ghosts, acting.len().min(ghosts.len()), &mut ChaCha8Rng::seed_from_u64(u64::from(self.view.step())));
-        let rows: Vec<&[f32]> = deciding.iter().map(|&a| row(a)).collect();
-        let mut apart = None;
-        let joint = match (&mut self.mode, self.architecture) {
+        let joint = match (&self.mode, self.architecture) {
             // ANS-Merge's agents choose alone (in evaluation by a sample too: see `observe`).
             // MAANS decodes as the HTP and NCM do: MAPPO evaluates its policy greedily, and the
             // joint choice is the greedy one with no two agents sent to one region.
             (ActionMode::Sample(_), _) | (_, Architecture::AnsMerge) => None,
-            (ActionMode::SampleApart(rng), Architecture::Htp) => {
-                apart = sample_apart(&rows, &taken(), &regions(), rng.as_mut());
-                apart.as_ref().map(|s| s.ghosts.clone())
-            }
-            (ActionMode::SampleApart(_), _) => None,
             (ActionMode::Assign, network) => {
-                let taken = taken();
+                // Ghosts that an agent not deciding now is already heading to are taken too.
+                let busy: Vec<Cell> = (0..acting.len()).filter(|&a| !acting[a]).filter_map(|a| ctx.previous_goals.get(a).copied().flatten()).collect();
+                let ghosts: Vec<Cell> = candidates.ghosts_m.iter().map(|&(x, y)| Cell::from_metres(x, y)).collect();
+                let taken: Vec<bool> = ghosts.iter().map(|g| busy.contains(g)).collect();
+                let rows: Vec<&[f32]> = deciding.iter().map(|&a| row(a)).collect();
                 if network == Architecture::Htp {
-                    region_choice(&rows, &taken, &regions()).or_else(|| joint_choice(&rows, &taken))
+                    let regions = kmeans(&ghosts, acting.len().min(ghosts.len()), &mut ChaCha8Rng::seed_from_u64(u64::from(self.view.step())));
+                    region_choice(&rows, &taken, &regions).or_else(|| joint_choice(&rows, &taken))
                 } else {
                     joint_choice(&rows, &taken)
                 }
@@ -243,17 +219,10 @@ impl HtpPlanner {
         let mut actions = vec![0u32; acting.len()];
         let mut chosen = vec![0.0f32; acting.len()];
         let mut goals = vec![None; acting.len()];
-        let mut allowed = Vec::new();
-        if let Some(s) = &apart {
-            allowed = vec![true; acting.len() * g];
-            for (k, &a) in deciding.iter().enumerate() {
-                allowed[a * g..(a + 1) * g].copy_from_slice(&s.allowed[k]);
-            }
-        }
         for (k, &a) in deciding.iter().enumerate() {
             let j = joint.as_ref().map_or_else(|| pick(row(a), &mut self.mode), |cols| cols[k]);
             actions[a] = j as u32;
-            chosen[a] = apart.as_ref().map_or(row(a)[j], |s| s.log_probs[k]);
+            chosen[a] = row(a)[j];
             goals[a] = Some(self.view.commit(ctx, &candidates, a, j));
         }
         if let Some(teacher) = &mut self.teacher {
@@ -267,7 +236,7 @@ impl HtpPlanner {
             }
         }
         if let Some(recorder) = &self.record {
-            record(recorder, Decision { step: self.view.step(), observation, acting: acting.to_vec(), actions, log_probs: chosen, allowed });
+            record(recorder, Decision { step: self.view.step(), observation, acting: acting.to_vec(), actions, log_probs: chosen });
         }
         Some(goals)
     }
@@ -339,11 +308,12 @@ pub fn joint_choice(rows: &[&[f32]], taken: &[bool]) -> Option<Vec<usize>> {
 /// `taken` ghost, maximising the sum of log-probabilities; `None` when fewer such regions than
 /// rows remain.
 pub fn region_choice(rows: &[&[f32]], taken: &[bool], region: &[usize]) -> Option<Vec<usize>> {
-    let closed = closed_regions(taken, region);
+    let k = region.iter().max().map_or(0, |&r| r + 1);
+    // A region is closed when another agent heads to one of its ghosts, or when it has none.
+    let closed: Vec<bool> = (0..k).map(|r| region.iter().zip(taken).any(|(&g, &t)| g == r && t) || !region.contains(&r)).collect();
     if closed.iter().filter(|c| !**c).count() < rows.len() {
         return None;
     }
-    let k = closed.len();
     let best = |row: &[f32], r: usize| (0..region.len()).filter(|&g| region[g] == r).max_by(|&a, &b| row[a].total_cmp(&row[b]));
     let cost: Vec<Vec<f64>> = rows
         .iter()
@@ -353,70 +323,11 @@ pub fn region_choice(rows: &[&[f32]], taken: &[bool], region: &[usize]) -> Optio
     rows.iter().zip(chosen).map(|(row, r)| best(row, r)).collect()
 }
 
-/// Per region (`region[g]` of ghost g, 0..k): whether it is closed, because another agent
-/// heads to one of its ghosts (`taken`) or because k-means left it empty.
-fn closed_regions(taken: &[bool], region: &[usize]) -> Vec<bool> {
-    let k = region.iter().max().map_or(0, |&r| r + 1);
-    (0..k).map(|r| region.iter().zip(taken).any(|(&g, &t)| g == r && t) || !region.contains(&r)).collect()
-}
-
-/// [`ActionMode::SampleApart`]'s draw, per row of `rows` (in their order): the chosen ghost,
-/// the ghosts it was drawn from, and its log-probability among them.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ApartSample {
-    /// Chosen ghost per row.
-    pub ghosts: Vec<usize>,
-    /// Per row, the ghosts of the regions still open when that agent drew.
-    pub allowed: Vec<Vec<bool>>,
-    /// Per row, ln p(ghost) − ln p(allowed ghosts): the restricted draw's log-probability.
-    pub log_probs: Vec<f32>,
-}
-
-/// A draw of the team's choice that matches [`region_choice`]'s support: the rows' agents in a
-/// random order each sample one ghost from their distribution restricted to the regions that
-/// are not closed ([`closed_regions`]) and that no earlier agent took. The joint
-/// log-probability is the sum of the rows' restricted ones, so PPO on them is PPO on the joint
-/// choice the evaluation decodes. `None` when fewer open regions than rows remain, or when an
-/// agent's open regions hold no probability.
-pub fn sample_apart(rows: &[&[f32]], taken: &[bool], region: &[usize], rng: &mut impl Rng) -> Option<ApartSample> {
-    use rand::seq::SliceRandom;
-    let mut closed = closed_regions(taken, region);
-    if closed.iter().filter(|c| !**c).count() < rows.len() {
-        return None;
-    }
-    let mut order: Vec<usize> = (0..rows.len()).collect();
-    order.shuffle(rng);
-    let mut out = ApartSample { ghosts: vec![0; rows.len()], allowed: vec![Vec::new(); rows.len()], log_probs: vec![0.0; rows.len()] };
-    for i in order {
-        let allowed: Vec<bool> = region.iter().map(|&r| !closed[r]).collect();
-        let mass: f64 = rows[i].iter().zip(&allowed).filter(|(_, on)| **on).map(|(lp, _)| f64::from(lp.exp())).sum();
-        if mass <= 0.0 || !mass.is_finite() {
-            return None;
-        }
-        let u = rng.random_range(0.0..mass);
-        let mut acc = 0.0;
-        let mut pick = None;
-        for (g, lp) in rows[i].iter().enumerate().filter(|(g, lp)| allowed[*g] && lp.exp() > 0.0) {
-            acc += f64::from(lp.exp());
-            pick = Some(g);
-            if u < acc {
-                break;
-            }
-        }
-        let g = pick?;
-        closed[region[g]] = true;
-        out.ghosts[i] = g;
-        out.log_probs[i] = (f64::from(rows[i][g]) - mass.ln()).min(0.0) as f32;
-        out.allowed[i] = allowed;
-    }
-    Some(out)
-}
-
 /// Index of the chosen entry of a log-probability row.
 fn pick(row: &[f32], mode: &mut ActionMode) -> usize {
     match mode {
         ActionMode::Assign => row.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map_or(0, |(i, _)| i),
-        ActionMode::Sample(rng) | ActionMode::SampleApart(rng) => {
+        ActionMode::Sample(rng) => {
             let u: f64 = rng.random_range(0.0..1.0);
             let mut acc = 0.0;
             for (i, lp) in row.iter().enumerate() {
@@ -477,9 +388,7 @@ impl GlobalPlanner for HtpPlanner {
 
 #[cfg(test)]
 mod tests {
-    use super::{joint_choice, region_choice, sample_apart};
-    use rand::SeedableRng;
-    use rand_chacha::ChaCha8Rng;
+    use super::{joint_choice, region_choice};
 
     #[test]
     fn region_choice_puts_agents_in_different_regions_with_the_best_total() {
@@ -510,40 +419,5 @@ mod tests {
         // A ghost another agent already heads to is avoided while others remain.
         assert_eq!(joint_choice(&[&b], &[true, false, false]), Some(vec![1]));
         assert_eq!(joint_choice(&[&a, &b, &a, &b], &[false; 3]), None, "more agents than ghosts");
-    }
-
-    #[test]
-    fn sample_apart_draws_from_distinct_open_regions_with_restricted_log_probs() {
-        let ln = |p: [f32; 4]| p.map(f32::ln);
-        let (a, b) = (ln([0.5, 0.4, 0.1, 0.0001]), ln([0.6, 0.3, 0.0001, 0.1]));
-        let region = [0, 0, 1, 1];
-        let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let mut a_took = [0usize; 4];
-        for _ in 0..2000 {
-            let s = sample_apart(&[&a, &b], &[false; 4], &region, &mut rng).expect("two regions for two agents");
-            assert_ne!(region[s.ghosts[0]], region[s.ghosts[1]], "agents in one region: {s:?}");
-            for k in 0..2 {
-                let row = [&a, &b][k];
-                let allowed = &s.allowed[k];
-                assert!(allowed[s.ghosts[k]]);
-                let mass: f32 = row.iter().zip(allowed).filter(|(_, on)| **on).map(|(lp, _)| lp.exp()).sum();
-                assert!((s.log_probs[k] - (row[s.ghosts[k]] - mass.ln())).abs() < 1e-5, "{s:?}");
-            }
-            a_took[s.ghosts[0]] += 1;
-        }
-        // Agent a draws first half the time (all four ghosts, p = a) and second otherwise (the
-        // region b left: b takes region 0 with p .9); so a's ghost 2 comes out about
-        // ½·0.1 + ½·0.9·(0.1 / 0.1001) ≈ 0.50 of the time, five times its own p alone.
-        let share = a_took[2] as f64 / 2000.0;
-        assert!((share - 0.50).abs() < 0.04, "a took ghost 2 in {share} of the draws");
-        // A region holding a ghost another agent heads to is left to that agent: one agent,
-        // region 0 closed, draws from region 1 only, with log-probabilities that sum to 1 there.
-        let s = sample_apart(&[&a], &[true, false, false, false], &region, &mut rng).expect("one open region");
-        assert_eq!(s.allowed[0], vec![false, false, true, true]);
-        assert!(s.ghosts[0] >= 2);
-        assert!(sample_apart(&[&a, &b], &[true, false, false, false], &region, &mut rng).is_none(), "one free region for two agents");
-        // The same seed gives the same draws.
-        let draw = |seed| sample_apart(&[&a, &b], &[false; 4], &region, &mut ChaCha8Rng::seed_from_u64(seed));
-        assert_eq!(draw(3), draw(3));
     }
 }

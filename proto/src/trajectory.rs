@@ -100,7 +100,6 @@ impl From<&Decision> for v1::Decision {
             acting: d.acting.clone(),
             actions: d.actions.clone(),
             log_probs: d.log_probs.clone(),
-            allowed: d.allowed.clone(),
         }
     }
 }
@@ -111,7 +110,7 @@ impl TryFrom<&v1::Decision> for Decision {
     fn try_from(d: &v1::Decision) -> Result<Self, Self::Error> {
         let observation = HtpObservation::try_from(d.observation.as_ref().ok_or_else(|| err("Decision", "observation", "missing"))?)?;
         // Checked with the rest of its rollout, in `Rollout::try_new`.
-        Ok(Decision { step: d.step, observation, acting: d.acting.clone(), actions: d.actions.clone(), log_probs: d.log_probs.clone(), allowed: d.allowed.clone() })
+        Ok(Decision { step: d.step, observation, acting: d.acting.clone(), actions: d.actions.clone(), log_probs: d.log_probs.clone() })
     }
 }
 
@@ -252,8 +251,6 @@ mod tests {
                 acting: vec![true, k != 1],
                 actions: vec![k, 2 * k],
                 log_probs: vec![-1.5, -0.25],
-                // A draw apart on the last decision: each agent kept from ghost 0.
-                allowed: if k == 2 { (0..2 * 12).map(|i| i % 12 != 0).collect() } else { Vec::new() },
             })
             .collect();
         let mut samples = Vec::new();
@@ -303,9 +300,7 @@ mod tests {
     fn every_kind_of_damage_is_refused_with_its_field() {
         let good = chunk_from_rollout(&rollout(), &header(), "m", 0);
         type Damage = (&'static str, fn(&mut v1::TrajectoryChunk));
-        let cases: [Damage; 14] = [
-            ("allowed", |c| c.decisions[2].allowed.truncate(5)),
-            ("allowed", |c| c.decisions[2].allowed[2] = false),
+        let cases: [Damage; 12] = [
             ("shape", |c| c.decisions[0].observation.as_mut().expect("obs").maps.truncate(100)),
             ("done", |c| c.samples[0].done = true),
             ("tail", |c| c.tail.as_mut().expect("tail").agents = 3),

@@ -17,9 +17,8 @@ pub const MAX_SAMPLES: usize = MAX_DECISIONS * MAX_AGENTS;
 /// [`DECODED_ALLOWANCE_BYTES`]); real chunks are mostly packed floats, about 1.
 pub const MAX_DECODED_PER_WIRE_BYTE: usize = 2;
 
-/// Decoded bytes every chunk may use whatever its wire size: the fixed-size structs of
-/// [`MAX_DECISIONS`] empty decisions, plus 1 MiB for the rest.
-pub const DECODED_ALLOWANCE_BYTES: usize = MAX_DECISIONS * std::mem::size_of::<v1::Decision>() + (1 << 20);
+/// Decoded bytes every chunk may use whatever its wire size (the fixed-size structs).
+pub const DECODED_ALLOWANCE_BYTES: usize = 1 << 20;
 
 /// Why a chunk's wire bytes were refused before decoding.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -139,8 +138,6 @@ fn decision_bytes(buf: &[u8]) -> Result<usize, WireLimitError> {
             (4, _) => 4 * elements(&value, None),
             // log_probs: floats.
             (5, _) => 4 * elements(&value, Some(4)),
-            // allowed: bools, one byte each.
-            (6, _) => elements(&value, None),
             _ => 0,
         };
         Ok(())
@@ -197,7 +194,6 @@ mod tests {
             acting: vec![true, false],
             actions: vec![3],
             log_probs: vec![-1.0],
-            allowed: Vec::new(),
         };
         v1::TrajectoryChunk {
             actor_id: "a".into(),
@@ -233,7 +229,7 @@ mod tests {
         let small: Vec<u8> = std::iter::repeat_n([0x2A, 0x00], MAX_DECISIONS).flatten().collect();
         assert!(check_chunk(&small).is_ok(), "within the fixed allowance");
         let mut ghost_parents = vec![0x2A];
-        let parents: Vec<u8> = vec![0x01; 1 << 21];
+        let parents: Vec<u8> = vec![0x01; 1 << 20];
         let observation = [&[0x42][..], &encode_len(parents.len()), &parents].concat();
         let decision = [&[0x12][..], &encode_len(observation.len()), &observation].concat();
         ghost_parents.extend(encode_len(decision.len()));

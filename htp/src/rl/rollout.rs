@@ -80,9 +80,8 @@ fn fault(item: &'static str, field: &'static str, reason: impl Into<String>) -> 
 
 impl Decision {
     /// Checks what a rollout relies on: a valid observation, one entry per agent in `acting`,
-    /// `actions` and `log_probs`, for each acting agent a ghost that exists and a finite
-    /// log-probability ≤ 0, and `allowed` empty or one entry per agent and ghost that allows
-    /// each acting agent's choice.
+    /// `actions` and `log_probs`, and for each acting agent a ghost that exists and a finite
+    /// log-probability ≤ 0.
     pub fn check(&self) -> Result<(), RolloutError> {
         self.observation.validate().map_err(|e| fault("Decision", "observation", e.to_string()))?;
         let (a, g) = (self.observation.n_agents(), self.observation.n_ghosts());
@@ -96,14 +95,6 @@ impl Decision {
         }
         if let Some(agent) = self.log_probs.iter().enumerate().position(|(i, p)| self.acting[i] && !(p.is_finite() && *p <= 0.0)) {
             return Err(fault("Decision", "log_probs", format!("agent {agent}: a log-probability must be finite and ≤ 0")));
-        }
-        if !self.allowed.is_empty() {
-            if self.allowed.len() != a * g {
-                return Err(fault("Decision", "allowed", format!("{} entries for {a} agents × {g} ghosts", self.allowed.len())));
-            }
-            if let Some(agent) = (0..a).find(|&i| self.acting[i] && !self.allowed[i * g + self.actions[i] as usize]) {
-                return Err(fault("Decision", "allowed", format!("agent {agent} chose a ghost it was not allowed")));
-            }
         }
         Ok(())
     }
@@ -204,80 +195,25 @@ impl Rollout {
     }
 }
 
-/// How a training episode is run and scored: its reward weights, when its agents replan
-/// between global steps, and how their actions are sampled. One value for every episode of a
-/// run, local or on remote actors.
+/// How a training episode is run and scored: its reward weights, and when its agents replan
+/// between global steps. One value for every episode of a run, local or on remote actors.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct EpisodeRules {
     /// Reward weights.
     pub rewards: RewardConfig,
     /// The [`Explorer`]'s replan rule.
     pub replan: Replan,
-    /// How the acting agents' ghosts are drawn.
-    pub sampling: Sampling,
-}
-
-/// How a training episode draws the agents' ghosts. Config files name it as the command line
-/// does (`sampling: apart`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Sampling {
-    /// Each agent samples from its own distribution ([`ActionMode::Sample`]), as the paper's
-    /// MAPPO does; the evaluation then decodes the same distributions into distinct regions.
-    #[default]
-    Independent,
-    /// The team's choice is sampled with agents in distinct regions
-    /// ([`ActionMode::SampleApart`]), the support the evaluation decodes from, so MAPPO trains
-    /// the policy that is evaluated.
-    Apart,
-}
-
-impl Sampling {
-    /// Every rule, in declaration order.
-    pub const ALL: [Self; 2] = [Self::Independent, Self::Apart];
-
-    /// This rule's command-line name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Self::Independent => "independent",
-            Self::Apart => "apart",
-        }
-    }
-
-    /// The action mode of an episode's samples from a generator seeded with `seed`.
-    pub fn mode(self, seed: u64) -> ActionMode {
-        match self {
-            Self::Independent => ActionMode::sampled(seed),
-            Self::Apart => ActionMode::sampled_apart(seed),
-        }
-    }
-}
-
-impl std::fmt::Display for Sampling {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Sampling {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL.into_iter().find(|r| r.name() == s).ok_or_else(|| {
-            let names: Vec<&str> = Self::ALL.iter().map(|r| r.name()).collect();
-            format!("unknown sampling rule `{s}`; known: {}", names.join(", "))
-        })
-    }
 }
 
 /// Runs one episode of `actor` (sampling actions from `seed`) under `rules` and returns its
 /// samples.
 pub fn rollout(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, actor: Htp, device: Device, rules: &EpisodeRules) -> Result<Rollout, SimError> {
-    run(space, cfg, seed, HtpPlanner::new(actor, device, rules.sampling.mode(seed ^ ACTION_STREAM)), rules)
+    run(space, cfg, seed, HtpPlanner::new(actor, device, ActionMode::sampled(seed ^ ACTION_STREAM)), rules)
 }
 
 /// [`rollout`] with the actor's forwards batched across envs through `batcher`.
 pub fn rollout_batched(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, batcher: Arc<Batcher>, rules: &EpisodeRules) -> Result<Rollout, SimError> {
-    run(space, cfg, seed, HtpPlanner::batched(batcher, rules.sampling.mode(seed ^ ACTION_STREAM)), rules)
+    run(space, cfg, seed, HtpPlanner::batched(batcher, ActionMode::sampled(seed ^ ACTION_STREAM)), rules)
 }
 
 fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, rules: &EpisodeRules) -> Result<Rollout, SimError> {
@@ -390,7 +326,7 @@ impl Rollout {
                 let observation = HtpObservation::synthetic(sizes, seed.wrapping_add(k as u64));
                 let g = observation.n_ghosts().max(1);
                 let actions = (0..a).map(|i| ((k * 7 + i * 3) % g) as u32).collect();
-                Decision { step: (k * 15) as u32, observation, acting: vec![true; a], actions, log_probs: vec![-(g as f32).ln(); a], allowed: Vec::new() }
+                Decision { step: (k * 15) as u32, observation, acting: vec![true; a], actions, log_probs: vec![-(g as f32).ln(); a] }
             })
             .collect();
         let samples = (0..a)
@@ -461,42 +397,6 @@ mod tests {
         assert!((f64::from(tail.globals[1]) - 1.0).abs() < 1e-6, "progress at the horizon is 1: {}", tail.globals[1]);
         let again = run();
         assert_eq!((again.decisions(), again.samples(), again.tail()), (r.decisions(), r.samples(), r.tail()), "the same seed gives the same rollout");
-    }
-
-    /// Under [`Sampling::Apart`] the team's draws are restricted to distinct regions: team
-    /// decisions carry `allowed` rows, the agents' ghosts lie in different allowed sets, each
-    /// log-probability is the network's restricted to its row, and the same seed repeats the
-    /// rollout. Independent sampling records no rows.
-    #[test]
-    fn sampling_apart_restricts_team_draws_and_records_their_log_probs() {
-        let space = Arc::new(PlanSpace::new(generate(23, &ProceduralConfig::default()).expect("plan")).expect("space"));
-        let cfg = EnvConfig { n_agents: 3, horizon: 120, ..EnvConfig::default() };
-        let run = |sampling| {
-            let rules = EpisodeRules { sampling, ..EpisodeRules::default() };
-            rollout(space.clone(), cfg, 5, fresh_model().actor.clone(), Device::flex(), &rules).expect("rollout")
-        };
-        assert!(run(Sampling::Independent).decisions().iter().all(|d| d.allowed.is_empty()));
-        let r = run(Sampling::Apart);
-        let apart: Vec<&Decision> = r.decisions().iter().filter(|d| !d.allowed.is_empty()).collect();
-        assert!(apart.iter().any(|d| d.acting.iter().all(|&a| a)), "team decisions are drawn apart");
-        for d in apart {
-            let g = d.observation.n_ghosts();
-            let batch = crate::HtpBatch::new(&[&d.observation], &Device::flex()).expect("batch");
-            let lp = fresh_model().actor.forward(&batch).log_probs.into_data().try_to_vec::<f32>().expect("f32");
-            let acting: Vec<usize> = (0..d.acting.len()).filter(|&a| d.acting[a]).collect();
-            for &a in &acting {
-                let row = &lp[a * g..(a + 1) * g];
-                let allowed = &d.allowed[a * g..(a + 1) * g];
-                let mass: f32 = row.iter().zip(allowed).filter(|(_, on)| **on).map(|(l, _)| l.exp()).sum();
-                let expected = row[d.actions[a] as usize] - mass.ln();
-                assert!((d.log_probs[a] - expected).abs() < 1e-4, "agent {a}: {} against {expected}", d.log_probs[a]);
-                // No other acting agent's ghost was open to this one after it drew.
-                for &b in acting.iter().filter(|&&b| b != a) {
-                    assert!(!(allowed[d.actions[b] as usize] && d.allowed[b * g + d.actions[a] as usize]), "agents {a} and {b} could each take the other's region");
-                }
-            }
-        }
-        assert_eq!(run(Sampling::Apart).decisions(), r.decisions(), "the same seed gives the same rollout");
     }
 
     /// A run's replan rule reaches every kind of training episode: sampled rollouts, teacher

@@ -283,28 +283,3 @@ fn an_update_on_wgpu_matches_the_same_update_on_flex_and_checkpoints_cross_devic
     let (resumed, _) = Trainer::load_latest(dir.path(), &flex).expect("load").expect("a checkpoint");
     assert_eq!(weights(&resumed), wb, "a wgpu checkpoint resumes on flex with its weights");
 }
-
-/// The learner scores a draw apart by the log-probability it was drawn with: on a single
-/// full-batch step, still at the acting weights, every ratio is 1 (no KL, nothing clipped), for
-/// rollouts sampled apart as for independent ones. Scored unrestricted instead, the apart
-/// ratios would sit below 1 by each draw's allowed mass.
-#[test]
-fn draws_apart_are_scored_by_their_restricted_log_probability() {
-    use mantm_htp::rl::rollout::Sampling;
-    let space = Arc::new(PlanSpace::new(generate(23, &ProceduralConfig::default()).expect("plan")).expect("space"));
-    let mut config = small_config();
-    config.ppo.epochs = 1;
-    config.ppo.minibatches = 1;
-    config.ppo.critic_warmup_updates = 0;
-    for sampling in [Sampling::Independent, Sampling::Apart] {
-        let mut trainer = Trainer::new(config.clone(), 3, &Device::flex()).expect("trainer");
-        let rules = mantm_htp::rl::rollout::EpisodeRules { sampling, ..config.episode_rules() };
-        let actor = trainer.inference_model().actor;
-        let cfg = EnvConfig { n_agents: 3, horizon: 90, ..EnvConfig::default() };
-        let batch: Vec<Rollout> = (0..2).map(|seed| rollout(space.clone(), cfg, seed, actor.clone(), Device::flex(), &rules).expect("episode")).collect();
-        let restricted = batch.iter().flat_map(|r| r.decisions()).filter(|d| !d.allowed.is_empty()).count();
-        assert_eq!(restricted > 0, sampling == Sampling::Apart, "{sampling}: {restricted} decisions drawn apart");
-        let stats = trainer.update(&batch).expect("update");
-        assert!(stats.approx_kl.abs() < 1e-6 && stats.clip_fraction == 0.0, "{sampling}: KL {} clipped {}", stats.approx_kl, stats.clip_fraction);
-    }
-}

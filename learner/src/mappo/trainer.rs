@@ -21,10 +21,6 @@ use serde::{Deserialize, Serialize};
 /// Observations per critic call when computing old values.
 const VALUE_CHUNK: usize = 64;
 
-/// Added to the log-probability of a ghost outside a restricted draw's `allowed` set: far
-/// below any real one, finite so the masked log-sum-exp never meets ∞ − ∞.
-const MASKED_LOG_PROB: f32 = -1.0e9;
-
 /// Figures of one update.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct UpdateStats {
@@ -76,13 +72,11 @@ impl UpdateStats {
 
 /// One sample ready for minibatches.
 #[derive(Debug, Clone, Copy)]
-struct Prepared<'a> {
+struct Prepared {
     observation: usize,
     agent: usize,
     action: u32,
     old_log_prob: f32,
-    /// The ghosts the action was drawn from (its decision's `allowed` row); empty for all.
-    allowed: &'a [bool],
     old_value: f32,
     advantage: f32,
     target: f32,
@@ -194,7 +188,7 @@ impl Trainer {
     }
 
     /// Turns rollouts into samples with advantages and value targets.
-    fn prepare<'a>(&mut self, rollouts: &'a [Rollout]) -> anyhow::Result<(Vec<&'a HtpObservation>, Vec<Prepared<'a>>, f64)> {
+    fn prepare<'a>(&mut self, rollouts: &'a [Rollout]) -> anyhow::Result<(Vec<&'a HtpObservation>, Vec<Prepared>, f64)> {
         let mut observations = Vec::new();
         let mut offsets = Vec::new();
         for r in rollouts {
@@ -230,14 +224,11 @@ impl Trainer {
                 };
                 let (adv, ret) = gae(&rewards, &denorm, tail_value, ppo.gamma, ppo.gae_lambda);
                 for (k, s) in seq.iter().enumerate() {
-                    let d = &r.decisions()[s.decision];
-                    let g = d.observation.n_ghosts();
                     prepared.push(Prepared {
                         observation: offset + s.decision,
                         agent,
                         action: s.action,
                         old_log_prob: s.log_prob,
-                        allowed: if d.allowed.is_empty() { &[] } else { &d.allowed[agent * g..(agent + 1) * g] },
                         old_value: raw[k],
                         advantage: adv[k] as f32,
                         target: ret[k] as f32,
@@ -453,18 +444,7 @@ fn bucket_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservatio
     let loss = if train_actor {
         let out = model.actor.forward(&batch);
         let b = obs.len();
-        let mut new_lp = out.log_probs.clone().reshape([b * a * g]).select(0, int(cells));
-        // Draws restricted to `allowed` ghosts (`Sampling::Apart`) are scored by their
-        // restricted log-probability, ln p − ln Σ_allowed p (0 subtracted for the rest).
-        if samples.iter().any(|s| !s.allowed.is_empty()) {
-            let bias: Vec<f32> = samples.iter().flat_map(|s| (0..g).map(move |j| if s.allowed.is_empty() || s.allowed.get(j).copied().unwrap_or(false) { 0.0 } else { MASKED_LOG_PROB })).collect();
-            let lp_rows = out.log_probs.clone().reshape([b * a, g]).select(0, int(rows.clone()));
-            let masked = lp_rows + Tensor::<2>::from_data(TensorData::new(bias, [n, g]), device);
-            let peak = masked.clone().max_dim(1).detach();
-            let mass = (masked - peak.clone()).exp().sum_dim(1).log() + peak;
-            let unrestricted = float(samples.iter().map(|s| if s.allowed.is_empty() { 1.0 } else { 0.0 }).collect());
-            new_lp = new_lp - mass.reshape([n]).mask_fill(unrestricted.equal_elem(1.0), 0.0);
-        }
+        let new_lp = out.log_probs.clone().reshape([b * a * g]).select(0, int(cells));
         let entropy_rows = (out.log_probs.clone().exp() * out.log_probs).sum_dim(2).neg().reshape([b * a]);
         let entropy = entropy_rows.select(0, int(rows)).mean();
         let old_lp = float(samples.iter().map(|s| s.old_log_prob).collect());

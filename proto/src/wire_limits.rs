@@ -17,8 +17,10 @@ pub const MAX_SAMPLES: usize = MAX_DECISIONS * MAX_AGENTS;
 /// [`DECODED_ALLOWANCE_BYTES`]); real chunks are mostly packed floats, about 1.
 pub const MAX_DECODED_PER_WIRE_BYTE: usize = 2;
 
-/// Decoded bytes every chunk may use whatever its wire size (the fixed-size structs).
-pub const DECODED_ALLOWANCE_BYTES: usize = 1 << 20;
+/// Decoded bytes every chunk may use whatever its wire size: the structs of [`MAX_DECISIONS`]
+/// empty decisions, sized from the struct so a new `Decision` field cannot push them over, plus
+/// 1 MiB for the rest of the fixed-size structs.
+pub const DECODED_ALLOWANCE_BYTES: usize = MAX_DECISIONS * std::mem::size_of::<v1::Decision>() + (1 << 20);
 
 /// Why a chunk's wire bytes were refused before decoding.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -229,7 +231,8 @@ mod tests {
         let small: Vec<u8> = std::iter::repeat_n([0x2A, 0x00], MAX_DECISIONS).flatten().collect();
         assert!(check_chunk(&small).is_ok(), "within the fixed allowance");
         let mut ghost_parents = vec![0x2A];
-        let parents: Vec<u8> = vec![0x01; 1 << 20];
+        // Each 1-byte varint decodes into 4 bytes: 4 A against the 2 A + A allowed.
+        let parents: Vec<u8> = vec![0x01; DECODED_ALLOWANCE_BYTES];
         let observation = [&[0x42][..], &encode_len(parents.len()), &parents].concat();
         let decision = [&[0x12][..], &encode_len(observation.len()), &observation].concat();
         ghost_parents.extend(encode_len(decision.len()));

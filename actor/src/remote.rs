@@ -108,8 +108,9 @@ async fn train(args: &Args, url: &str) -> anyhow::Result<()> {
         };
         // An empty rule comes from a learner older than the field, which ran the default.
         let replan = if reg.replan.is_empty() { Default::default() } else { reg.replan.parse().map_err(anyhow::Error::msg).context("the learner's replan rule")? };
-        let rules = EpisodeRules { rewards, replan };
-        tracing::info!(actor = actor_id, session = reg.session, version = reg.policy_version, next_sequence = place.sequence, replan = %rules.replan, "registered with the learner");
+        let sampling = if reg.sampling.is_empty() { Default::default() } else { reg.sampling.parse().map_err(anyhow::Error::msg).context("the learner's sampling rule")? };
+        let rules = EpisodeRules { rewards, replan, sampling };
+        tracing::info!(actor = actor_id, session = reg.session, version = reg.policy_version, next_sequence = place.sequence, replan = %rules.replan, sampling = %rules.sampling, "registered with the learner");
         let watcher = tokio::spawn(follow(client.clone(), latest_tx.clone(), args.device.device()));
         let got_weights = matches!(
             tokio::time::timeout(FIRST_WEIGHTS_TIMEOUT, latest.wait_for(|p| p.as_ref().is_some_and(|p| p.incarnation == reg.incarnation && p.version >= reg.policy_version))).await,

@@ -4,7 +4,7 @@
 //! Layers, each module importing only from layers before it (checked by
 //! `tests/tests/module_layers.rs`):
 //!
-//! 1. `grid`, `geometry`, `hash`, `hungarian`, `kmeans`, `routing` (leaves)
+//! 1. `grid`, `geometry`, `hash`, `hungarian`, `distinct`, `kmeans`, `routing` (leaves)
 //! 2. `floorplan`, `space`, `raycast`
 //! 3. `sensor` → `mapping`, `fmm`, `metrics`
 //! 4. `sim` (uses `mapping` for the team's maps) → `frontier`
@@ -18,6 +18,7 @@
 //! | [`geometry`] | planar poses and relative motions |
 //! | [`hash`] | stable episode fingerprints |
 //! | [`hungarian`] | minimum-cost assignment (Hungarian algorithm) |
+//! | [`distinct`] | per-agent region draws conditioned on distinct regions |
 //! | [`kmeans`] | k-means with k-means++ seeding on cells |
 //! | [`routing`] | min-max team routing (the multi-agent open TSP) |
 //! | [`floorplan`] | plan loading (HouseExpo PNG/JSON, ROS), bundled and procedural plans |
@@ -37,6 +38,7 @@
 
 #![warn(missing_docs)]
 
+pub mod distinct;
 pub mod episodes;
 pub mod floorplan;
 pub mod fmm;

@@ -45,7 +45,7 @@ impl GlobalPlanner for Imitation {
             actions[a] = nearest as u32;
             self.view.commit(ctx, &candidates, a, nearest);
         }
-        record(&self.record, Decision { step: self.view.step(), observation, acting: vec![true; n], actions, log_probs: vec![0.0; n] });
+        record(&self.record, Decision { step: self.view.step(), observation, acting: vec![true; n], actions, log_probs: vec![0.0; n], regions: Vec::new() });
         goals
     }
 

@@ -15,6 +15,7 @@ use crate::features::EpisodeView;
 use crate::network::{Htp, HtpModel};
 use crate::observation::HtpObservation;
 use mantm_common::grid::Cell;
+use mantm_common::distinct::DistinctRegions;
 use mantm_common::kmeans::kmeans;
 use mantm_common::hungarian::assign;
 use mantm_common::planners::nearest::{fallback_goal, nearest_goal};
@@ -42,8 +43,13 @@ pub enum ActionMode {
     /// distributions apart. Distinct ghosts alone, on the paired training set with the stage 6
     /// weights (N = 3 / 4 Steps): 158.2 / 142.6; regions 161.1 / 130.3 (`models/README.md`).
     Assign,
-    /// A sample (training), from a seeded generator.
+    /// A sample per agent (training), from a seeded generator.
     Sample(Box<ChaCha8Rng>),
+    /// A sample of the team's choice whose mode is [`ActionMode::Assign`]'s decoding (training
+    /// under [`crate::rl::rollout::Sampling::Joint`]): the agents' independent choices
+    /// conditioned on distinct open regions ([`sample_joint`]); per-agent samples where regions
+    /// are too few, and for networks that decode without regions.
+    SampleJoint(Box<ChaCha8Rng>),
 }
 
 impl ActionMode {
@@ -58,6 +64,11 @@ impl ActionMode {
     pub fn sampled(seed: u64) -> Self {
         Self::Sample(Box::new(ChaCha8Rng::seed_from_u64(seed)))
     }
+
+    /// [`ActionMode::SampleJoint`] from a generator seeded with `seed`.
+    pub fn sampled_joint(seed: u64) -> Self {
+        Self::SampleJoint(Box::new(ChaCha8Rng::seed_from_u64(seed)))
+    }
 }
 
 /// One recorded decision: the observation, which agents chose, and what.
@@ -71,8 +82,12 @@ pub struct Decision {
     pub acting: Vec<bool>,
     /// Chosen ghost index per agent (meaningful where `acting`).
     pub actions: Vec<u32>,
-    /// Log-probability of each chosen ghost.
+    /// Log-probability of each chosen ghost; for a team draw in distinct regions (`regions`
+    /// given), every acting agent's entry is the joint choice's log-probability.
     pub log_probs: Vec<f32>,
+    /// Per ghost, its region in a team draw in distinct regions ([`ActionMode::SampleJoint`]):
+    /// 0 for a ghost of a closed region, r + 1 for open region r; empty for per-agent draws.
+    pub regions: Vec<u32>,
 }
 
 /// Where the planner's forwards run.
@@ -197,20 +212,29 @@ impl HtpPlanner {
         let g = observation.n_ghosts();
         let deciding: Vec<usize> = acting.iter().enumerate().filter(|(_, on)| **on).map(|(a, _)| a).collect();
         let row = |a: usize| &log_probs[a * g..(a + 1) * g];
-        let joint = match (&self.mode, self.architecture) {
+        // Ghosts that an agent not deciding now is already heading to are taken too.
+        let ghosts: Vec<Cell> = candidates.ghosts_m.iter().map(|&(x, y)| Cell::from_metres(x, y)).collect();
+        let taken = || -> Vec<bool> {
+            let busy: Vec<Cell> = (0..acting.len()).filter(|&a| !acting[a]).filter_map(|a| ctx.previous_goals.get(a).copied().flatten()).collect();
+            ghosts.iter().map(|g| busy.contains(g)).collect()
+        };
+        let regions = || kmeans(&ghosts, acting.len().min(ghosts.len()), &mut ChaCha8Rng::seed_from_u64(u64::from(self.view.step())));
+        let rows: Vec<&[f32]> = deciding.iter().map(|&a| row(a)).collect();
+        let mut drawn = None;
+        let joint = match (&mut self.mode, self.architecture) {
             // ANS-Merge's agents choose alone (in evaluation by a sample too: see `observe`).
             // MAANS decodes as the HTP and NCM do: MAPPO evaluates its policy greedily, and the
             // joint choice is the greedy one with no two agents sent to one region.
             (ActionMode::Sample(_), _) | (_, Architecture::AnsMerge) => None,
+            (ActionMode::SampleJoint(rng), Architecture::Htp) => {
+                drawn = sample_joint(&rows, &taken(), &regions(), rng.as_mut());
+                drawn.as_ref().map(|s| s.ghosts.clone())
+            }
+            (ActionMode::SampleJoint(_), _) => None,
             (ActionMode::Assign, network) => {
-                // Ghosts that an agent not deciding now is already heading to are taken too.
-                let busy: Vec<Cell> = (0..acting.len()).filter(|&a| !acting[a]).filter_map(|a| ctx.previous_goals.get(a).copied().flatten()).collect();
-                let ghosts: Vec<Cell> = candidates.ghosts_m.iter().map(|&(x, y)| Cell::from_metres(x, y)).collect();
-                let taken: Vec<bool> = ghosts.iter().map(|g| busy.contains(g)).collect();
-                let rows: Vec<&[f32]> = deciding.iter().map(|&a| row(a)).collect();
+                let taken = taken();
                 if network == Architecture::Htp {
-                    let regions = kmeans(&ghosts, acting.len().min(ghosts.len()), &mut ChaCha8Rng::seed_from_u64(u64::from(self.view.step())));
-                    region_choice(&rows, &taken, &regions).or_else(|| joint_choice(&rows, &taken))
+                    region_choice(&rows, &taken, &regions()).or_else(|| joint_choice(&rows, &taken))
                 } else {
                     joint_choice(&rows, &taken)
                 }
@@ -222,7 +246,7 @@ impl HtpPlanner {
         for (k, &a) in deciding.iter().enumerate() {
             let j = joint.as_ref().map_or_else(|| pick(row(a), &mut self.mode), |cols| cols[k]);
             actions[a] = j as u32;
-            chosen[a] = row(a)[j];
+            chosen[a] = drawn.as_ref().map_or(row(a)[j], |s| s.log_prob);
             goals[a] = Some(self.view.commit(ctx, &candidates, a, j));
         }
         if let Some(teacher) = &mut self.teacher {
@@ -236,7 +260,7 @@ impl HtpPlanner {
             }
         }
         if let Some(recorder) = &self.record {
-            record(recorder, Decision { step: self.view.step(), observation, acting: acting.to_vec(), actions, log_probs: chosen });
+            record(recorder, Decision { step: self.view.step(), observation, acting: acting.to_vec(), actions, log_probs: chosen, regions: drawn.map(|s| s.regions).unwrap_or_default() });
         }
         Some(goals)
     }
@@ -308,12 +332,11 @@ pub fn joint_choice(rows: &[&[f32]], taken: &[bool]) -> Option<Vec<usize>> {
 /// `taken` ghost, maximising the sum of log-probabilities; `None` when fewer such regions than
 /// rows remain.
 pub fn region_choice(rows: &[&[f32]], taken: &[bool], region: &[usize]) -> Option<Vec<usize>> {
-    let k = region.iter().max().map_or(0, |&r| r + 1);
-    // A region is closed when another agent heads to one of its ghosts, or when it has none.
-    let closed: Vec<bool> = (0..k).map(|r| region.iter().zip(taken).any(|(&g, &t)| g == r && t) || !region.contains(&r)).collect();
+    let closed = closed_regions(taken, region);
     if closed.iter().filter(|c| !**c).count() < rows.len() {
         return None;
     }
+    let k = closed.len();
     let best = |row: &[f32], r: usize| (0..region.len()).filter(|&g| region[g] == r).max_by(|&a, &b| row[a].total_cmp(&row[b]));
     let cost: Vec<Vec<f64>> = rows
         .iter()
@@ -323,11 +346,85 @@ pub fn region_choice(rows: &[&[f32]], taken: &[bool], region: &[usize]) -> Optio
     rows.iter().zip(chosen).map(|(row, r)| best(row, r)).collect()
 }
 
+/// Per region (`region[g]` of ghost g, 0..k): whether it is closed, because another agent
+/// heads to one of its ghosts (`taken`) or because k-means left it empty.
+fn closed_regions(taken: &[bool], region: &[usize]) -> Vec<bool> {
+    let k = region.iter().max().map_or(0, |&r| r + 1);
+    (0..k).map(|r| region.iter().zip(taken).any(|(&g, &t)| g == r && t) || !region.contains(&r)).collect()
+}
+
+/// [`ActionMode::SampleJoint`]'s draw of the team's choice.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointSample {
+    /// Chosen ghost per row.
+    pub ghosts: Vec<usize>,
+    /// Per ghost, its open region as [`Decision::regions`] records it (0 closed, r + 1 open).
+    pub regions: Vec<u32>,
+    /// The joint choice's log-probability, `Σ ln p_i(g_i) − ln Z`.
+    pub log_prob: f32,
+}
+
+/// The rows' region weights: per row, the probability mass of each open region of `labels`
+/// ([`Decision::regions`]; `k` open regions), in `f64`.
+pub fn region_masses(rows: &[&[f32]], labels: &[u32], k: usize) -> Vec<Vec<f64>> {
+    rows.iter()
+        .map(|row| {
+            let mut mass = vec![0.0; k];
+            for (lp, &l) in row.iter().zip(labels) {
+                if l > 0 {
+                    mass[l as usize - 1] += f64::from(*lp).exp();
+                }
+            }
+            mass
+        })
+        .collect()
+}
+
+/// A draw of the team's choice whose mode is [`region_choice`]'s: the rows' independent
+/// choices conditioned on distinct open regions (those not [`closed_regions`]). Regions come
+/// exactly from that conditioned product ([`DistinctRegions`], each agent weighing a region by
+/// its probability mass there), then each agent's ghost from its row within its region. The
+/// joint log-probability is `Σ ln p_i(g_i) − ln Z`, `Z` the chance that independent draws land
+/// apart, which the learner recomputes from the recorded regions, so PPO scores the joint
+/// choice the evaluation decodes. `None` when fewer open regions than rows remain or none
+/// holds mass.
+pub fn sample_joint(rows: &[&[f32]], taken: &[bool], region: &[usize], rng: &mut impl Rng) -> Option<JointSample> {
+    let closed = closed_regions(taken, region);
+    let mut open_index = vec![0u32; closed.len()];
+    let mut k = 0;
+    for (r, _) in closed.iter().enumerate().filter(|(_, c)| !**c) {
+        k += 1;
+        open_index[r] = k as u32;
+    }
+    let labels: Vec<u32> = region.iter().map(|&r| open_index[r]).collect();
+    let dist = DistinctRegions::new(region_masses(rows, &labels, k)).ok()?;
+    let drawn = dist.draw(|_| rng.random_range(0.0..1.0));
+    let mut ghosts = Vec::with_capacity(rows.len());
+    let mut log_prob = -dist.normaliser().ln();
+    for (row, r) in rows.iter().zip(drawn) {
+        let inside: Vec<usize> = (0..row.len()).filter(|&g| labels[g] as usize == r + 1 && row[g].exp() > 0.0).collect();
+        let mass: f64 = inside.iter().map(|&g| f64::from(row[g].exp())).sum();
+        let mut left = rng.random_range(0.0..1.0) * mass;
+        let mut pick = *inside.last()?;
+        for &g in &inside {
+            let p = f64::from(row[g].exp());
+            if left < p {
+                pick = g;
+                break;
+            }
+            left -= p;
+        }
+        log_prob += f64::from(row[pick]);
+        ghosts.push(pick);
+    }
+    Some(JointSample { ghosts, regions: labels, log_prob: log_prob.min(0.0) as f32 })
+}
+
 /// Index of the chosen entry of a log-probability row.
 fn pick(row: &[f32], mode: &mut ActionMode) -> usize {
     match mode {
         ActionMode::Assign => row.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map_or(0, |(i, _)| i),
-        ActionMode::Sample(rng) => {
+        ActionMode::Sample(rng) | ActionMode::SampleJoint(rng) => {
             let u: f64 = rng.random_range(0.0..1.0);
             let mut acc = 0.0;
             for (i, lp) in row.iter().enumerate() {
@@ -388,7 +485,9 @@ impl GlobalPlanner for HtpPlanner {
 
 #[cfg(test)]
 mod tests {
-    use super::{joint_choice, region_choice};
+    use super::{joint_choice, region_choice, sample_joint};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
 
     #[test]
     fn region_choice_puts_agents_in_different_regions_with_the_best_total() {
@@ -419,5 +518,43 @@ mod tests {
         // A ghost another agent already heads to is avoided while others remain.
         assert_eq!(joint_choice(&[&b], &[true, false, false]), Some(vec![1]));
         assert_eq!(joint_choice(&[&a, &b, &a, &b], &[false; 3]), None, "more agents than ghosts");
+    }
+
+    #[test]
+    fn sample_joint_draws_the_product_conditioned_on_distinct_regions() {
+        let ln = |p: [f32; 4]| p.map(f32::ln);
+        let (a, b) = (ln([0.5, 0.4, 0.1, 0.0001]), ln([0.6, 0.3, 0.0001, 0.1]));
+        let region = [0, 0, 1, 1];
+        // Brute force: p(g, h) ∝ a[g]·b[h] over ghosts of different regions.
+        let p = |row: &[f32; 4], g: usize| f64::from(row[g].exp());
+        let pairs: Vec<(usize, usize)> = (0..4).flat_map(|g| (0..4).map(move |h| (g, h))).filter(|&(g, h)| region[g] != region[h]).collect();
+        let z: f64 = pairs.iter().map(|&(g, h)| p(&a, g) * p(&b, h)).sum();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut counts = std::collections::HashMap::new();
+        let n = 20_000;
+        for _ in 0..n {
+            let s = sample_joint(&[&a, &b], &[false; 4], &region, &mut rng).expect("two regions for two agents");
+            assert_eq!(s.regions, vec![1, 1, 2, 2]);
+            let (g, h) = (s.ghosts[0], s.ghosts[1]);
+            assert_ne!(region[g], region[h], "agents in one region: {s:?}");
+            let want = (p(&a, g) * p(&b, h) / z).ln();
+            assert!((f64::from(s.log_prob) - want).abs() < 1e-4, "{s:?}: want {want}");
+            *counts.entry((g, h)).or_insert(0usize) += 1;
+        }
+        for &(g, h) in &pairs {
+            let (got, want) = (counts.get(&(g, h)).copied().unwrap_or(0) as f64 / n as f64, p(&a, g) * p(&b, h) / z);
+            assert!((got - want).abs() < 0.012, "({g}, {h}) in {got} of the draws, want {want}");
+        }
+        // A region holding a ghost another agent heads to is closed: one agent draws from
+        // region 1 only, by its restricted softmax there.
+        let s = sample_joint(&[&a], &[true, false, false, false], &region, &mut rng).expect("one open region");
+        assert_eq!(s.regions, vec![0, 0, 1, 1]);
+        assert!(s.ghosts[0] >= 2);
+        let want = (p(&a, s.ghosts[0]) / (p(&a, 2) + p(&a, 3))).ln();
+        assert!((f64::from(s.log_prob) - want).abs() < 1e-4);
+        assert!(sample_joint(&[&a, &b], &[true, false, false, false], &region, &mut rng).is_none(), "one free region for two agents");
+        // The same seed gives the same draws.
+        let draw = |seed| sample_joint(&[&a, &b], &[false; 4], &region, &mut ChaCha8Rng::seed_from_u64(seed));
+        assert_eq!(draw(3), draw(3));
     }
 }

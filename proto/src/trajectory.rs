@@ -100,6 +100,7 @@ impl From<&Decision> for v1::Decision {
             acting: d.acting.clone(),
             actions: d.actions.clone(),
             log_probs: d.log_probs.clone(),
+            regions: d.regions.clone(),
         }
     }
 }
@@ -110,7 +111,7 @@ impl TryFrom<&v1::Decision> for Decision {
     fn try_from(d: &v1::Decision) -> Result<Self, Self::Error> {
         let observation = HtpObservation::try_from(d.observation.as_ref().ok_or_else(|| err("Decision", "observation", "missing"))?)?;
         // Checked with the rest of its rollout, in `Rollout::try_new`.
-        Ok(Decision { step: d.step, observation, acting: d.acting.clone(), actions: d.actions.clone(), log_probs: d.log_probs.clone() })
+        Ok(Decision { step: d.step, observation, acting: d.acting.clone(), actions: d.actions.clone(), log_probs: d.log_probs.clone(), regions: d.regions.clone() })
     }
 }
 
@@ -250,7 +251,10 @@ mod tests {
                 },
                 acting: vec![true, k != 1],
                 actions: vec![k, 2 * k],
-                log_probs: vec![-1.5, -0.25],
+                // A team draw in distinct regions on the last decision: ghosts 0–2 are region 1,
+                // 3–5 region 2 and the rest closed; one joint log-probability.
+                log_probs: if k == 2 { vec![-1.75, -1.75] } else { vec![-1.5, -0.25] },
+                regions: if k == 2 { (0..12).map(|g| [1, 2, 0, 0][g / 3]).collect() } else { Vec::new() },
             })
             .collect();
         let mut samples = Vec::new();
@@ -300,7 +304,11 @@ mod tests {
     fn every_kind_of_damage_is_refused_with_its_field() {
         let good = chunk_from_rollout(&rollout(), &header(), "m", 0);
         type Damage = (&'static str, fn(&mut v1::TrajectoryChunk));
-        let cases: [Damage; 12] = [
+        let cases: [Damage; 16] = [
+            ("regions", |c| c.decisions[2].regions.truncate(5)),
+            ("regions", |c| c.decisions[2].regions[4] = 1),
+            ("regions", |c| c.decisions[2].regions[7] = 3),
+            ("log_probs", |c| c.decisions[2].log_probs[1] = -1.0),
             ("shape", |c| c.decisions[0].observation.as_mut().expect("obs").maps.truncate(100)),
             ("done", |c| c.samples[0].done = true),
             ("tail", |c| c.tail.as_mut().expect("tail").agents = 3),

@@ -140,6 +140,8 @@ fn decision_bytes(buf: &[u8]) -> Result<usize, WireLimitError> {
             (4, _) => 4 * elements(&value, None),
             // log_probs: floats.
             (5, _) => 4 * elements(&value, Some(4)),
+            // regions: varints, 4 bytes each decoded.
+            (6, _) => 4 * elements(&value, None),
             _ => 0,
         };
         Ok(())
@@ -196,6 +198,7 @@ mod tests {
             acting: vec![true, false],
             actions: vec![3],
             log_probs: vec![-1.0],
+            regions: Vec::new(),
         };
         v1::TrajectoryChunk {
             actor_id: "a".into(),

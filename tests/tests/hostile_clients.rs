@@ -111,7 +111,7 @@ fn dense() -> Bytes {
     let observation = v1::Observation { nodes: vec![0.5; (MAX_MESSAGE_BYTES - 4096) / 4], globals: vec![0.0; 4], ..Default::default() };
     let chunk = v1::TrajectoryChunk {
         actor_id: "dense".into(),
-        decisions: vec![v1::Decision { step: 0, observation: Some(observation), acting: vec![true], actions: vec![0], log_probs: vec![0.0] }],
+        decisions: vec![v1::Decision { step: 0, observation: Some(observation), acting: vec![true], actions: vec![0], log_probs: vec![0.0], regions: Vec::new() }],
         ..Default::default()
     };
     prost::Message::encode_to_vec(&chunk).into()

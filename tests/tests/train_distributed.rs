@@ -1,7 +1,7 @@
 //! `mantm train` without `--local`: the real learner and real actor processes on loopback; the
-//! policy version advances, the actors run the learner's replan rule, the learner stops cleanly
-//! on SIGTERM and leaves the run report. The NCM and ANS-Merge baselines train through the same
-//! service.
+//! policy version advances, the actors run the learner's replan and sampling rules, the learner
+//! stops cleanly on SIGTERM and leaves the run report. The NCM and ANS-Merge baselines train
+//! through the same service.
 
 use mantm_htp::config::Architecture;
 use mantm_tests::{run, stderr};
@@ -24,7 +24,10 @@ fn train_remote(dir: &std::path::Path, actors: usize, updates: u64, extra: &[&st
 #[test]
 fn learner_and_two_actors_train_and_write_the_report() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let out = train_remote(dir.path(), 2, 3, &["--replan", "reached"]);
+    // Team draws in distinct regions travel over the wire and pass the learner's checks.
+    let config = dir.path().join("joint.yaml");
+    std::fs::write(&config, "sampling: joint\n").expect("write");
+    let out = train_remote(dir.path(), 2, 3, &["--replan", "reached", "--config", config.to_str().expect("utf8")]);
     let version: u64 = out
         .split("policy version ")
         .nth(1)
@@ -43,10 +46,10 @@ fn learner_and_two_actors_train_and_write_the_report() {
     for i in 0..2 {
         let log = std::fs::read_to_string(run_dir.join(format!("actor-{i}.log"))).expect("actor log");
         assert!(log.contains("registered with the learner") && log.contains("batch done"), "actor {i}:\n{log}");
-        assert!(log.contains("replan=reached"), "actor {i} runs the learner's rule, not its own default:\n{log}");
+        assert!(log.contains("replan=reached") && log.contains("sampling=joint"), "actor {i} runs the learner's rules, not its own defaults:\n{log}");
     }
     let config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("config.json")).expect("config")).expect("json");
-    assert_eq!(config["replan"], "reached");
+    assert_eq!((&config["replan"], &config["sampling"]), (&serde_json::json!("reached"), &serde_json::json!("joint")));
     let learner = std::fs::read_to_string(run_dir.join("learner.log")).expect("learner log");
     assert!(learner.contains("SIGTERM") && learner.contains("training stopped"), "{learner}");
 }

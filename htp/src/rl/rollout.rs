@@ -80,8 +80,10 @@ fn fault(item: &'static str, field: &'static str, reason: impl Into<String>) -> 
 
 impl Decision {
     /// Checks what a rollout relies on: a valid observation, one entry per agent in `acting`,
-    /// `actions` and `log_probs`, and for each acting agent a ghost that exists and a finite
-    /// log-probability ≤ 0.
+    /// `actions` and `log_probs`, for each acting agent a ghost that exists and a finite
+    /// log-probability ≤ 0, and `regions` empty or a team draw in distinct regions: one label
+    /// per ghost, at most one open region per agent in the team, the acting agents' ghosts in
+    /// distinct open regions and one joint log-probability for all of them.
     pub fn check(&self) -> Result<(), RolloutError> {
         self.observation.validate().map_err(|e| fault("Decision", "observation", e.to_string()))?;
         let (a, g) = (self.observation.n_agents(), self.observation.n_ghosts());
@@ -96,7 +98,32 @@ impl Decision {
         if let Some(agent) = self.log_probs.iter().enumerate().position(|(i, p)| self.acting[i] && !(p.is_finite() && *p <= 0.0)) {
             return Err(fault("Decision", "log_probs", format!("agent {agent}: a log-probability must be finite and ≤ 0")));
         }
+        if !self.regions.is_empty() {
+            if self.regions.len() != g {
+                return Err(fault("Decision", "regions", format!("{} labels for {g} ghosts", self.regions.len())));
+            }
+            let open = self.open_regions();
+            if open > a {
+                return Err(fault("Decision", "regions", format!("{open} open regions for {a} agents")));
+            }
+            let mut taken = vec![false; open + 1];
+            for i in (0..a).filter(|&i| self.acting[i]) {
+                let label = self.regions[self.actions[i] as usize] as usize;
+                if label == 0 || std::mem::replace(&mut taken[label], true) {
+                    return Err(fault("Decision", "regions", format!("agent {i}'s ghost is in a closed region or one another agent took")));
+                }
+                if self.log_probs[i].to_bits() != self.log_probs[self.acting.iter().position(|&on| on).unwrap_or(i)].to_bits() {
+                    return Err(fault("Decision", "log_probs", "a team draw has one joint log-probability for every acting agent"));
+                }
+            }
+        }
         Ok(())
+    }
+
+    /// Open regions of a team draw in distinct regions (the largest of `regions`; 0 for a
+    /// per-agent draw).
+    pub fn open_regions(&self) -> usize {
+        self.regions.iter().max().map_or(0, |&r| r as usize)
     }
 }
 
@@ -195,25 +222,80 @@ impl Rollout {
     }
 }
 
-/// How a training episode is run and scored: its reward weights, and when its agents replan
-/// between global steps. One value for every episode of a run, local or on remote actors.
+/// How a training episode is run and scored: its reward weights, when its agents replan
+/// between global steps, and how their actions are sampled. One value for every episode of a
+/// run, local or on remote actors.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct EpisodeRules {
     /// Reward weights.
     pub rewards: RewardConfig,
     /// The [`Explorer`]'s replan rule.
     pub replan: Replan,
+    /// How the acting agents' ghosts are drawn.
+    pub sampling: Sampling,
+}
+
+/// How a training episode draws the agents' ghosts. Config files name it as the command line
+/// does (`sampling: joint`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Sampling {
+    /// Each agent samples from its own distribution ([`ActionMode::Sample`]), as the paper's
+    /// MAPPO does; the evaluation then decodes the same distributions into distinct regions.
+    #[default]
+    Independent,
+    /// The team's choice is sampled from the agents' choices conditioned on distinct regions
+    /// ([`ActionMode::SampleJoint`]), whose mode is the evaluation's decoding, and is scored
+    /// by its joint log-probability, so MAPPO trains the policy that is evaluated.
+    Joint,
+}
+
+impl Sampling {
+    /// Every rule, in declaration order.
+    pub const ALL: [Self; 2] = [Self::Independent, Self::Joint];
+
+    /// This rule's command-line name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Independent => "independent",
+            Self::Joint => "joint",
+        }
+    }
+
+    /// The action mode of an episode's samples from a generator seeded with `seed`.
+    pub fn mode(self, seed: u64) -> ActionMode {
+        match self {
+            Self::Independent => ActionMode::sampled(seed),
+            Self::Joint => ActionMode::sampled_joint(seed),
+        }
+    }
+}
+
+impl std::fmt::Display for Sampling {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Sampling {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL.into_iter().find(|r| r.name() == s).ok_or_else(|| {
+            let names: Vec<&str> = Self::ALL.iter().map(|r| r.name()).collect();
+            format!("unknown sampling rule `{s}`; known: {}", names.join(", "))
+        })
+    }
 }
 
 /// Runs one episode of `actor` (sampling actions from `seed`) under `rules` and returns its
 /// samples.
 pub fn rollout(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, actor: Htp, device: Device, rules: &EpisodeRules) -> Result<Rollout, SimError> {
-    run(space, cfg, seed, HtpPlanner::new(actor, device, ActionMode::sampled(seed ^ ACTION_STREAM)), rules)
+    run(space, cfg, seed, HtpPlanner::new(actor, device, rules.sampling.mode(seed ^ ACTION_STREAM)), rules)
 }
 
 /// [`rollout`] with the actor's forwards batched across envs through `batcher`.
 pub fn rollout_batched(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, batcher: Arc<Batcher>, rules: &EpisodeRules) -> Result<Rollout, SimError> {
-    run(space, cfg, seed, HtpPlanner::batched(batcher, ActionMode::sampled(seed ^ ACTION_STREAM)), rules)
+    run(space, cfg, seed, HtpPlanner::batched(batcher, rules.sampling.mode(seed ^ ACTION_STREAM)), rules)
 }
 
 fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, rules: &EpisodeRules) -> Result<Rollout, SimError> {
@@ -326,7 +408,7 @@ impl Rollout {
                 let observation = HtpObservation::synthetic(sizes, seed.wrapping_add(k as u64));
                 let g = observation.n_ghosts().max(1);
                 let actions = (0..a).map(|i| ((k * 7 + i * 3) % g) as u32).collect();
-                Decision { step: (k * 15) as u32, observation, acting: vec![true; a], actions, log_probs: vec![-(g as f32).ln(); a] }
+                Decision { step: (k * 15) as u32, observation, acting: vec![true; a], actions, log_probs: vec![-(g as f32).ln(); a], regions: Vec::new() }
             })
             .collect();
         let samples = (0..a)
@@ -397,6 +479,39 @@ mod tests {
         assert!((f64::from(tail.globals[1]) - 1.0).abs() < 1e-6, "progress at the horizon is 1: {}", tail.globals[1]);
         let again = run();
         assert_eq!((again.decisions(), again.samples(), again.tail()), (r.decisions(), r.samples(), r.tail()), "the same seed gives the same rollout");
+    }
+
+    /// Under [`Sampling::Joint`] team decisions are drawn in distinct regions: they carry
+    /// region labels, the agents' ghosts lie in distinct open regions, the recorded joint
+    /// log-probability is the network's product conditioned on them (recomputed here from the
+    /// labels), and the same seed repeats the rollout. Independent sampling records no labels.
+    #[test]
+    fn joint_sampling_draws_team_choices_apart_with_their_joint_log_probs() {
+        let space = Arc::new(PlanSpace::new(generate(23, &ProceduralConfig::default()).expect("plan")).expect("space"));
+        let cfg = EnvConfig { n_agents: 3, horizon: 120, ..EnvConfig::default() };
+        let run = |sampling| {
+            let rules = EpisodeRules { sampling, ..EpisodeRules::default() };
+            rollout(space.clone(), cfg, 5, fresh_model().actor.clone(), Device::flex(), &rules).expect("rollout")
+        };
+        assert!(run(Sampling::Independent).decisions().iter().all(|d| d.regions.is_empty()));
+        let r = run(Sampling::Joint);
+        let joint: Vec<&Decision> = r.decisions().iter().filter(|d| !d.regions.is_empty()).collect();
+        assert!(joint.iter().any(|d| d.acting.iter().all(|&a| a)), "team decisions are drawn apart");
+        for d in joint {
+            let g = d.observation.n_ghosts();
+            let batch = crate::HtpBatch::new(&[&d.observation], &Device::flex()).expect("batch");
+            let lp = fresh_model().actor.forward(&batch).log_probs.into_data().try_to_vec::<f32>().expect("f32");
+            let acting: Vec<usize> = (0..d.acting.len()).filter(|&a| d.acting[a]).collect();
+            let rows: Vec<&[f32]> = acting.iter().map(|&a| &lp[a * g..(a + 1) * g]).collect();
+            let z = mantm_common::distinct::DistinctRegions::new(crate::planner::region_masses(&rows, &d.regions, d.open_regions())).expect("a distribution").normaliser();
+            let expected = acting.iter().map(|&a| f64::from(lp[a * g + d.actions[a] as usize])).sum::<f64>() - z.ln();
+            for &a in &acting {
+                assert!((f64::from(d.log_probs[a]) - expected).abs() < 1e-3, "agent {a}: {} against {expected}", d.log_probs[a]);
+            }
+            let labels: Vec<u32> = acting.iter().map(|&a| d.regions[d.actions[a] as usize]).collect();
+            assert!(labels.iter().all(|&l| l > 0) && (1..labels.len()).all(|i| !labels[..i].contains(&labels[i])), "regions {labels:?}");
+        }
+        assert_eq!(run(Sampling::Joint).decisions(), r.decisions(), "the same seed gives the same rollout");
     }
 
     /// A run's replan rule reaches every kind of training episode: sampled rollouts, teacher

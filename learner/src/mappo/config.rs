@@ -4,7 +4,7 @@
 use mantm_common::planners::Replan;
 use mantm_htp::HtpConfig;
 use mantm_htp::rl::reward::RewardConfig;
-use mantm_htp::rl::rollout::EpisodeRules;
+use mantm_htp::rl::rollout::{EpisodeRules, Sampling};
 use serde::{Deserialize, Serialize};
 
 /// MAPPO settings.
@@ -116,6 +116,9 @@ pub struct TrainConfig {
     /// between global steps (default `spent`, the default of `mantm eval`). Every shipped file
     /// predates that rule and was trained under `reached`.
     pub replan: Replan,
+    /// How training episodes draw the agents' ghosts (default `independent`, the paper's
+    /// MAPPO; `joint` samples the team's choice in distinct regions, whose mode evaluation decodes).
+    pub sampling: Sampling,
 }
 
 impl TrainConfig {
@@ -137,7 +140,7 @@ impl TrainConfig {
 
     /// How the run's episodes are run and scored.
     pub fn episode_rules(&self) -> EpisodeRules {
-        EpisodeRules { rewards: self.rewards.clone(), replan: self.replan }
+        EpisodeRules { rewards: self.rewards.clone(), replan: self.replan, sampling: self.sampling }
     }
 }
 
@@ -145,22 +148,23 @@ impl TrainConfig {
 mod tests {
     use super::*;
 
-    /// A config file names its replan rule as the command line does, `--replan` wins over it,
-    /// and the rule reaches the episode rules and the JSON a run folder keeps.
+    /// A config file names its replan and sampling rules as the command line does, `--replan`
+    /// wins over it, and the rules reach the episode rules and the JSON a run folder keeps.
     #[test]
     fn the_replan_rule_comes_from_the_file_or_the_flag() {
         let dir = tempfile::tempdir().expect("tempdir");
         let path = dir.path().join("c.yaml");
-        std::fs::write(&path, "replan: reached\nppo:\n  epochs: 2\n").expect("write");
+        std::fs::write(&path, "replan: reached\nsampling: joint\nppo:\n  epochs: 2\n").expect("write");
         let file = TrainConfig::load(Some(&path)).expect("config");
         assert_eq!((file.replan, file.ppo.epochs), (Replan::Reached, 2));
         assert_eq!(TrainConfig::load_with(Some(&path), None).expect("config"), file);
         let flagged = TrainConfig::load_with(Some(&path), Some(Replan::Spent)).expect("config");
         assert_eq!((flagged.replan, flagged.ppo.epochs), (Replan::Spent, 2));
         assert_eq!(TrainConfig::load(None).expect("defaults").episode_rules().replan, Replan::Spent);
-        assert_eq!(file.episode_rules(), EpisodeRules { rewards: file.rewards.clone(), replan: Replan::Reached });
+        assert_eq!(file.episode_rules(), EpisodeRules { rewards: file.rewards.clone(), replan: Replan::Reached, sampling: Sampling::Joint });
+        assert_eq!(TrainConfig::load(None).expect("defaults").sampling, Sampling::Independent);
         let json = serde_json::to_value(&file).expect("json");
-        assert_eq!(json["replan"], "reached");
+        assert_eq!((&json["replan"], &json["sampling"]), (&serde_json::json!("reached"), &serde_json::json!("joint")));
         assert_eq!(serde_json::from_value::<TrainConfig>(json).expect("back"), file);
     }
 }

@@ -283,3 +283,28 @@ fn an_update_on_wgpu_matches_the_same_update_on_flex_and_checkpoints_cross_devic
     let (resumed, _) = Trainer::load_latest(dir.path(), &flex).expect("load").expect("a checkpoint");
     assert_eq!(weights(&resumed), wb, "a wgpu checkpoint resumes on flex with its weights");
 }
+
+/// The learner scores a team draw by the joint log-probability it was drawn with: on a single
+/// full-batch step, still at the acting weights, every ratio is 1 (no KL, nothing clipped), for
+/// rollouts sampled jointly as for independent ones. Scored by each agent's own
+/// log-probability instead, the joint draws' ratios would be far from 1.
+#[test]
+fn team_draws_are_scored_by_their_joint_log_probability() {
+    use mantm_htp::rl::rollout::Sampling;
+    let space = Arc::new(PlanSpace::new(generate(23, &ProceduralConfig::default()).expect("plan")).expect("space"));
+    let mut config = small_config();
+    config.ppo.epochs = 1;
+    config.ppo.minibatches = 1;
+    config.ppo.critic_warmup_updates = 0;
+    for sampling in [Sampling::Independent, Sampling::Joint] {
+        let mut trainer = Trainer::new(config.clone(), 3, &Device::flex()).expect("trainer");
+        let rules = mantm_htp::rl::rollout::EpisodeRules { sampling, ..config.episode_rules() };
+        let actor = trainer.inference_model().actor;
+        let cfg = EnvConfig { n_agents: 3, horizon: 90, ..EnvConfig::default() };
+        let batch: Vec<Rollout> = (0..2).map(|seed| rollout(space.clone(), cfg, seed, actor.clone(), Device::flex(), &rules).expect("episode")).collect();
+        let restricted = batch.iter().flat_map(|r| r.decisions()).filter(|d| !d.regions.is_empty()).count();
+        assert_eq!(restricted > 0, sampling == Sampling::Joint, "{sampling}: {restricted} team draws in regions");
+        let stats = trainer.update(&batch).expect("update");
+        assert!(stats.approx_kl.abs() < 1e-6 && stats.clip_fraction == 0.0, "{sampling}: KL {} clipped {}", stats.approx_kl, stats.clip_fraction);
+    }
+}

@@ -10,6 +10,8 @@ use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use mantm_htp::batch::size_buckets;
+use mantm_common::distinct::DistinctRegions;
+use mantm_htp::planner::region_masses;
 use mantm_htp::{Decision, HtpBatch, HtpModel, HtpObservation};
 use mantm_htp::rl::advantage::{ValueNorm, gae};
 use mantm_htp::rl::rollout::Rollout;
@@ -20,6 +22,10 @@ use serde::{Deserialize, Serialize};
 
 /// Observations per critic call when computing old values.
 const VALUE_CHUNK: usize = 64;
+
+/// Least region mass whose logarithm a team draw's gradient takes (regions the agent gives
+/// no mass, and padding, stay finite).
+const MIN_REGION_MASS: f64 = 1.0e-30;
 
 /// Figures of one update.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -72,11 +78,14 @@ impl UpdateStats {
 
 /// One sample ready for minibatches.
 #[derive(Debug, Clone, Copy)]
-struct Prepared {
+struct Prepared<'a> {
     observation: usize,
     agent: usize,
     action: u32,
     old_log_prob: f32,
+    /// The decision, when it was a team draw in distinct regions (`Decision::regions`): the
+    /// sample is then scored by the joint choice's log-probability.
+    team: Option<&'a Decision>,
     old_value: f32,
     advantage: f32,
     target: f32,
@@ -188,7 +197,7 @@ impl Trainer {
     }
 
     /// Turns rollouts into samples with advantages and value targets.
-    fn prepare<'a>(&mut self, rollouts: &'a [Rollout]) -> anyhow::Result<(Vec<&'a HtpObservation>, Vec<Prepared>, f64)> {
+    fn prepare<'a>(&mut self, rollouts: &'a [Rollout]) -> anyhow::Result<(Vec<&'a HtpObservation>, Vec<Prepared<'a>>, f64)> {
         let mut observations = Vec::new();
         let mut offsets = Vec::new();
         for r in rollouts {
@@ -224,11 +233,13 @@ impl Trainer {
                 };
                 let (adv, ret) = gae(&rewards, &denorm, tail_value, ppo.gamma, ppo.gae_lambda);
                 for (k, s) in seq.iter().enumerate() {
+                    let d = &r.decisions()[s.decision];
                     prepared.push(Prepared {
                         observation: offset + s.decision,
                         agent,
                         action: s.action,
                         old_log_prob: s.log_prob,
+                        team: (!d.regions.is_empty()).then_some(d),
                         old_value: raw[k],
                         advantage: adv[k] as f32,
                         target: ret[k] as f32,
@@ -444,7 +455,16 @@ fn bucket_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservatio
     let loss = if train_actor {
         let out = model.actor.forward(&batch);
         let b = obs.len();
-        let new_lp = out.log_probs.clone().reshape([b * a * g]).select(0, int(cells));
+        let mut new_lp = out.log_probs.clone().reshape([b * a * g]).select(0, int(cells));
+        // Team draws in distinct regions (`Sampling::Joint`) are scored by the joint choice's
+        // log-probability, the same for each of the decision's samples.
+        if samples.iter().any(|s| s.team.is_some()) {
+            let position = |s: &Prepared| local.binary_search(&s.observation).unwrap_or_else(|_| unreachable!("observation listed"));
+            let joint = joint_log_probs(&out.log_probs, samples, position, device)?;
+            let pick = joint.select(0, int(samples.iter().map(|s| position(s) as i64).collect()));
+            let is_team = float(samples.iter().map(|s| if s.team.is_some() { 1.0 } else { 0.0 }).collect());
+            new_lp = new_lp * (is_team.clone().neg() + 1.0) + pick * is_team;
+        }
         let entropy_rows = (out.log_probs.clone().exp() * out.log_probs).sum_dim(2).neg().reshape([b * a]);
         let entropy = entropy_rows.select(0, int(rows)).mean();
         let old_lp = float(samples.iter().map(|s| s.old_log_prob).collect());
@@ -460,6 +480,54 @@ fn bucket_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservatio
         value_part
     };
     Ok((loss.mul_scalar(weight), stats))
+}
+
+/// Per observation of a padded batch's `log_probs` `[b, a, g]`, the joint log-probability of
+/// its team draw, `Σ ln p_i(g_i) − ln Z` over the acting agents (0 for observations without
+/// one), where `Z` is the chance that the agents' independent choices land in distinct open
+/// regions ([`DistinctRegions`]). `ln Z` enters with its value from `f64` tables and its
+/// gradient `Σ m_ir ∂ ln w_ir` from the marginals `m` of the same tables, since the sum over
+/// assignments has no tensor form. `position` gives a sample's observation in the batch.
+fn joint_log_probs(log_probs: &Tensor<3>, samples: &[Prepared], position: impl Fn(&Prepared) -> usize, device: &Device) -> anyhow::Result<Tensor<1>> {
+    let [b, a, g] = log_probs.dims();
+    let mut team: Vec<Option<&Decision>> = vec![None; b];
+    for s in samples {
+        if let Some(d) = s.team {
+            team[position(s)] = Some(d);
+        }
+    }
+    let k = team.iter().flatten().map(|d| d.open_regions()).max().unwrap_or(1).max(1);
+    let values = log_probs.clone().detach().into_data().try_to_vec::<f32>().map_err(|e| anyhow::anyhow!("log-probabilities: {e:?}"))?;
+    let (mut one_hot, mut marginals, mut chosen_index, mut acting) = (vec![0.0f32; b * g * k], vec![0.0f32; b * a * k], vec![0i64; b * a], vec![0.0f32; b * a]);
+    let mut ln_z = vec![0.0f32; b];
+    for (p, d) in team.iter().enumerate() {
+        let Some(d) = d else { continue };
+        for (ghost, &label) in d.regions.iter().enumerate().filter(|(_, l)| **l > 0) {
+            one_hot[(p * g + ghost) * k + label as usize - 1] = 1.0;
+        }
+        let agents: Vec<usize> = (0..d.acting.len()).filter(|&i| d.acting[i]).collect();
+        let rows: Vec<&[f32]> = agents.iter().map(|&i| &values[(p * a + i) * g..(p * a + i) * g + d.regions.len()]).collect();
+        // A checked decision always has mass in its open regions; weights the current policy
+        // rounds to nothing leave the draw unnormalised rather than fail the update.
+        if let Ok(dist) = DistinctRegions::new(region_masses(&rows, &d.regions, d.open_regions())) {
+            ln_z[p] = dist.normaliser().ln() as f32;
+            for (&i, row) in agents.iter().zip(dist.marginals()) {
+                for (r, m) in row.into_iter().enumerate() {
+                    marginals[(p * a + i) * k + r] = m as f32;
+                }
+            }
+        }
+        for &i in &agents {
+            chosen_index[p * a + i] = i64::from(d.actions[i]);
+            acting[p * a + i] = 1.0;
+        }
+    }
+    let tensor3 = |v: Vec<f32>, shape: [usize; 3]| Tensor::<3>::from_data(TensorData::new(v, shape), device);
+    let mass = log_probs.clone().exp().matmul(tensor3(one_hot, [b, g, k])).clamp_min(MIN_REGION_MASS).log();
+    let ln_z = Tensor::<1>::from_data(TensorData::new(ln_z, [b]), device) + (tensor3(marginals, [b, a, k]) * (mass.clone() - mass.detach())).sum_dim(2).sum_dim(1).reshape([b]);
+    let index = Tensor::<3, Int>::from_data(TensorData::new(chosen_index, [b, a, 1]), device);
+    let chosen = log_probs.clone().gather(2, index).reshape([b, a]) * Tensor::<2>::from_data(TensorData::new(acting, [b, a]), device);
+    Ok(chosen.sum_dim(1).reshape([b]) - ln_z)
 }
 
 /// One shard's share of a behaviour-cloning minibatch: minus the log-probability of each label
@@ -493,4 +561,53 @@ fn imitation_bucket_loss(model: &HtpModel, device: &Device, decisions: &[Decisio
     let loss = chosen.sum().neg().div_scalar(total.max(1) as f64);
     let value = loss.clone().detach().into_data().try_to_vec::<f32>().map(|v| f64::from(v[0])).unwrap_or(f64::NAN);
     Ok((loss, (value, hits)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::activation::log_softmax;
+    use mantm_htp::observation::SyntheticSizes;
+
+    /// The joint log-probability in closed form, in `f64`: `Σ ln p_i(g_i) − ln Z` over rows of
+    /// `logits` (agents × ghosts, softmaxed per row).
+    fn joint_f64(logits: &[f64], d: &Decision, g: usize) -> f64 {
+        let rows: Vec<Vec<f64>> = logits.chunks(g).map(|r| {
+            let top = r.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let lse = top + r.iter().map(|x| (x - top).exp()).sum::<f64>().ln();
+            r.iter().map(|x| x - lse).collect()
+        }).collect();
+        let k = d.open_regions();
+        let masses: Vec<Vec<f64>> = rows.iter().map(|r| (0..k).map(|j| r.iter().zip(&d.regions).filter(|(_, l)| **l as usize == j + 1).map(|(x, _)| x.exp()).sum()).collect()).collect();
+        let z = DistinctRegions::new(masses).expect("distribution").normaliser();
+        (0..rows.len()).map(|i| rows[i][d.actions[i] as usize]).sum::<f64>() - z.ln()
+    }
+
+    /// A team draw's joint log-probability has the closed form's value and gradient (central
+    /// differences on the logits): the normaliser's gradient comes from the marginals.
+    #[test]
+    fn joint_log_probs_match_the_closed_form_value_and_gradient() {
+        let sizes = SyntheticSizes { agents: 2, main: 2, ghosts_per_main: 3, history_steps: 1 };
+        let observation = HtpObservation::synthetic(sizes, 4);
+        let g = observation.n_ghosts();
+        assert_eq!(g, 6);
+        let d = Decision { step: 0, observation, acting: vec![true, true], actions: vec![1, 4], log_probs: vec![-1.0, -1.0], regions: vec![1, 1, 2, 2, 3, 0] };
+        let logits: Vec<f64> = vec![0.3, 1.2, -0.4, 0.8, 0.1, 2.0, 1.5, -0.2, 0.6, 0.9, 0.0, -1.0];
+        let device = Device::flex().autodiff();
+        let leaf = Tensor::<3>::from_data(TensorData::new(logits.iter().map(|&x| x as f32).collect::<Vec<f32>>(), [1, 2, g]), &device).require_grad();
+        let sample = Prepared { observation: 0, agent: 0, action: 1, old_log_prob: -1.0, team: Some(&d), old_value: 0.0, advantage: 0.0, target: 0.0 };
+        let joint = joint_log_probs(&log_softmax(leaf.clone(), 2), &[sample], |s| s.observation, &device).expect("joint");
+        let value = f64::from(joint.clone().into_data().try_to_vec::<f32>().expect("f32")[0]);
+        assert!((value - joint_f64(&logits, &d, g)).abs() < 1e-5, "{value} against {}", joint_f64(&logits, &d, g));
+        let grads = joint.sum().backward();
+        let grad = leaf.grad(&grads).expect("a gradient").into_data().try_to_vec::<f32>().expect("f32");
+        for i in 0..logits.len() {
+            let h = 1e-5;
+            let (mut up, mut down) = (logits.clone(), logits.clone());
+            up[i] += h;
+            down[i] -= h;
+            let numeric = (joint_f64(&up, &d, g) - joint_f64(&down, &d, g)) / (2.0 * h);
+            assert!((f64::from(grad[i]) - numeric).abs() < 1e-3, "logit {i}: {} against {numeric}", grad[i]);
+        }
+    }
 }

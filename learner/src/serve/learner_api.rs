@@ -224,6 +224,7 @@ impl Learner for LearnerApi {
             reward_config_json: serde_json::to_string(&self.shared.rules.rewards).map_err(|e| Status::internal(e.to_string()))?,
             reward_config: Some((&self.shared.rules.rewards).into()),
             replan: self.shared.rules.replan.to_string(),
+            sampling: self.shared.rules.sampling.to_string(),
             max_message_bytes: self.shared.ingest.max_message_bytes as u64,
             next_sequence,
             incarnation: self.shared.incarnation(),

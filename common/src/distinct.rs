@@ -1,6 +1,7 @@
 //! Independent per-agent choices of regions, conditioned on no two agents sharing one: the
 //! normaliser (the chance that independent draws land apart), each agent's marginals and exact
-//! draws, by dynamic programming over the subsets of regions.
+//! draws, by dynamic programming over the subsets of regions; and [`categorical`], the
+//! inverse-CDF draw of one key by weight that these draws and the HTP's team draws share.
 //!
 //! With agent i's region weights `w[i][r]`, a distinct assignment σ has probability
 //! `Π_i w[i][σ(i)] / Z`, `Z = Σ_σ Π_i w[i][σ(i)]` over the injective σ. Its most likely σ is
@@ -102,22 +103,28 @@ impl DistinctRegions {
         let mut out = Vec::with_capacity(self.weights.len());
         for (i, row) in self.weights.iter().enumerate() {
             let open: Vec<(usize, f64)> = (0..k).filter(|r| mask & (1 << r) == 0).map(|r| (r, row[r] * self.after[i + 1][mask | (1 << r)])).collect();
-            let total: f64 = open.iter().map(|(_, w)| w).sum();
-            let mut left = u(i) * total;
             // Positive `after[i][mask]` on the drawn path guarantees a positive entry.
-            let mut pick = open.iter().rev().find(|(_, w)| *w > 0.0).map_or(open[0].0, |(r, _)| *r);
-            for &(r, w) in &open {
-                if w > 0.0 && left < w {
-                    pick = r;
-                    break;
-                }
-                left -= w;
-            }
+            let pick = categorical(&open, u(i)).unwrap_or(open[0].0);
             mask |= 1 << pick;
             out.push(pick);
         }
         out
     }
+}
+
+/// The key of `weighted` (key, weight ≥ 0) that a uniform `u` in [0, 1) picks with
+/// probability proportional to its weight (inverse CDF); a zero weight is never picked, and
+/// rounding at the top of the range falls to the last positive one. `None` when none is.
+pub fn categorical(weighted: &[(usize, f64)], u: f64) -> Option<usize> {
+    let total: f64 = weighted.iter().map(|(_, w)| w).sum();
+    let mut left = u * total;
+    for &(key, w) in weighted {
+        if w > 0.0 && left < w {
+            return Some(key);
+        }
+        left -= w;
+    }
+    weighted.iter().rev().find(|(_, w)| *w > 0.0).map(|(key, _)| *key)
 }
 
 #[cfg(test)]
@@ -168,6 +175,17 @@ mod tests {
         let forced = DistinctRegions::new(vec![vec![1.0, 0.0, 0.0], vec![1.0, 1.0, 0.0]]).expect("distribution");
         assert_eq!(forced.draw(|_| 1.0 - f64::EPSILON), vec![0, 1]);
         assert_eq!(forced.draw(|_| 0.0), vec![0, 1]);
+    }
+
+    #[test]
+    fn categorical_draws_by_weight_and_never_a_zero() {
+        let weighted = [(4, 0.0), (7, 1.0), (9, 3.0), (2, 0.0)];
+        assert_eq!(categorical(&weighted, 0.0), Some(7));
+        assert_eq!(categorical(&weighted, 0.24), Some(7));
+        assert_eq!(categorical(&weighted, 0.26), Some(9));
+        assert_eq!(categorical(&weighted, 1.0 - f64::EPSILON), Some(9), "the top of the range skips the trailing zero");
+        assert_eq!(categorical(&[(1, 0.0), (3, 0.0)], 0.5), None);
+        assert_eq!(categorical(&[], 0.5), None);
     }
 
     #[test]

@@ -15,7 +15,7 @@ use crate::features::EpisodeView;
 use crate::network::{Htp, HtpModel};
 use crate::observation::HtpObservation;
 use mantm_common::grid::Cell;
-use mantm_common::distinct::DistinctRegions;
+use mantm_common::distinct::{DistinctRegions, categorical};
 use mantm_common::kmeans::kmeans;
 use mantm_common::hungarian::assign;
 use mantm_common::planners::nearest::{fallback_goal, nearest_goal};
@@ -402,18 +402,8 @@ pub fn sample_joint(rows: &[&[f32]], taken: &[bool], region: &[usize], rng: &mut
     let mut ghosts = Vec::with_capacity(rows.len());
     let mut log_prob = -dist.normaliser().ln();
     for (row, r) in rows.iter().zip(drawn) {
-        let inside: Vec<usize> = (0..row.len()).filter(|&g| labels[g] as usize == r + 1 && row[g].exp() > 0.0).collect();
-        let mass: f64 = inside.iter().map(|&g| f64::from(row[g].exp())).sum();
-        let mut left = rng.random_range(0.0..1.0) * mass;
-        let mut pick = *inside.last()?;
-        for &g in &inside {
-            let p = f64::from(row[g].exp());
-            if left < p {
-                pick = g;
-                break;
-            }
-            left -= p;
-        }
+        let inside: Vec<(usize, f64)> = (0..row.len()).filter(|&g| labels[g] as usize == r + 1).map(|g| (g, f64::from(row[g].exp()))).collect();
+        let pick = categorical(&inside, rng.random_range(0.0..1.0))?;
         log_prob += f64::from(row[pick]);
         ghosts.push(pick);
     }

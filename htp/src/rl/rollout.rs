@@ -107,12 +107,13 @@ impl Decision {
                 return Err(fault("Decision", "regions", format!("{open} open regions for {a} agents")));
             }
             let mut taken = vec![false; open + 1];
+            let first = self.acting.iter().position(|&on| on);
             for i in (0..a).filter(|&i| self.acting[i]) {
                 let label = self.regions[self.actions[i] as usize] as usize;
                 if label == 0 || std::mem::replace(&mut taken[label], true) {
                     return Err(fault("Decision", "regions", format!("agent {i}'s ghost is in a closed region or one another agent took")));
                 }
-                if self.log_probs[i].to_bits() != self.log_probs[self.acting.iter().position(|&on| on).unwrap_or(i)].to_bits() {
+                if self.log_probs[i].to_bits() != self.log_probs[first.unwrap_or(i)].to_bits() {
                     return Err(fault("Decision", "log_probs", "a team draw has one joint log-probability for every acting agent"));
                 }
             }
@@ -253,6 +254,8 @@ pub enum Sampling {
 impl Sampling {
     /// Every rule, in declaration order.
     pub const ALL: [Self; 2] = [Self::Independent, Self::Joint];
+    /// The command-line names, in declaration order.
+    pub const NAMES: [&'static str; 2] = [Self::Independent.name(), Self::Joint.name()];
 
     /// This rule's command-line name.
     pub const fn name(self) -> &'static str {
@@ -280,10 +283,10 @@ impl std::fmt::Display for Sampling {
 impl std::str::FromStr for Sampling {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL.into_iter().find(|r| r.name() == s).ok_or_else(|| {
-            let names: Vec<&str> = Self::ALL.iter().map(|r| r.name()).collect();
-            format!("unknown sampling rule `{s}`; known: {}", names.join(", "))
-        })
+        Self::ALL
+            .into_iter()
+            .find(|r| r.name() == s)
+            .ok_or_else(|| format!("unknown sampling rule `{s}`; known: {}", Self::NAMES.join(", ")))
     }
 }
 

@@ -8,7 +8,7 @@ use super::grad_norm::clip_global_norm;
 use super::parallel;
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
-use burn::tensor::{Device, Int, Tensor, TensorData};
+use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
 use mantm_htp::batch::size_buckets;
 use mantm_common::distinct::DistinctRegions;
 use mantm_htp::planner::region_masses;
@@ -432,7 +432,8 @@ fn bucket_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservatio
     let obs: Vec<&HtpObservation> = local.iter().map(|&i| observations[i]).collect();
     let batch = HtpBatch::new(&obs, device)?;
     let (a, g) = (batch.agents.len(), batch.ghosts.len());
-    let row = |s: &Prepared| local.binary_search(&s.observation).unwrap_or_else(|_| unreachable!("observation listed")) * a + s.agent;
+    let position = |s: &Prepared| local.binary_search(&s.observation).unwrap_or_else(|_| unreachable!("observation listed"));
+    let row = |s: &Prepared| position(s) * a + s.agent;
     let rows: Vec<i64> = samples.iter().map(|s| row(s) as i64).collect();
     let cells: Vec<i64> = samples.iter().map(|s| (row(s) * g) as i64 + i64::from(s.action)).collect();
     let n = samples.len();
@@ -459,11 +460,10 @@ fn bucket_loss(model: &HtpModel, device: &Device, observations: &[&HtpObservatio
         // Team draws in distinct regions (`Sampling::Joint`) are scored by the joint choice's
         // log-probability, the same for each of the decision's samples.
         if samples.iter().any(|s| s.team.is_some()) {
-            let position = |s: &Prepared| local.binary_search(&s.observation).unwrap_or_else(|_| unreachable!("observation listed"));
             let joint = joint_log_probs(&out.log_probs, samples, position, device)?;
             let pick = joint.select(0, int(samples.iter().map(|s| position(s) as i64).collect()));
-            let is_team = float(samples.iter().map(|s| if s.team.is_some() { 1.0 } else { 0.0 }).collect());
-            new_lp = new_lp * (is_team.clone().neg() + 1.0) + pick * is_team;
+            let is_team = Tensor::<1, Bool>::from_data(TensorData::new(samples.iter().map(|s| s.team.is_some()).collect::<Vec<bool>>(), [n]), device);
+            new_lp = new_lp.mask_where(is_team, pick);
         }
         let entropy_rows = (out.log_probs.clone().exp() * out.log_probs).sum_dim(2).neg().reshape([b * a]);
         let entropy = entropy_rows.select(0, int(rows)).mean();

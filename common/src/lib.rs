@@ -4,7 +4,7 @@
 //! Layers, each module importing only from layers before it (checked by
 //! `tests/tests/module_layers.rs`):
 //!
-//! 1. `grid`, `geometry`, `hash`, `hungarian`, `distinct`, `kmeans`, `routing` (leaves)
+//! 1. `names`, `grid`, `geometry`, `hash`, `hungarian`, `distinct`, `kmeans`, `routing` (leaves)
 //! 2. `floorplan`, `space`, `raycast`
 //! 3. `sensor` → `mapping`, `fmm`, `metrics`
 //! 4. `sim` (uses `mapping` for the team's maps) → `frontier`
@@ -14,6 +14,7 @@
 //!
 //! | module | holds |
 //! |---|---|
+//! | [`names`] | `cli_names!`: the command-line names of rules and networks |
 //! | [`grid`] | the 5 cm grid, cells and metres |
 //! | [`geometry`] | planar poses and relative motions |
 //! | [`hash`] | stable episode fingerprints |
@@ -50,6 +51,7 @@ pub mod hungarian;
 pub mod kmeans;
 pub mod mapping;
 pub mod metrics;
+pub mod names;
 pub mod planners;
 pub mod policy;
 pub mod raycast;

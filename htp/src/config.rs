@@ -5,6 +5,8 @@ use serde::{Deserialize, Serialize};
 
 /// Which policy network the sizes build: all read the same observation type (ANS-Merge and MAANS add
 /// their map channels) and share the critic, the trainer, the wire format and the planner around them.
+/// Its name is the planner name with the shipped weights (`NAME:PATH` and `NAME:fresh` name it with
+/// other weights); `ALL` is in discriminant order, the index of its shipped and fresh weights.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Architecture {
@@ -24,30 +26,13 @@ pub enum Architecture {
     Maans,
 }
 
+mantm_common::cli_names!(Architecture, "network", [Htp => "htp", Ncm => "ncm", AnsMerge => "ans-merge", Maans => "maans"]);
+
 impl Architecture {
-    /// Every network, in discriminant order (the index of its shipped and fresh weights).
-    pub const ALL: [Self; 4] = [Self::Htp, Self::Ncm, Self::AnsMerge, Self::Maans];
-
-    /// The planner name of this network with the shipped weights (`NAME:PATH` and `NAME:fresh`
-    /// name it with other weights).
-    pub const fn name(self) -> &'static str {
-        match self {
-            Self::Htp => "htp",
-            Self::Ncm => "ncm",
-            Self::AnsMerge => "ans-merge",
-            Self::Maans => "maans",
-        }
-    }
-
     /// Whether the network reads map images and chooses among the goal grid's regions
     /// (ANS-Merge, MAANS) rather than among graph nodes.
     pub const fn reads_maps(self) -> bool {
         matches!(self, Self::AnsMerge | Self::Maans)
-    }
-
-    /// The network whose planner name is `name`.
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|a| a.name() == name)
     }
 
     fn is_htp(&self) -> bool {

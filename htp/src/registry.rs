@@ -17,15 +17,7 @@ pub const SHIPPED_HTP: &str = Architecture::Htp.name();
 
 /// The learned planners with shipped weights (one per [`Architecture`]), which `eval --planner
 /// all` and the Evaluation service's list set beside the baselines.
-pub const SHIPPED_LEARNED: [&str; Architecture::ALL.len()] = {
-    let mut names = [""; Architecture::ALL.len()];
-    let mut i = 0;
-    while i < names.len() {
-        names[i] = Architecture::ALL[i].name();
-        i += 1;
-    }
-    names
-};
+pub const SHIPPED_LEARNED: [&str; Architecture::ALL.len()] = Architecture::NAMES;
 
 /// What follows a network's name for its untrained weights, as in `htp:fresh`.
 pub const FRESH: &str = "fresh";
@@ -45,12 +37,12 @@ pub enum LearnedWeights<'a> {
 /// `NAME:PATH` for a network of [`Architecture`]); `None` for every other name. The registry
 /// and the Evaluation service (which refuses files) read names through it.
 pub fn learned_name(name: &str) -> Option<(Architecture, LearnedWeights<'_>)> {
-    if let Some(architecture) = Architecture::from_name(name) {
+    if let Some(architecture) = name.parse::<Architecture>().ok() {
         return Some((architecture, LearnedWeights::Shipped));
     }
     let (network, rest) = name.split_once(':')?;
     let weights = if rest == FRESH { LearnedWeights::Fresh } else { LearnedWeights::File(rest) };
-    Some((Architecture::from_name(network)?, weights))
+    Some((network.parse::<Architecture>().ok()?, weights))
 }
 
 /// A planner or policy that cannot be built.

@@ -32,36 +32,7 @@ pub enum Replan {
     Spent,
 }
 
-impl Replan {
-    /// Every rule, in declaration order.
-    pub const ALL: [Self; 2] = [Self::Reached, Self::Spent];
-    /// The command-line names, in declaration order.
-    pub const NAMES: [&'static str; 2] = [Self::Reached.name(), Self::Spent.name()];
-
-    /// This rule's command-line name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Self::Reached => "reached",
-            Self::Spent => "spent",
-        }
-    }
-}
-
-impl std::fmt::Display for Replan {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Replan {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL
-            .into_iter()
-            .find(|r| r.name() == s)
-            .ok_or_else(|| format!("unknown replan rule `{s}`; known: {}", Self::NAMES.join(", ")))
-    }
-}
+crate::cli_names!(Replan, "replan rule", [Reached => "reached", Spent => "spent"]);
 
 /// The offsets within [`GOAL_SPENT_RADIUS_M`], nearest first: an open goal (a ghost in unknown
 /// space, a frontier cell beside it) then shows something to see at its first few cells, so the

@@ -251,42 +251,15 @@ pub enum Sampling {
     Joint,
 }
 
+mantm_common::cli_names!(Sampling, "sampling rule", [Independent => "independent", Joint => "joint"]);
+
 impl Sampling {
-    /// Every rule, in declaration order.
-    pub const ALL: [Self; 2] = [Self::Independent, Self::Joint];
-    /// The command-line names, in declaration order.
-    pub const NAMES: [&'static str; 2] = [Self::Independent.name(), Self::Joint.name()];
-
-    /// This rule's command-line name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Self::Independent => "independent",
-            Self::Joint => "joint",
-        }
-    }
-
     /// The action mode of an episode's samples from a generator seeded with `seed`.
     pub fn mode(self, seed: u64) -> ActionMode {
         match self {
             Self::Independent => ActionMode::sampled(seed),
             Self::Joint => ActionMode::sampled_joint(seed),
         }
-    }
-}
-
-impl std::fmt::Display for Sampling {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Sampling {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL
-            .into_iter()
-            .find(|r| r.name() == s)
-            .ok_or_else(|| format!("unknown sampling rule `{s}`; known: {}", Self::NAMES.join(", ")))
     }
 }
 

@@ -37,7 +37,7 @@ pub enum LearnedWeights<'a> {
 /// `NAME:PATH` for a network of [`Architecture`]); `None` for every other name. The registry
 /// and the Evaluation service (which refuses files) read names through it.
 pub fn learned_name(name: &str) -> Option<(Architecture, LearnedWeights<'_>)> {
-    if let Some(architecture) = name.parse::<Architecture>().ok() {
+    if let Ok(architecture) = name.parse::<Architecture>() {
         return Some((architecture, LearnedWeights::Shipped));
     }
     let (network, rest) = name.split_once(':')?;

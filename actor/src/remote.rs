@@ -72,6 +72,12 @@ async fn stop_signal() {
     }
 }
 
+/// A rule named in the learner's `RegisterResponse`; an empty name comes from a learner older
+/// than the field, which ran the default.
+fn learner_rule<T: std::str::FromStr<Err = String> + Default>(name: &str) -> anyhow::Result<T> {
+    if name.is_empty() { Ok(T::default()) } else { name.parse().map_err(anyhow::Error::msg) }
+}
+
 async fn train(args: &Args, url: &str) -> anyhow::Result<()> {
     let pool = Arc::new(rayon::ThreadPoolBuilder::new().num_threads(args.envs).build().context("building the env thread pool")?);
     let plans = resolve_all(&args.maps, &LoadOptions::default())?;
@@ -106,9 +112,8 @@ async fn train(args: &Args, url: &str) -> anyhow::Result<()> {
             #[allow(deprecated)]
             None => serde_json::from_str(&reg.reward_config_json).context("the learner's reward config (JSON)")?,
         };
-        // An empty rule comes from a learner older than the field, which ran the default.
-        let replan = if reg.replan.is_empty() { Default::default() } else { reg.replan.parse().map_err(anyhow::Error::msg).context("the learner's replan rule")? };
-        let sampling = if reg.sampling.is_empty() { Default::default() } else { reg.sampling.parse().map_err(anyhow::Error::msg).context("the learner's sampling rule")? };
+        let replan = learner_rule(&reg.replan).context("the learner's replan rule")?;
+        let sampling = learner_rule(&reg.sampling).context("the learner's sampling rule")?;
         let rules = EpisodeRules { rewards, replan, sampling };
         tracing::info!(actor = actor_id, session = reg.session, version = reg.policy_version, next_sequence = place.sequence, replan = %rules.replan, sampling = %rules.sampling, "registered with the learner");
         let watcher = tokio::spawn(follow(client.clone(), latest_tx.clone(), args.device.device()));

@@ -413,6 +413,11 @@ mod tests {
     use crate::planner::{drain, fresh_model};
     use crate::registry::planner_by_name as by_name;
 
+    /// An episode sampled by the untrained HTP on the flex device under `rules`.
+    fn sampled_rollout(space: &Arc<PlanSpace>, cfg: EnvConfig, seed: u64, rules: &EpisodeRules) -> Rollout {
+        rollout(space.clone(), cfg, seed, fresh_model().actor.clone(), Device::flex(), rules).expect("rollout")
+    }
+
     /// DAgger episodes: the HTP drives exactly as without a teacher, and each decision carries
     /// the teacher's label for the HTP's own state rather than the HTP's choice.
     #[test]
@@ -446,7 +451,7 @@ mod tests {
     fn a_rollout_ends_with_the_observation_of_its_last_state() {
         let space = Arc::new(PlanSpace::new(generate(22, &ProceduralConfig::default()).expect("plan")).expect("space"));
         let cfg = EnvConfig { n_agents: 2, horizon: 50, ..EnvConfig::default() };
-        let run = || rollout(space.clone(), cfg, 4, fresh_model().actor.clone(), Device::flex(), &EpisodeRules::default()).expect("rollout");
+        let run = || sampled_rollout(&space, cfg, 4, &EpisodeRules::default());
         let r = run();
         let tail = r.tail().expect("a tail");
         assert_eq!(tail.n_agents(), 2);
@@ -466,8 +471,7 @@ mod tests {
         let space = Arc::new(PlanSpace::new(generate(23, &ProceduralConfig::default()).expect("plan")).expect("space"));
         let cfg = EnvConfig { n_agents: 3, horizon: 120, ..EnvConfig::default() };
         let run = |sampling| {
-            let rules = EpisodeRules { sampling, ..EpisodeRules::default() };
-            rollout(space.clone(), cfg, 5, fresh_model().actor.clone(), Device::flex(), &rules).expect("rollout")
+            sampled_rollout(&space, cfg, 5, &EpisodeRules { sampling, ..EpisodeRules::default() })
         };
         assert!(run(Sampling::Independent).decisions().iter().all(|d| d.regions.is_empty()));
         let r = run(Sampling::Joint);
@@ -500,8 +504,7 @@ mod tests {
         let space = Arc::new(PlanSpace::new(generate(24, &ProceduralConfig::default()).expect("plan")).expect("space"));
         let cfg = EnvConfig { n_agents: 3, horizon: 150, ..EnvConfig::default() };
         let sampled = |replan| {
-            let rules = EpisodeRules { replan, ..EpisodeRules::default() };
-            rollout(space.clone(), cfg, 6, fresh_model().actor.clone(), Device::flex(), &rules).expect("rollout").decisions().to_vec()
+            sampled_rollout(&space, cfg, 6, &EpisodeRules { replan, ..EpisodeRules::default() }).decisions().to_vec()
         };
         let taught = |replan| teacher_episode(space.clone(), cfg, 6, replan, by_name("nearest", 0).expect("planner"), crate::config::Architecture::Htp).expect("teacher episode").0;
         let student = |replan| {

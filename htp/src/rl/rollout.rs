@@ -234,6 +234,16 @@ pub struct EpisodeRules {
     pub replan: Replan,
     /// How the acting agents' ghosts are drawn.
     pub sampling: Sampling,
+    /// Under [`Sampling::Joint`], the smallest team that draws jointly; smaller teams draw
+    /// independently, so one run can train each team size under its own rule (0: every team).
+    pub joint_from_agents: usize,
+}
+
+impl EpisodeRules {
+    /// The sampling rule of an episode with `agents` agents.
+    pub fn sampling_for(&self, agents: usize) -> Sampling {
+        if agents < self.joint_from_agents { Sampling::Independent } else { self.sampling }
+    }
 }
 
 /// How a training episode draws the agents' ghosts. Config files name it as the command line
@@ -266,12 +276,12 @@ impl Sampling {
 /// Runs one episode of `actor` (sampling actions from `seed`) under `rules` and returns its
 /// samples.
 pub fn rollout(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, actor: Htp, device: Device, rules: &EpisodeRules) -> Result<Rollout, SimError> {
-    run(space, cfg, seed, HtpPlanner::new(actor, device, rules.sampling.mode(seed ^ ACTION_STREAM)), rules)
+    run(space, cfg, seed, HtpPlanner::new(actor, device, rules.sampling_for(cfg.n_agents).mode(seed ^ ACTION_STREAM)), rules)
 }
 
 /// [`rollout`] with the actor's forwards batched across envs through `batcher`.
 pub fn rollout_batched(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, batcher: Arc<Batcher>, rules: &EpisodeRules) -> Result<Rollout, SimError> {
-    run(space, cfg, seed, HtpPlanner::batched(batcher, rules.sampling.mode(seed ^ ACTION_STREAM)), rules)
+    run(space, cfg, seed, HtpPlanner::batched(batcher, rules.sampling_for(cfg.n_agents).mode(seed ^ ACTION_STREAM)), rules)
 }
 
 fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, rules: &EpisodeRules) -> Result<Rollout, SimError> {
@@ -465,7 +475,8 @@ mod tests {
     /// Under [`Sampling::Joint`] team decisions are drawn in distinct regions: they carry
     /// region labels, the agents' ghosts lie in distinct open regions, the recorded joint
     /// log-probability is the network's product conditioned on them (recomputed here from the
-    /// labels), and the same seed repeats the rollout. Independent sampling records no labels.
+    /// labels), and the same seed repeats the rollout. Independent sampling records no labels,
+    /// nor do teams smaller than `joint_from_agents`.
     #[test]
     fn joint_sampling_draws_team_choices_apart_with_their_joint_log_probs() {
         let space = Arc::new(PlanSpace::new(generate(23, &ProceduralConfig::default()).expect("plan")).expect("space"));
@@ -492,6 +503,11 @@ mod tests {
             assert!(labels.iter().all(|&l| l > 0) && (1..labels.len()).all(|i| !labels[..i].contains(&labels[i])), "regions {labels:?}");
         }
         assert_eq!(run(Sampling::Joint).decisions(), r.decisions(), "the same seed gives the same rollout");
+        let larger_only = EpisodeRules { sampling: Sampling::Joint, joint_from_agents: 4, ..EpisodeRules::default() };
+        let three = sampled_rollout(&space, cfg, 5, &larger_only);
+        assert_eq!(three.decisions(), run(Sampling::Independent).decisions(), "teams under `joint_from_agents` draw independently");
+        let four = sampled_rollout(&space, EnvConfig { n_agents: 4, ..cfg }, 5, &larger_only);
+        assert!(four.decisions().iter().any(|d| !d.regions.is_empty()), "teams of `joint_from_agents` draw jointly");
     }
 
     /// A run's replan rule reaches every kind of training episode: sampled rollouts, teacher

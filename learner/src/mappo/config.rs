@@ -119,6 +119,9 @@ pub struct TrainConfig {
     /// How training episodes draw the agents' ghosts (default `independent`, the paper's
     /// MAPPO; `joint` samples the team's choice in distinct regions, whose mode evaluation decodes).
     pub sampling: Sampling,
+    /// Under `sampling: joint`, the smallest team that draws jointly; smaller teams draw
+    /// independently (default 0: every team).
+    pub joint_from_agents: usize,
 }
 
 impl TrainConfig {
@@ -129,6 +132,9 @@ impl TrainConfig {
         let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         let config: Self = serde_yaml_ng::from_str(&text).with_context(|| format!("{}: not a training config", path.display()))?;
         config.network.validate().with_context(|| path.display().to_string())?;
+        if config.joint_from_agents > 0 && config.sampling != Sampling::Joint {
+            anyhow::bail!("{}: `joint_from_agents` needs `sampling: joint`", path.display());
+        }
         Ok(config)
     }
 
@@ -140,7 +146,7 @@ impl TrainConfig {
 
     /// How the run's episodes are run and scored.
     pub fn episode_rules(&self) -> EpisodeRules {
-        EpisodeRules { rewards: self.rewards.clone(), replan: self.replan, sampling: self.sampling }
+        EpisodeRules { rewards: self.rewards.clone(), replan: self.replan, sampling: self.sampling, joint_from_agents: self.joint_from_agents }
     }
 }
 
@@ -161,10 +167,24 @@ mod tests {
         let flagged = TrainConfig::load_with(Some(&path), Some(Replan::Spent)).expect("config");
         assert_eq!((flagged.replan, flagged.ppo.epochs), (Replan::Spent, 2));
         assert_eq!(TrainConfig::load(None).expect("defaults").episode_rules().replan, Replan::Spent);
-        assert_eq!(file.episode_rules(), EpisodeRules { rewards: file.rewards.clone(), replan: Replan::Reached, sampling: Sampling::Joint });
+        assert_eq!(file.episode_rules(), EpisodeRules { rewards: file.rewards.clone(), replan: Replan::Reached, sampling: Sampling::Joint, joint_from_agents: 0 });
         assert_eq!(TrainConfig::load(None).expect("defaults").sampling, Sampling::Independent);
         let json = serde_json::to_value(&file).expect("json");
         assert_eq!((&json["replan"], &json["sampling"]), (&serde_json::json!("reached"), &serde_json::json!("joint")));
         assert_eq!(serde_json::from_value::<TrainConfig>(json).expect("back"), file);
+    }
+
+    /// `joint_from_agents` reaches the episode rules under `sampling: joint` and is refused,
+    /// naming the file, without it (it would silently do nothing).
+    #[test]
+    fn joint_draws_from_a_team_size_need_joint_sampling() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("c.yaml");
+        std::fs::write(&path, "sampling: joint\njoint_from_agents: 4\n").expect("write");
+        let rules = TrainConfig::load(Some(&path)).expect("config").episode_rules();
+        assert_eq!((rules.sampling_for(3), rules.sampling_for(4)), (Sampling::Independent, Sampling::Joint));
+        std::fs::write(&path, "joint_from_agents: 4\n").expect("write");
+        let err = format!("{:#}", TrainConfig::load(Some(&path)).expect_err("independent sampling"));
+        assert!(err.contains("c.yaml") && err.contains("joint_from_agents"), "{err}");
     }
 }

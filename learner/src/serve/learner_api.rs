@@ -225,6 +225,7 @@ impl Learner for LearnerApi {
             reward_config: Some((&self.shared.rules.rewards).into()),
             replan: self.shared.rules.replan.to_string(),
             sampling: self.shared.rules.sampling.to_string(),
+            joint_from_agents: u32::try_from(self.shared.rules.joint_from_agents).unwrap_or(u32::MAX),
             max_message_bytes: self.shared.ingest.max_message_bytes as u64,
             next_sequence,
             incarnation: self.shared.incarnation(),

@@ -276,12 +276,18 @@ impl Sampling {
 /// Runs one episode of `actor` (sampling actions from `seed`) under `rules` and returns its
 /// samples.
 pub fn rollout(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, actor: Htp, device: Device, rules: &EpisodeRules) -> Result<Rollout, SimError> {
-    run(space, cfg, seed, HtpPlanner::new(actor, device, rules.sampling_for(cfg.n_agents).mode(seed ^ ACTION_STREAM)), rules)
+    run(space, cfg, seed, HtpPlanner::new(actor, device, action_mode(rules, &cfg, seed)), rules)
 }
 
 /// [`rollout`] with the actor's forwards batched across envs through `batcher`.
 pub fn rollout_batched(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, batcher: Arc<Batcher>, rules: &EpisodeRules) -> Result<Rollout, SimError> {
-    run(space, cfg, seed, HtpPlanner::batched(batcher, rules.sampling_for(cfg.n_agents).mode(seed ^ ACTION_STREAM)), rules)
+    run(space, cfg, seed, HtpPlanner::batched(batcher, action_mode(rules, &cfg, seed)), rules)
+}
+
+/// The action mode of an episode of `cfg`'s team under `rules`, its generator on the episode
+/// seed's action stream.
+fn action_mode(rules: &EpisodeRules, cfg: &EnvConfig, seed: u64) -> ActionMode {
+    rules.sampling_for(cfg.n_agents).mode(seed ^ ACTION_STREAM)
 }
 
 fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, rules: &EpisodeRules) -> Result<Rollout, SimError> {

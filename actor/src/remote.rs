@@ -20,6 +20,7 @@ use mantm_htp::batcher::Batcher;
 use mantm_htp::rl::rollout::{EpisodeRules, Rollout, rollout, rollout_batched};
 use mantm_common::sim::{EnvConfig, PlanSpace, default_horizon};
 use mantm_proto::trajectory::{ChunkHeader, chunk_from_rollout};
+use mantm_proto::stop_signal::stop_signal;
 use mantm_proto::v1;
 use rayon::prelude::*;
 use std::collections::VecDeque;
@@ -49,27 +50,12 @@ pub fn run(args: &Args, url: &str) -> anyhow::Result<()> {
     runtime.block_on(async {
         tokio::select! {
             r = train(args, url) => r,
-            _ = stop_signal() => {
-                tracing::info!("stopping: the episodes in progress and unacknowledged chunks are dropped");
+            signal = stop_signal() => {
+                tracing::info!(%signal, "stopping: the episodes in progress and unacknowledged chunks are dropped");
                 Ok(())
             }
         }
     })
-}
-
-async fn stop_signal() {
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending().await,
-        }
-    };
-    tokio::select! {
-        _ = term => {}
-        _ = tokio::signal::ctrl_c() => {}
-    }
 }
 
 /// A rule named in the learner's `RegisterResponse`; an empty name comes from a learner older

@@ -19,6 +19,7 @@ pub use prost::bytes::Bytes;
 pub mod auth;
 pub mod codec;
 pub mod refusal;
+pub mod stop_signal;
 pub mod tfevents;
 pub mod trajectory;
 pub mod wire_limits;

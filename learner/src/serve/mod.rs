@@ -29,6 +29,7 @@ use mantm_common::floorplan::{LoadOptions, catalog};
 use mantm_htp::checkpoint;
 use mantm_common::sim::PlanSpace;
 use mantm_proto::auth::RequireBearer;
+use mantm_proto::stop_signal::stop_signal;
 use mantm_proto::v1::evaluation_server::EvaluationServer;
 use mantm_proto::v1::learner_server::LearnerServer;
 use state::{IngestSettings, Shared, Work};
@@ -233,22 +234,6 @@ fn initial_trainer(args: &ServeArgs, config: TrainConfig) -> anyhow::Result<(Tra
     Ok((Trainer::with_model(model, config, args.seed, &device), 0))
 }
 
-/// Waits for SIGTERM or Ctrl-C.
-async fn stop_signal() {
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending().await,
-        }
-    };
-    tokio::select! {
-        _ = term => tracing::info!("SIGTERM: stopping"),
-        _ = tokio::signal::ctrl_c() => tracing::info!("Ctrl-C: stopping"),
-    }
-}
-
 /// The credentials check, refusing weak tokens and, without `--insecure`, an open learner on
 /// an address other hosts can reach.
 fn credentials(args: &ServeArgs) -> anyhow::Result<RequireBearer> {
@@ -375,7 +360,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let (hard_tx, hard_rx) = tokio::sync::oneshot::channel::<()>();
     let shutdown = async move {
         tokio::select! {
-            _ = stop_signal() => {}
+            signal = stop_signal() => tracing::info!(%signal, "stopping"),
             _ = async { while !stop_shared.is_stopping() { tokio::time::sleep(Duration::from_millis(200)).await } } => {}
         }
         stop_shared.begin_stop();

@@ -1,5 +1,6 @@
-//! The process signals that stop a `mantm` service (learner or actor), so that both stop on the
-//! same ones: SIGTERM (what Kubernetes sends before it kills a pod) and Ctrl-C.
+//! The process signals that stop a `mantm` process (learner, actor or the `train` launcher), so
+//! that all stop on the same ones: SIGTERM (what Kubernetes sends before it kills a pod) and
+//! Ctrl-C.
 
 /// Which signal asked the process to stop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

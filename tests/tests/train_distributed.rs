@@ -1,7 +1,8 @@
 //! `mantm train` without `--local`: the real learner and real actor processes on loopback; the
 //! policy version advances, the actors run the learner's replan and sampling rules, the learner
-//! stops cleanly on SIGTERM and leaves the run report. The NCM and ANS-Merge baselines train
-//! through the same service.
+//! stops cleanly on SIGTERM and leaves the run report, and a SIGTERM to the launcher stops the
+//! learner and the actors with it. The NCM and ANS-Merge baselines train through the same
+//! service.
 
 use mantm_htp::config::Architecture;
 use mantm_tests::{run, stderr};
@@ -70,4 +71,52 @@ fn the_learned_baselines_train_with_a_remote_actor() {
         let overlap: Vec<f64> = csv.lines().skip(1).map(|l| l.split(',').nth(column).and_then(|v| v.parse().ok()).expect("a number")).collect();
         assert_eq!(overlap.iter().any(|&v| v < 0.0), architecture == Architecture::Maans, "{file}: {overlap:?}");
     }
+}
+
+/// A SIGTERM to the launcher alone (what a job scheduler or `timeout` sends) stops the run as
+/// Ctrl-C does: the learner checkpoints and writes the report, the actors exit, and none of them
+/// is left running without the launcher.
+#[test]
+fn a_sigterm_to_the_launcher_stops_the_learner_and_its_actors() {
+    use std::time::{Duration, Instant};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let launcher_log = dir.path().join("launcher.log");
+    let mut train = std::process::Command::new(mantm_tests::binary("mantm"))
+        .args(["train", "--actors", "1", "--name", "t", "--runs-dir", dir.path().to_str().expect("utf8"), "--maps", "61b1d655", "--agents", "2"])
+        .args(["--horizon", "40", "--episodes-per-update", "2", "--eval-every", "0", "--eval-episodes", "0", "--minutes", "10"])
+        .stdout(std::fs::File::create(dir.path().join("launcher.out")).expect("out"))
+        .stderr(std::fs::File::create(&launcher_log).expect("log"))
+        .spawn()
+        .expect("mantm train");
+    let run_dir = dir.path().join("t");
+    let wait = |what: &str, timeout: Duration, done: &mut dyn FnMut() -> bool| {
+        let start = Instant::now();
+        while !done() {
+            assert!(start.elapsed() < timeout, "timed out waiting for {what}");
+            std::thread::sleep(Duration::from_millis(250));
+        }
+    };
+    // One update trained: the learner and the actor are both up and working.
+    wait("a first update", Duration::from_secs(300), &mut || std::fs::read_to_string(run_dir.join("metrics.csv")).is_ok_and(|c| c.lines().count() >= 2));
+    let addresses: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("learner.addr")).expect("learner.addr")).expect("json");
+    let grpc: std::net::SocketAddr = addresses["grpc"].as_str().expect("a gRPC address").parse().expect("an address");
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(train.id() as i32), nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
+    let mut status = None;
+    wait("the launcher to stop", Duration::from_secs(240), &mut || {
+        status = train.try_wait().expect("try_wait");
+        status.is_some()
+    });
+    let launcher = std::fs::read_to_string(&launcher_log).expect("launcher log");
+    assert!(status.is_some_and(|s| s.success()), "mantm train exited with {status:?}:\n{launcher}");
+    assert!(launcher.contains("SIGTERM"), "the launcher says what stopped it:\n{launcher}");
+    let out = std::fs::read_to_string(dir.path().join("launcher.out")).expect("launcher out");
+    assert!(out.contains("trained to policy version"), "the run's summary: {out}");
+    let learner = std::fs::read_to_string(run_dir.join("learner.log")).expect("learner log");
+    assert!(learner.contains("SIGTERM") && learner.contains("training stopped"), "the learner stopped in order:\n{learner}");
+    let actor = std::fs::read_to_string(run_dir.join("actor-0.log")).expect("actor log");
+    assert!(actor.contains("SIGTERM"), "the actor was stopped:\n{actor}");
+    for f in ["report.md", "htp.safetensors", "checkpoints/latest"] {
+        assert!(run_dir.join(f).exists(), "{f} missing");
+    }
+    assert!(std::net::TcpStream::connect_timeout(&grpc, Duration::from_secs(2)).is_err(), "the learner still answers on {grpc}");
 }

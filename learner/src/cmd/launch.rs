@@ -1,18 +1,21 @@
 //! `mantm train` without `--local`: one learner (`mantm serve`) and `--actors` actor processes
 //! (`mantm-actor`) on loopback, a progress bar fed by the learner's `Status`, and a clean stop
-//! when the time or update budget is spent or on Ctrl-C: SIGTERM to the learner (it finishes
-//! its update, checkpoints and writes `runs/<name>/`), then to the actors.
+//! when the time or update budget is spent or on Ctrl-C or SIGTERM (to the launcher alone, as a
+//! job scheduler sends it): SIGTERM to the learner (it finishes its update, checkpoints and
+//! writes `runs/<name>/`), then to the actors, so none is left running without the launcher.
 
 use super::train_args::TrainArgs;
 use crate::serve::bound::BoundAddresses;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use mantm_proto::auth::BearerToken;
+use mantm_proto::stop_signal::{StopSignal, stop_signal};
 use mantm_proto::v1;
 use mantm_proto::v1::learner_client::LearnerClient;
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use std::path::{Path, PathBuf};
+use std::pin::Pin;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -134,7 +137,16 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let learner_log = dir.join("learner.log");
     let mut learner = serve.stdout(log_file(&learner_log)?).stderr(log_file(&learner_log)?).spawn().context("starting the learner")?;
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
-    let (client, bound) = match runtime.block_on(wait_ready(&address_file, &token, &mut learner)) {
+    // One wait for the stop signals from here to the end, so a stop while the learner starts
+    // ends it too.
+    let mut stop = std::pin::pin!(stop_signal());
+    let ready = runtime.block_on(async {
+        tokio::select! {
+            ready = wait_ready(&address_file, &token, &mut learner) => ready,
+            signal = &mut stop => Err(anyhow::anyhow!("stopped by {signal}")),
+        }
+    });
+    let (client, bound) = match ready {
         Ok(ready) => ready,
         Err(e) => {
             let _ = learner.kill();
@@ -167,7 +179,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     write_private(&dir.join("dashboard.url"), &format!("{dashboard}\n"))?;
     tracing::info!(learner = url, actors = args.actors, run = %dir.display(), dashboard, "training started");
     let started = Instant::now();
-    let outcome = runtime.block_on(watch(args, client, &mut learner));
+    let outcome = runtime.block_on(watch(args, client, &mut learner, stop));
     terminate(&learner);
     let timeout = outcome.as_ref().map_or(STOP_TIMEOUT, |last| stop_timeout(last, args.episodes_per_update, started.elapsed().as_secs_f64()));
     let learner_status = reap(&mut learner, timeout, "learner");
@@ -213,19 +225,19 @@ async fn wait_ready(address_file: &Path, token: &str, learner: &mut Child) -> an
     }
 }
 
-/// Shows progress until the budget is spent, Ctrl-C, or the learner exits; returns the last status.
-async fn watch(args: &TrainArgs, mut client: Client, learner: &mut Child) -> anyhow::Result<v1::StatusResponse> {
+/// Shows progress until the budget is spent, Ctrl-C or SIGTERM, or the learner exits; returns the
+/// last status.
+async fn watch(args: &TrainArgs, mut client: Client, learner: &mut Child, mut stop: Pin<&mut impl Future<Output = StopSignal>>) -> anyhow::Result<v1::StatusResponse> {
     let budget = Duration::from_secs_f64(args.minutes * 60.0);
     let start = Instant::now();
     let bar = ProgressBar::new(budget.as_secs()).with_style(
         ProgressStyle::with_template("{bar:30} {elapsed}/{len}s {msg}").unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let mut last = v1::StatusResponse::default();
-    let mut ctrl_c = std::pin::pin!(tokio::signal::ctrl_c());
     loop {
         tokio::select! {
-            _ = &mut ctrl_c => {
-                tracing::info!("Ctrl-C: stopping the learner and actors");
+            signal = &mut stop => {
+                tracing::info!(%signal, "stopping the learner and actors");
                 break;
             }
             _ = tokio::time::sleep(Duration::from_secs(1)) => {}

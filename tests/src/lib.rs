@@ -26,6 +26,19 @@ pub fn run(name: &str, args: &[&str]) -> Output {
         .unwrap_or_else(|e| panic!("running {name}: {e}"))
 }
 
+/// Polls `f` every half second until it gives a value, and returns it; fails the test naming
+/// `what` once `timeout` has passed.
+pub fn wait_for<T>(what: &str, timeout: std::time::Duration, mut f: impl FnMut() -> Option<T>) -> T {
+    let start = std::time::Instant::now();
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(std::time::Duration::from_millis(500));
+    }
+}
+
 /// `../shared/floorplans` next to the repository, when present.
 pub fn shared_floorplans() -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/floorplans");
@@ -204,7 +217,8 @@ pub fn synthetic_chunk(reg: &mantm_proto::v1::RegisterResponse, actor_id: &str, 
 }
 
 /// Waits for the address file of a `mantm serve` started with `--address-file` and returns its
-/// gRPC and metrics ports (panics with `log` when the process exits first).
+/// gRPC and metrics ports (panics with `log` when `child`, that server or the launcher that
+/// started it, exits first).
 pub fn wait_bound(child: &mut std::process::Child, address_file: &std::path::Path, log: &std::path::Path) -> (u16, u16) {
     let start = std::time::Instant::now();
     loop {

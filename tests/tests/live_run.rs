@@ -8,11 +8,11 @@
 
 use mantm_proto::v1;
 use mantm_proto::v1::evaluation_client::EvaluationClient;
-use mantm_tests::{bearer, binary, http_get};
+use mantm_tests::{bearer, binary, http_get, wait_for};
 use std::path::{Path, PathBuf};
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The Chromium to drive.
 fn chromium() -> PathBuf {
@@ -85,16 +85,6 @@ impl Drop for Train {
     }
 }
 
-fn wait_for<T>(what: &str, timeout: Duration, mut f: impl FnMut() -> Option<T>) -> T {
-    let start = Instant::now();
-    loop {
-        if let Some(v) = f() {
-            return v;
-        }
-        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(500));
-    }
-}
 
 /// One coscan evaluation through the learner's Evaluation service, so the dashboard has a
 /// baseline row.

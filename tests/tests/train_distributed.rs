@@ -5,7 +5,7 @@
 //! service.
 
 use mantm_htp::config::Architecture;
-use mantm_tests::{run, stderr};
+use mantm_tests::{run, stderr, wait_bound, wait_for};
 
 /// Runs `mantm train` with `actors` actor processes for `updates` updates (plus `extra`
 /// arguments) into `dir/d`, checks it succeeded, and returns its stdout.
@@ -78,7 +78,7 @@ fn the_learned_baselines_train_with_a_remote_actor() {
 /// is left running without the launcher.
 #[test]
 fn a_sigterm_to_the_launcher_stops_the_learner_and_its_actors() {
-    use std::time::{Duration, Instant};
+    use std::time::Duration;
     let dir = tempfile::tempdir().expect("tempdir");
     let launcher_log = dir.path().join("launcher.log");
     let mut train = std::process::Command::new(mantm_tests::binary("mantm"))
@@ -89,25 +89,14 @@ fn a_sigterm_to_the_launcher_stops_the_learner_and_its_actors() {
         .spawn()
         .expect("mantm train");
     let run_dir = dir.path().join("t");
-    let wait = |what: &str, timeout: Duration, done: &mut dyn FnMut() -> bool| {
-        let start = Instant::now();
-        while !done() {
-            assert!(start.elapsed() < timeout, "timed out waiting for {what}");
-            std::thread::sleep(Duration::from_millis(250));
-        }
-    };
     // One update trained: the learner and the actor are both up and working.
-    wait("a first update", Duration::from_secs(300), &mut || std::fs::read_to_string(run_dir.join("metrics.csv")).is_ok_and(|c| c.lines().count() >= 2));
-    let addresses: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("learner.addr")).expect("learner.addr")).expect("json");
-    let grpc: std::net::SocketAddr = addresses["grpc"].as_str().expect("a gRPC address").parse().expect("an address");
+    wait_for("a first update", Duration::from_secs(300), || std::fs::read_to_string(run_dir.join("metrics.csv")).is_ok_and(|c| c.lines().count() >= 2).then_some(()));
+    let (grpc_port, _) = wait_bound(&mut train, &run_dir.join("learner.addr"), &launcher_log);
+    let grpc = std::net::SocketAddr::from(([127, 0, 0, 1], grpc_port));
     nix::sys::signal::kill(nix::unistd::Pid::from_raw(train.id() as i32), nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
-    let mut status = None;
-    wait("the launcher to stop", Duration::from_secs(240), &mut || {
-        status = train.try_wait().expect("try_wait");
-        status.is_some()
-    });
+    let status = wait_for("the launcher to stop", Duration::from_secs(240), || train.try_wait().expect("try_wait"));
     let launcher = std::fs::read_to_string(&launcher_log).expect("launcher log");
-    assert!(status.is_some_and(|s| s.success()), "mantm train exited with {status:?}:\n{launcher}");
+    assert!(status.success(), "mantm train exited with {status}:\n{launcher}");
     assert!(launcher.contains("SIGTERM"), "the launcher says what stopped it:\n{launcher}");
     let out = std::fs::read_to_string(dir.path().join("launcher.out")).expect("launcher out");
     assert!(out.contains("trained to policy version"), "the run's summary: {out}");

@@ -3,3 +3,5 @@ ppo:
   critic_lr: 0.0005
   critic_warmup_updates: 15
   target_kl: 0.02
+# The critic reads the explorable area still unseen (models/README.md, session 45).
+critic_global: unseen_area

@@ -100,8 +100,9 @@ async fn train(args: &Args, url: &str) -> anyhow::Result<()> {
         };
         let replan = learner_rule(&reg.replan).context("the learner's replan rule")?;
         let sampling = learner_rule(&reg.sampling).context("the learner's sampling rule")?;
-        let rules = EpisodeRules { rewards, replan, sampling, joint_from_agents: reg.joint_from_agents as usize };
-        tracing::info!(actor = actor_id, session = reg.session, version = reg.policy_version, next_sequence = place.sequence, replan = %rules.replan, sampling = %rules.sampling, joint_from_agents = rules.joint_from_agents, "registered with the learner");
+        let critic_global = learner_rule(&reg.critic_global).context("the learner's critic global")?;
+        let rules = EpisodeRules { rewards, replan, sampling, joint_from_agents: reg.joint_from_agents as usize, critic_global };
+        tracing::info!(actor = actor_id, session = reg.session, version = reg.policy_version, next_sequence = place.sequence, replan = %rules.replan, sampling = %rules.sampling, joint_from_agents = rules.joint_from_agents, critic_global = %rules.critic_global, "registered with the learner");
         let watcher = tokio::spawn(follow(client.clone(), latest_tx.clone(), args.device.device()));
         let got_weights = matches!(
             tokio::time::timeout(FIRST_WEIGHTS_TIMEOUT, latest.wait_for(|p| p.as_ref().is_some_and(|p| p.incarnation == reg.incarnation && p.version >= reg.policy_version))).await,

@@ -6,3 +6,4 @@ ppo:
   critic_lr: 0.0005
   critic_warmup_updates: 15
   target_kl: 0.02
+critic_global: unseen_area

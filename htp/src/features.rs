@@ -6,8 +6,8 @@
 use crate::config::Architecture;
 use crate::map_image::{GlobalFrame, MergedView, map_images};
 use crate::observation::{
-    DISTANCE_SCALE_M, GLOBAL_FEATURES, HISTORY_STEPS, HtpObservation, MAX_AGENTS, MAX_MAIN_NODES, NodeFeatures, POSITION_SCALE_M,
-    UNKNOWN_RADIUS_M, UNREACHABLE_DISTANCE, WIDE_UNKNOWN_RADIUS_M, feature_scale,
+    CriticGlobal, DISTANCE_SCALE_M, GLOBAL_FEATURES, HISTORY_STEPS, HtpObservation, MAX_AGENTS, MAX_MAIN_NODES, NodeFeatures, POSITION_SCALE_M,
+    UNKNOWN_RADIUS_M, UNREACHABLE_DISTANCE, UNSEEN_AREA_SCALE_M2, WIDE_UNKNOWN_RADIUS_M, feature_scale,
 };
 use mantm_common::grid::{CELL_SIZE_M, Cell, disc_offsets};
 use mantm_common::mapping::OccupancyMap;
@@ -79,6 +79,10 @@ pub struct EpisodeProgress {
     pub coverage: f64,
     /// Env steps done ÷ horizon.
     pub progress: f64,
+    /// Explorable area not yet seen by the team, m².
+    pub unseen_m2: f64,
+    /// What the critic's last global holds.
+    pub critic_global: CriticGlobal,
 }
 
 /// What an HTP-style planner keeps of an episode: the team's topological map (created at the
@@ -91,12 +95,18 @@ pub struct EpisodeView {
     history: History,
     episode: Option<EpisodeProgress>,
     step: u32,
+    critic_global: CriticGlobal,
 }
 
 impl EpisodeView {
     /// The view `architecture`'s observations are built from.
     pub fn new(architecture: Architecture) -> Self {
         Self { architecture, ..Self::default() }
+    }
+
+    /// The view with the critic's last global set to `critic_global`.
+    pub fn with_critic_global(self, critic_global: CriticGlobal) -> Self {
+        Self { critic_global, ..self }
     }
 
     /// Follows one env step: every agent's pose into the map, and the episode's progress.
@@ -108,6 +118,8 @@ impl EpisodeView {
         self.episode = Some(EpisodeProgress {
             coverage: env.tracker().coverage(),
             progress: f64::from(self.step) / f64::from(env.config().horizon.max(1)),
+            unseen_m2: env.tracker().explorable_count().saturating_sub(env.tracker().union_count()) as f64 * CELL_SIZE_M * CELL_SIZE_M,
+            critic_global: self.critic_global,
         });
     }
 
@@ -246,9 +258,14 @@ fn distances<const L: usize>(ctx: &mut PlanContext<'_>, frame: &Frame, lists: [&
     out
 }
 
-/// The critic's globals: merged coverage, episode progress, team size and candidate count.
+/// The critic's globals: merged coverage, episode progress, team size, and the candidate count
+/// or the unseen area ([`CriticGlobal`]).
 fn globals(episode: EpisodeProgress, agents: usize, candidates: usize) -> [f32; GLOBAL_FEATURES] {
-    [episode.coverage as f32, episode.progress as f32, agents as f32 / MAX_AGENTS as f32, candidates as f32 / 100.0]
+    let last = match episode.critic_global {
+        CriticGlobal::Candidates => candidates as f64 / 100.0,
+        CriticGlobal::UnseenArea => episode.unseen_m2 / UNSEEN_AREA_SCALE_M2,
+    };
+    [episode.coverage as f32, episode.progress as f32, agents as f32 / MAX_AGENTS as f32, last as f32]
 }
 
 /// The HTP's observation of a decision, with the goals behind its ghost list; `None` when the
@@ -448,5 +465,39 @@ mod tests {
             let expected = f64::from(d_cells) * CELL_SIZE_M / (DISTANCE_SCALE_M * scale);
             assert!((f64::from(seen) - expected).abs() < 1e-4, "distance {seen} against {expected}");
         }
+    }
+
+    /// The critic's last global is the ghost count ÷ 100 by default, and with
+    /// [`CriticGlobal::UnseenArea`] the explorable area the team has not seen, which shrinks as
+    /// it explores; the other globals and the actor's inputs are the same either way.
+    #[test]
+    fn the_critic_reads_the_unseen_area_when_asked() {
+        let space = Arc::new(PlanSpace::new(office(1).expect("plan")).expect("space"));
+        let mut env = Env::new(space, EnvConfig { n_agents: 2, horizon: 300, ..EnvConfig::default() }, 2).expect("env");
+        let mut explorer = Explorer::new(baseline("nearest", 2).expect("planner"));
+        let mut count = EpisodeView::new(Architecture::Htp);
+        let mut area = EpisodeView::new(Architecture::Htp).with_critic_global(CriticGlobal::UnseenArea);
+        let mut unseen = Vec::new();
+        for step in 0..120 {
+            let actions = explorer.act(&env);
+            env.step(&actions).expect("step");
+            count.follow(&env);
+            area.follow(&env);
+            if step % 40 == 39 {
+                let poses: Vec<_> = env.agents().iter().map(|a| a.estimated_pose).collect();
+                let previous = vec![None; 2];
+                let mut solver = FmmSolver::new();
+                let mut ctx = PlanContext::new(env.maps(), poses, &previous, &mut solver);
+                let (by_count, ghosts) = count.observe(&mut ctx).expect("ghosts");
+                let (by_area, _) = area.observe(&mut ctx).expect("ghosts");
+                let tracker = env.tracker();
+                let unseen_m2 = (tracker.explorable_count() - tracker.union_count()) as f64 * CELL_SIZE_M * CELL_SIZE_M;
+                assert!((f64::from(by_count.globals[3]) - ghosts.ghosts_m.len() as f64 / 100.0).abs() < 1e-6, "{:?}", by_count.globals);
+                assert!((f64::from(by_area.globals[3]) - unseen_m2 / UNSEEN_AREA_SCALE_M2).abs() < 1e-4, "{:?} against {unseen_m2} m²", by_area.globals);
+                assert_eq!((by_count.globals[..3].to_vec(), &by_count.ghosts, &by_count.agent_ghost_distance), (by_area.globals[..3].to_vec(), &by_area.ghosts, &by_area.agent_ghost_distance));
+                unseen.push(by_area.globals[3]);
+            }
+        }
+        assert!(unseen[0] > 0.0 && unseen.windows(2).all(|w| w[1] < w[0]), "the unseen area shrinks: {unseen:?}");
     }
 }

@@ -24,6 +24,27 @@ pub const NODE_FEATURES: usize = 6;
 pub const LEGACY_NODE_FEATURES: usize = 5;
 /// Numbers in the critic's global vector (see [`HtpObservation::globals`]).
 pub const GLOBAL_FEATURES: usize = 4;
+/// The critic's unseen area is m² divided by this.
+pub const UNSEEN_AREA_SCALE_M2: f64 = 100.0;
+
+/// What the last of the critic's globals holds. The returns of a team are mostly the area it
+/// has still to see (0.02 per m²), which the merged coverage alone leaves to the plan's size;
+/// that area is privileged as the coverage is, and only the critic reads it. Config files name
+/// it as `critic_global: unseen_area`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CriticGlobal {
+    /// The candidate (ghost or frontier) count ÷ 100: what the shipped NCM, ANS-Merge and
+    /// MAANS files' critics were trained with, kept as the default so their recipes still
+    /// make them.
+    #[default]
+    Candidates,
+    /// The explorable area the team has not seen, m² ÷ [`UNSEEN_AREA_SCALE_M2`]: the HTP
+    /// recipe's MAPPO stage (`models/htp-finetune.yaml`; models/README.md, session 45).
+    UnseenArea,
+}
+
+mantm_common::cli_names!(CriticGlobal, "critic global", [Candidates => "candidates", UnseenArea => "unseen_area"]);
 /// Positions are metres from the team centroid divided by this (times [`feature_scale`]).
 pub const POSITION_SCALE_M: f64 = 20.0;
 /// FMM distances are metres divided by this (official: 300 cells = 15 m), times
@@ -93,7 +114,7 @@ pub struct HtpObservation {
     /// Normalised FMM distance from each agent to each ghost, row-major agents × ghosts.
     pub agent_ghost_distance: Vec<f32>,
     /// Critic-only globals: merged coverage, episode progress, agent count ÷ [`MAX_AGENTS`],
-    /// ghost count ÷ 100.
+    /// and by [`CriticGlobal`] the ghost count ÷ 100 or the unseen explorable area.
     pub globals: [f32; GLOBAL_FEATURES],
     /// ANS-Merge's and MAANS's map images, agents × [`MAP_VALUES`], each number 0..=255 standing for
     /// 0..1 (a quarter of f32's size on the wire and in the learner's buffers); empty for the

@@ -190,6 +190,12 @@ impl HtpPlanner {
         self
     }
 
+    /// Fills the critic's last global of every observation as `critic_global` says.
+    pub fn with_critic_global(mut self, critic_global: crate::observation::CriticGlobal) -> Self {
+        self.view = std::mem::take(&mut self.view).with_critic_global(critic_global);
+        self
+    }
+
     /// Records `teacher`'s choices (the ghost nearest each of its goals) as the actions of the
     /// recorded decisions, while the HTP still drives: DAgger's labels on the student's own
     /// states, which behaviour cloning on the teacher's episodes never visits. Log-probabilities

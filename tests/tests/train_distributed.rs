@@ -25,9 +25,10 @@ fn train_remote(dir: &std::path::Path, actors: usize, updates: u64, extra: &[&st
 #[test]
 fn learner_and_two_actors_train_and_write_the_report() {
     let dir = tempfile::tempdir().expect("tempdir");
-    // Team draws in distinct regions travel over the wire and pass the learner's checks.
+    // Team draws in distinct regions travel over the wire and pass the learner's checks; so
+    // does the critic's unseen area, which the actors fill as the learner says.
     let config = dir.path().join("joint.yaml");
-    std::fs::write(&config, "sampling: joint\njoint_from_agents: 2\n").expect("write");
+    std::fs::write(&config, "sampling: joint\njoint_from_agents: 2\ncritic_global: unseen_area\n").expect("write");
     let out = train_remote(dir.path(), 2, 3, &["--replan", "reached", "--config", config.to_str().expect("utf8")]);
     let version: u64 = out
         .split("policy version ")
@@ -47,7 +48,7 @@ fn learner_and_two_actors_train_and_write_the_report() {
     for i in 0..2 {
         let log = std::fs::read_to_string(run_dir.join(format!("actor-{i}.log"))).expect("actor log");
         assert!(log.contains("registered with the learner") && log.contains("batch done"), "actor {i}:\n{log}");
-        assert!(log.contains("replan=reached") && log.contains("sampling=joint") && log.contains("joint_from_agents=2"), "actor {i} runs the learner's rules, not its own defaults:\n{log}");
+        assert!(log.contains("replan=reached") && log.contains("sampling=joint") && log.contains("joint_from_agents=2") && log.contains("critic_global=unseen_area"), "actor {i} runs the learner's rules, not its own defaults:\n{log}");
     }
     let config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_dir.join("config.json")).expect("config")).expect("json");
     assert_eq!((&config["replan"], &config["sampling"]), (&serde_json::json!("reached"), &serde_json::json!("joint")));

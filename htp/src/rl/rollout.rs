@@ -7,6 +7,7 @@
 
 use super::reward::{RewardConfig, RewardShaper, RewardTerms};
 use crate::batcher::Batcher;
+use crate::observation::CriticGlobal;
 use crate::{ActionMode, Decision, Htp, HtpObservation, HtpPlanner, Recorder};
 use mantm_common::metrics::EpisodeMetrics;
 use mantm_common::planners::{Explorer, Replan};
@@ -237,6 +238,8 @@ pub struct EpisodeRules {
     /// Under [`Sampling::Joint`], the smallest team that draws jointly; smaller teams draw
     /// independently, so one run can train each team size under its own rule (0: every team).
     pub joint_from_agents: usize,
+    /// What the critic's last global holds in the episodes' observations.
+    pub critic_global: CriticGlobal,
 }
 
 impl EpisodeRules {
@@ -294,7 +297,7 @@ fn run(space: Arc<PlanSpace>, cfg: EnvConfig, seed: u64, planner: HtpPlanner, ru
     let mut env = Env::new(space, cfg, seed)?;
     let n = env.agents().len();
     let recorder: Recorder = Arc::new(Mutex::new(Vec::new()));
-    let planner = planner.with_recorder(recorder.clone());
+    let planner = planner.with_recorder(recorder.clone()).with_critic_global(rules.critic_global);
     let mut explorer = Explorer::with_replan(Box::new(planner), rules.replan);
     let mut shaper = RewardShaper::new(rules.rewards.clone());
     let mut decisions = Vec::new();

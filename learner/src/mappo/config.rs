@@ -3,6 +3,7 @@
 
 use mantm_common::planners::Replan;
 use mantm_htp::HtpConfig;
+use mantm_htp::observation::CriticGlobal;
 use mantm_htp::rl::reward::RewardConfig;
 use mantm_htp::rl::rollout::{EpisodeRules, Sampling};
 use serde::{Deserialize, Serialize};
@@ -122,6 +123,9 @@ pub struct TrainConfig {
     /// Under `sampling: joint`, the smallest team that draws jointly; smaller teams draw
     /// independently (default 0: every team).
     pub joint_from_agents: usize,
+    /// What the critic's last global holds (default `candidates`, the ghost count the shipped
+    /// baselines were trained with; `unseen_area` in the HTP recipe's MAPPO stage).
+    pub critic_global: CriticGlobal,
 }
 
 impl TrainConfig {
@@ -146,7 +150,13 @@ impl TrainConfig {
 
     /// How the run's episodes are run and scored.
     pub fn episode_rules(&self) -> EpisodeRules {
-        EpisodeRules { rewards: self.rewards.clone(), replan: self.replan, sampling: self.sampling, joint_from_agents: self.joint_from_agents }
+        EpisodeRules {
+            rewards: self.rewards.clone(),
+            replan: self.replan,
+            sampling: self.sampling,
+            joint_from_agents: self.joint_from_agents,
+            critic_global: self.critic_global,
+        }
     }
 }
 
@@ -167,7 +177,8 @@ mod tests {
         let flagged = TrainConfig::load_with(Some(&path), Some(Replan::Spent)).expect("config");
         assert_eq!((flagged.replan, flagged.ppo.epochs), (Replan::Spent, 2));
         assert_eq!(TrainConfig::load(None).expect("defaults").episode_rules().replan, Replan::Spent);
-        assert_eq!(file.episode_rules(), EpisodeRules { rewards: file.rewards.clone(), replan: Replan::Reached, sampling: Sampling::Joint, joint_from_agents: 0 });
+        let rules = EpisodeRules { rewards: file.rewards.clone(), replan: Replan::Reached, sampling: Sampling::Joint, joint_from_agents: 0, critic_global: CriticGlobal::Candidates };
+        assert_eq!(file.episode_rules(), rules);
         assert_eq!(TrainConfig::load(None).expect("defaults").sampling, Sampling::Independent);
         let json = serde_json::to_value(&file).expect("json");
         assert_eq!((&json["replan"], &json["sampling"]), (&serde_json::json!("reached"), &serde_json::json!("joint")));
@@ -186,5 +197,24 @@ mod tests {
         std::fs::write(&path, "joint_from_agents: 4\n").expect("write");
         let err = format!("{:#}", TrainConfig::load(Some(&path)).expect_err("independent sampling"));
         assert!(err.contains("c.yaml") && err.contains("joint_from_agents"), "{err}");
+    }
+
+    /// The critic's last global is the candidate count unless a file says `unseen_area`, which
+    /// reaches the episode rules; the HTP recipe's MAPPO config says it, and a misspelt value
+    /// is refused naming the field.
+    #[test]
+    fn the_critic_global_comes_from_the_file() {
+        assert_eq!(TrainConfig::load(None).expect("defaults").episode_rules().critic_global, CriticGlobal::Candidates);
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("c.yaml");
+        std::fs::write(&path, "critic_global: unseen_area
+").expect("write");
+        assert_eq!(TrainConfig::load(Some(&path)).expect("config").episode_rules().critic_global, CriticGlobal::UnseenArea);
+        let recipe = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/htp-finetune.yaml");
+        assert_eq!(TrainConfig::load(Some(&recipe)).expect("recipe").critic_global, CriticGlobal::UnseenArea);
+        std::fs::write(&path, "critic_global: unseen
+").expect("write");
+        let err = format!("{:#}", TrainConfig::load(Some(&path)).expect_err("unknown value"));
+        assert!(err.contains("c.yaml") && err.contains("critic_global"), "{err}");
     }
 }

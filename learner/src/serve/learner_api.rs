@@ -226,6 +226,7 @@ impl Learner for LearnerApi {
             replan: self.shared.rules.replan.to_string(),
             sampling: self.shared.rules.sampling.to_string(),
             joint_from_agents: u32::try_from(self.shared.rules.joint_from_agents).unwrap_or(u32::MAX),
+            critic_global: self.shared.rules.critic_global.to_string(),
             max_message_bytes: self.shared.ingest.max_message_bytes as u64,
             next_sequence,
             incarnation: self.shared.incarnation(),

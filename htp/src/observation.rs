@@ -45,6 +45,7 @@ pub enum CriticGlobal {
 }
 
 mantm_common::cli_names!(CriticGlobal, "critic global", [Candidates => "candidates", UnseenArea => "unseen_area"]);
+
 /// Positions are metres from the team centroid divided by this (times [`feature_scale`]).
 pub const POSITION_SCALE_M: f64 = 20.0;
 /// FMM distances are metres divided by this (official: 300 cells = 15 m), times

@@ -10,7 +10,7 @@
 //!   team's explored area, as in the paper ("overlapped area to the currently explored area")
 //!   and the official code; cells are counted inside the explorable area.
 
-use crate::grid::{Cell, Grid};
+use crate::grid::{CELL_SIZE_M, Cell, Grid};
 use serde::{Deserialize, Serialize};
 
 /// Coverage at which Steps is recorded and Mutual Overlap measured.
@@ -148,6 +148,11 @@ impl CoverageTracker {
     /// Size of the explorable area, cells.
     pub fn explorable_count(&self) -> usize {
         self.explorable_count
+    }
+
+    /// Explorable area the team has not seen yet, m².
+    pub fn unseen_area_m2(&self) -> f64 {
+        self.explorable_count.saturating_sub(self.union_count) as f64 * CELL_SIZE_M * CELL_SIZE_M
     }
 
     /// The explorable area.

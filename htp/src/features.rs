@@ -118,7 +118,7 @@ impl EpisodeView {
         self.episode = Some(EpisodeProgress {
             coverage: env.tracker().coverage(),
             progress: f64::from(self.step) / f64::from(env.config().horizon.max(1)),
-            unseen_m2: env.tracker().explorable_count().saturating_sub(env.tracker().union_count()) as f64 * CELL_SIZE_M * CELL_SIZE_M,
+            unseen_m2: env.tracker().unseen_area_m2(),
             critic_global: self.critic_global,
         });
     }

@@ -62,12 +62,31 @@ fn format_error(path: &Path, reason: impl Into<String>) -> CheckpointError {
     CheckpointError::Format { path: path.to_path_buf(), reason: reason.into() }
 }
 
-/// The model as safetensors bytes, with its config in the metadata.
+/// The model as safetensors bytes, with its config in the metadata. The same weights always
+/// give the same bytes, so a rerun with the same seed makes the same file to the checksum.
 pub fn to_bytes(model: &HtpModel, config: &HtpConfig) -> Result<Vec<u8>, String> {
     let config = serde_json::to_string(config).map_err(|e| e.to_string())?;
     let mut store = SafetensorsStore::from_bytes(None).metadata(CONFIG_KEY, config).metadata(FORMAT_KEY, FORMAT_VERSION);
     model.save_into(&mut store).map_err(|e| e.to_string())?;
-    store.get_bytes().map_err(|e| e.to_string())
+    sort_header(store.get_bytes().map_err(|e| e.to_string())?)
+}
+
+/// Rewrites a safetensors header with its keys in sorted order (burn-store writes them in hash
+/// order, which changes from run to run), padded with spaces to its old length so that the
+/// tensors' offsets stay where they are.
+fn sort_header(mut bytes: Vec<u8>) -> Result<Vec<u8>, String> {
+    let len_bytes: [u8; 8] = bytes.get(..8).and_then(|b| b.try_into().ok()).ok_or("shorter than a header")?;
+    let len = usize::try_from(u64::from_le_bytes(len_bytes)).map_err(|e| e.to_string())?;
+    let header = bytes.get(8..).and_then(|rest| rest.get(..len)).ok_or("header length does not fit")?;
+    // serde_json's map is a BTreeMap (no `preserve_order`), so serialising sorts every object.
+    let value: serde_json::Value = serde_json::from_slice(header).map_err(|e| format!("header is not JSON: {e}"))?;
+    let mut sorted = serde_json::to_vec(&value).map_err(|e| e.to_string())?;
+    if sorted.len() > len {
+        return Err(format!("the sorted header has {} bytes, more than the {len} written", sorted.len()));
+    }
+    sorted.resize(len, b' ');
+    bytes[8..8 + len].copy_from_slice(&sorted);
+    Ok(bytes)
 }
 
 /// Writes `bytes` to `path` atomically (temporary file in the same folder, fsync, rename).

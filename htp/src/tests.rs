@@ -132,6 +132,20 @@ fn checkpoint_round_trips_bit_exactly() {
 }
 
 #[test]
+fn the_same_weights_always_make_the_same_bytes() {
+    let device = Device::flex();
+    let model = model(&device, 5);
+    let first = checkpoint::to_bytes(&model, &small_config()).expect("bytes");
+    for _ in 0..3 {
+        assert!(checkpoint::to_bytes(&model, &small_config()).expect("bytes") == first, "two saves of one model differ");
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("htp.safetensors");
+    let (loaded, _) = checkpoint::from_bytes(&path, first.clone(), &device).expect("load");
+    assert!(checkpoint::to_bytes(&loaded, &small_config()).expect("bytes") == first, "a reloaded model saves differently");
+}
+
+#[test]
 fn corrupt_and_mismatched_weight_files_are_refused() {
     let device = Device::flex();
     let dir = tempfile::tempdir().expect("tempdir");

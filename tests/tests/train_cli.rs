@@ -1,6 +1,6 @@
 //! `mantm train --local` through the real binary: a short run with a warm start (cloning and a
 //! DAgger round) writes its report, curves, CSVs and weights (which `eval` loads), and a second
-//! call resumes from its checkpoint.
+//! call resumes from its checkpoint and ends with the very bytes of an uninterrupted run.
 
 use mantm_tests::{run, stderr};
 
@@ -50,6 +50,11 @@ fn a_short_run_writes_its_report_and_resumes() {
     assert!(report.contains(": 3 updates,"), "the report covers the whole run, not the resumed part:\n{report}");
     let latest = std::fs::read_to_string(run_dir.join("checkpoints/latest")).expect("latest");
     assert!(latest.starts_with("ckpt-00000003-r"), "{latest}");
+    let straight = tempfile::tempdir().expect("tempdir");
+    let o = train(straight.path(), "3", &warm);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let weights = |runs: &std::path::Path| std::fs::read(runs.join("t/htp.safetensors")).expect("weights");
+    assert!(weights(dir.path()) == weights(straight.path()), "the same seed makes the same weight file, resumed or not");
 }
 
 #[test]

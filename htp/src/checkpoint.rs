@@ -75,9 +75,8 @@ pub fn to_bytes(model: &HtpModel, config: &HtpConfig) -> Result<Vec<u8>, String>
 /// order, which changes from run to run), padded with spaces to its old length so that the
 /// tensors' offsets stay where they are.
 fn sort_header(mut bytes: Vec<u8>) -> Result<Vec<u8>, String> {
-    let len_bytes: [u8; 8] = bytes.get(..8).and_then(|b| b.try_into().ok()).ok_or("shorter than a header")?;
-    let len = usize::try_from(u64::from_le_bytes(len_bytes)).map_err(|e| e.to_string())?;
-    let header = bytes.get(8..).and_then(|rest| rest.get(..len)).ok_or("header length does not fit")?;
+    let header = header_of(&bytes)?;
+    let len = header.len();
     // serde_json's map is a BTreeMap (no `preserve_order`), so serialising sorts every object.
     let value: serde_json::Value = serde_json::from_slice(header).map_err(|e| format!("header is not JSON: {e}"))?;
     let mut sorted = serde_json::to_vec(&value).map_err(|e| e.to_string())?;
@@ -113,15 +112,21 @@ pub fn save(path: &Path, model: &HtpModel, config: &HtpConfig) -> Result<(), Che
     write_atomic(path, &bytes)
 }
 
-/// The metadata map of a safetensors buffer.
-fn metadata(path: &Path, bytes: &[u8]) -> Result<serde_json::Map<String, serde_json::Value>, CheckpointError> {
-    let len_bytes: [u8; 8] = bytes.get(..8).and_then(|b| b.try_into().ok()).ok_or_else(|| format_error(path, "shorter than a header"))?;
+/// The JSON header of a safetensors buffer, after its length prefix is checked against the
+/// buffer and [`MAX_HEADER_BYTES`].
+fn header_of(bytes: &[u8]) -> Result<&[u8], String> {
+    let len_bytes: [u8; 8] = bytes.get(..8).and_then(|b| b.try_into().ok()).ok_or("shorter than a header")?;
     let len = u64::from_le_bytes(len_bytes);
     if len > MAX_HEADER_BYTES || len + 8 > bytes.len() as u64 {
-        return Err(format_error(path, format!("header length {len} does not fit the file")));
+        return Err(format!("header length {len} does not fit the file"));
     }
-    let header: serde_json::Value =
-        serde_json::from_slice(&bytes[8..8 + len as usize]).map_err(|e| format_error(path, format!("header is not JSON: {e}")))?;
+    Ok(&bytes[8..8 + len as usize])
+}
+
+/// The metadata map of a safetensors buffer.
+fn metadata(path: &Path, bytes: &[u8]) -> Result<serde_json::Map<String, serde_json::Value>, CheckpointError> {
+    let header = header_of(bytes).map_err(|reason| format_error(path, reason))?;
+    let header: serde_json::Value = serde_json::from_slice(header).map_err(|e| format_error(path, format!("header is not JSON: {e}")))?;
     match header.get("__metadata__") {
         Some(serde_json::Value::Object(m)) => Ok(m.clone()),
         _ => Err(format_error(path, "no metadata")),

@@ -15,7 +15,7 @@ use crate::features::EpisodeView;
 use crate::network::{Htp, HtpModel};
 use crate::observation::HtpObservation;
 use mantm_common::grid::Cell;
-use mantm_common::distinct::{DistinctRegions, categorical};
+use mantm_common::distinct::{DistinctRegions, MAX_REGIONS, categorical};
 use mantm_common::kmeans::kmeans;
 use mantm_common::hungarian::assign;
 use mantm_common::planners::nearest::{fallback_goal, nearest_goal};
@@ -32,8 +32,9 @@ use std::path::Path;
 #[derive(Debug, Clone)]
 pub enum ActionMode {
     /// The most likely *joint* choice with the agents in different regions: the ghosts are
-    /// split into N regions (k-means of their positions, N = team size: CoScan's partition of
-    /// the frontier, applied to ghost nodes); the deciding agents take distinct regions that
+    /// split into [`region_count`] regions (k-means of their positions, twice the team size:
+    /// CoScan's partition of the frontier, applied to ghost nodes, made finer); the deciding
+    /// agents take distinct regions that
     /// hold no ghost another agent already heads to, by the assignment maximising the sum of
     /// each agent's best log-probability in its region (Hungarian algorithm on −log p), and each
     /// takes its most likely ghost there ([`region_choice`]). With fewer free regions than
@@ -224,7 +225,7 @@ impl HtpPlanner {
             let busy: Vec<Cell> = (0..acting.len()).filter(|&a| !acting[a]).filter_map(|a| ctx.previous_goals.get(a).copied().flatten()).collect();
             ghosts.iter().map(|g| busy.contains(g)).collect()
         };
-        let regions = || kmeans(&ghosts, acting.len().min(ghosts.len()), &mut ChaCha8Rng::seed_from_u64(u64::from(self.view.step())));
+        let regions = || kmeans(&ghosts, region_count(acting.len(), ghosts.len()), &mut ChaCha8Rng::seed_from_u64(u64::from(self.view.step())));
         let rows: Vec<&[f32]> = deciding.iter().map(|&a| row(a)).collect();
         let mut drawn = None;
         let joint = match (&mut self.mode, self.architecture) {
@@ -350,6 +351,20 @@ pub fn region_choice(rows: &[&[f32]], taken: &[bool], region: &[usize]) -> Optio
         .collect();
     let chosen = assign(&cost)?;
     rows.iter().zip(chosen).map(|(row, r)| best(row, r)).collect()
+}
+
+/// k-means regions per agent that decoding splits the ghosts into. Two, not CoScan's one: with
+/// one region per agent a replanning agent is sent to whichever region its teammates left, and a
+/// team cannot put two agents in one large region. On the paired training set (shipped file,
+/// N = 3 / 4 Steps, paired against N regions): N + 1 regions −3.6 / −0.8, N + 2 −5.6 / −3.4,
+/// 2N −4.7 / −5.0, 3N −3.1 / −4.3 (`models/README.md`, session 47).
+pub const REGIONS_PER_AGENT: usize = 2;
+
+/// How many regions [`ActionMode::Assign`] and [`ActionMode::SampleJoint`] split `ghosts`
+/// into for a team of `agents`: [`REGIONS_PER_AGENT`] each, at most [`MAX_REGIONS`] (which a
+/// team draw's tables bound; never fewer than the agents) and never more than the ghosts.
+pub fn region_count(agents: usize, ghosts: usize) -> usize {
+    (REGIONS_PER_AGENT * agents).min(MAX_REGIONS.max(agents)).min(ghosts)
 }
 
 /// Per region (`region[g]` of ghost g, 0..k): whether it is closed, because another agent
@@ -481,9 +496,18 @@ impl GlobalPlanner for HtpPlanner {
 
 #[cfg(test)]
 mod tests {
-    use super::{joint_choice, region_choice, sample_joint};
+    use super::{MAX_REGIONS, joint_choice, region_choice, region_count, sample_joint};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn region_count_is_two_per_agent_within_the_ghosts_and_the_draw_tables() {
+        assert_eq!(region_count(3, 40), 6);
+        assert_eq!(region_count(4, 5), 5, "never more regions than ghosts");
+        assert_eq!(region_count(8, 100), MAX_REGIONS, "a team draw's tables bound the regions");
+        assert!((1..=8).all(|n| region_count(n, 100) >= n), "every agent can have a region of its own");
+        assert_eq!(region_count(3, 0), 0);
+    }
 
     #[test]
     fn region_choice_puts_agents_in_different_regions_with_the_best_total() {

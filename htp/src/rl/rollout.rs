@@ -9,6 +9,7 @@ use super::reward::{RewardConfig, RewardShaper, RewardTerms};
 use crate::batcher::Batcher;
 use crate::observation::CriticGlobal;
 use crate::{ActionMode, Decision, Htp, HtpObservation, HtpPlanner, Recorder};
+use crate::planner::region_count;
 use mantm_common::metrics::EpisodeMetrics;
 use mantm_common::planners::{Explorer, Replan};
 use mantm_common::policy::ActionPolicy;
@@ -83,7 +84,7 @@ impl Decision {
     /// Checks what a rollout relies on: a valid observation, one entry per agent in `acting`,
     /// `actions` and `log_probs`, for each acting agent a ghost that exists and a finite
     /// log-probability ≤ 0, and `regions` empty or a team draw in distinct regions: one label
-    /// per ghost, at most one open region per agent in the team, the acting agents' ghosts in
+    /// per ghost, at most the regions decoding makes for the team ([`region_count`]), the acting agents' ghosts in
     /// distinct open regions and one joint log-probability for all of them.
     pub fn check(&self) -> Result<(), RolloutError> {
         self.observation.validate().map_err(|e| fault("Decision", "observation", e.to_string()))?;
@@ -104,8 +105,8 @@ impl Decision {
                 return Err(fault("Decision", "regions", format!("{} labels for {g} ghosts", self.regions.len())));
             }
             let open = self.open_regions();
-            if open > a {
-                return Err(fault("Decision", "regions", format!("{open} open regions for {a} agents")));
+            if open > region_count(a, g) {
+                return Err(fault("Decision", "regions", format!("{open} open regions for {a} agents and {g} ghosts (at most {})", region_count(a, g))));
             }
             let mut taken = vec![false; open + 1];
             let first = self.acting.iter().position(|&on| on);
@@ -497,6 +498,7 @@ mod tests {
         let r = run(Sampling::Joint);
         let joint: Vec<&Decision> = r.decisions().iter().filter(|d| !d.regions.is_empty()).collect();
         assert!(joint.iter().any(|d| d.acting.iter().all(|&a| a)), "team decisions are drawn apart");
+        assert!(joint.iter().any(|d| d.open_regions() > d.acting.len()), "team draws choose among more regions than agents");
         for d in joint {
             let g = d.observation.n_ghosts();
             let batch = crate::HtpBatch::new(&[&d.observation], &Device::flex()).expect("batch");

@@ -307,7 +307,7 @@ mod tests {
         let cases: [Damage; 16] = [
             ("regions", |c| c.decisions[2].regions.truncate(5)),
             ("regions", |c| c.decisions[2].regions[4] = 1),
-            ("regions", |c| c.decisions[2].regions[7] = 3),
+            ("regions", |c| c.decisions[2].regions[7] = 5),
             ("log_probs", |c| c.decisions[2].log_probs[1] = -1.0),
             ("shape", |c| c.decisions[0].observation.as_mut().expect("obs").maps.truncate(100)),
             ("done", |c| c.samples[0].done = true),

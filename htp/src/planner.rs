@@ -34,8 +34,8 @@ pub enum ActionMode {
     /// The most likely *joint* choice with the agents in different regions: the ghosts are
     /// split into [`region_count`] regions (k-means of their positions, twice the team size:
     /// CoScan's partition of the frontier, applied to ghost nodes, made finer); the deciding
-    /// agents take distinct regions that
-    /// hold no ghost another agent already heads to, by the assignment maximising the sum of
+    /// agents take distinct regions that hold no ghost another agent already heads to, by the
+    /// assignment maximising the sum of
     /// each agent's best log-probability in its region (Hungarian algorithm on −log p), and each
     /// takes its most likely ghost there ([`region_choice`]). With fewer free regions than
     /// deciding agents, distinct ghosts instead ([`joint_choice`]). The official code couples

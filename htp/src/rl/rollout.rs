@@ -84,8 +84,8 @@ impl Decision {
     /// Checks what a rollout relies on: a valid observation, one entry per agent in `acting`,
     /// `actions` and `log_probs`, for each acting agent a ghost that exists and a finite
     /// log-probability ≤ 0, and `regions` empty or a team draw in distinct regions: one label
-    /// per ghost, at most the regions decoding makes for the team ([`region_count`]), the acting agents' ghosts in
-    /// distinct open regions and one joint log-probability for all of them.
+    /// per ghost, at most the regions decoding makes for the team ([`region_count`]), the
+    /// acting agents' ghosts in distinct open regions and one joint log-probability for all.
     pub fn check(&self) -> Result<(), RolloutError> {
         self.observation.validate().map_err(|e| fault("Decision", "observation", e.to_string()))?;
         let (a, g) = (self.observation.n_agents(), self.observation.n_ghosts());

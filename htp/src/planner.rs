@@ -35,14 +35,14 @@ pub enum ActionMode {
     /// split into [`region_count`] regions (k-means of their positions, twice the team size:
     /// CoScan's partition of the frontier, applied to ghost nodes, made finer); the deciding
     /// agents take distinct regions that hold no ghost another agent already heads to, by the
-    /// assignment maximising the sum of
-    /// each agent's best log-probability in its region (Hungarian algorithm on −log p), and each
-    /// takes its most likely ghost there ([`region_choice`]). With fewer free regions than
-    /// deciding agents, distinct ghosts instead ([`joint_choice`]). The official code couples
-    /// agents inside the network (Sinkhorn over agents); the paper's network scores agents
-    /// independently, so agents pick neighbouring ghosts and overlap; this decodes the same
-    /// distributions apart. Distinct ghosts alone, on the paired training set with the stage 6
-    /// weights (N = 3 / 4 Steps): 158.2 / 142.6; regions 161.1 / 130.3 (`models/README.md`).
+    /// assignment maximising the sum of each agent's best log-probability in its region
+    /// (Hungarian algorithm on −log p), and each takes its most likely ghost there
+    /// ([`region_choice`]). With fewer free regions than deciding agents, distinct ghosts
+    /// instead ([`joint_choice`]). The official code couples agents inside the network
+    /// (Sinkhorn over agents); the paper's network scores agents independently, so agents pick
+    /// neighbouring ghosts and overlap; this decodes the same distributions apart. Distinct
+    /// ghosts alone, on the paired training set with the stage 6 weights (N = 3 / 4 Steps):
+    /// 158.2 / 142.6; regions 161.1 / 130.3 (`models/README.md`).
     Assign,
     /// A sample per agent (training), from a seeded generator.
     Sample(Box<ChaCha8Rng>),

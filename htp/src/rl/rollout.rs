@@ -104,9 +104,9 @@ impl Decision {
             if self.regions.len() != g {
                 return Err(fault("Decision", "regions", format!("{} labels for {g} ghosts", self.regions.len())));
             }
-            let open = self.open_regions();
-            if open > region_count(a, g) {
-                return Err(fault("Decision", "regions", format!("{open} open regions for {a} agents and {g} ghosts (at most {})", region_count(a, g))));
+            let (open, most) = (self.open_regions(), region_count(a, g));
+            if open > most {
+                return Err(fault("Decision", "regions", format!("{open} open regions for {a} agents and {g} ghosts (at most {most})")));
             }
             let mut taken = vec![false; open + 1];
             let first = self.acting.iter().position(|&on| on);
